@@ -1,0 +1,50 @@
+"""Options shared by several commands, as decorators with validating callbacks."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import click
+
+
+def default_dataroot() -> Path:
+    """Return the bundled ``data_samples/`` folder (the working directory's, else the checkout's)."""
+    here = Path("data_samples")
+    if here.is_dir():
+        return here
+    import ovrecon
+
+    return Path(ovrecon.__file__).resolve().parents[1] / "data_samples"
+
+
+def _resolve_dataroot(ctx, param, value):
+    path = Path(value) if value else default_dataroot()
+    if not path.exists():
+        raise click.BadParameter(f"{path}: no such file or folder", ctx=ctx, param=param)
+    return path
+
+
+dataroot_option = click.option(
+    "--dataroot",
+    type=click.Path(path_type=Path),
+    envvar="OVRECON_DATAROOT",
+    callback=_resolve_dataroot,
+    help="A nuScenes root (holding v1.0-*/) or an mmdet3d info .pkl. "
+    "Default: $OVRECON_DATAROOT, else the bundled data_samples/.",
+)
+
+json_option = click.option("--json", "as_json", is_flag=True, help="One JSON object per line on stdout.")
+
+
+def out_option(default_name: str = "runs/{scene}"):
+    return click.option(
+        "--out",
+        type=click.Path(path_type=Path),
+        default=None,
+        help=f"Run directory (default: {default_name}).",
+    )
+
+
+def env_flag(name: str) -> bool:
+    return os.environ.get(name, "").lower() in ("1", "true", "yes")
