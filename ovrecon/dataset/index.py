@@ -1,0 +1,170 @@
+"""An on-disk sqlite index of nuScenes tables, so one scene opens without loading the database.
+
+The index is built on first open by streaming each table (`iter_json_array`), and reused
+while its key matches: the key hashes every table's name, size and modification time, so
+editing or replacing a table rebuilds it. It is written to a temporary file and renamed, so an
+interrupted build leaves nothing half-written. Location: ``<version dir>/../.ovrecon-index/``
+when writable, else ``$XDG_CACHE_HOME/ovrecon/index/``.
+
+Each table becomes ``<table>(token TEXT PRIMARY KEY, row TEXT)`` holding the row's JSON, plus
+indexed columns for the lookups the reader makes (a scene's samples, a sample's sample_data and
+annotations, a scene by name).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import os
+import sqlite3
+import tempfile
+from pathlib import Path
+
+from ovrecon.dataset.jsonstream import iter_json_array
+from ovrecon.errors import CorruptFileError, DatasetError
+
+log = logging.getLogger(__name__)
+
+INDEX_FORMAT = 1
+REQUIRED_TABLES = (
+    "scene", "sample", "sample_data", "ego_pose", "calibrated_sensor", "sensor",
+    "sample_annotation", "instance", "category", "attribute", "visibility",
+)
+OPTIONAL_TABLES = ("log", "map", "lidarseg", "panoptic")
+# table -> extra columns (name, JSON key) indexed for lookups
+_LOOKUP_COLUMNS = {
+    "scene": (("name", "name"),),
+    "sample": (("scene_token", "scene_token"), ("timestamp", "timestamp")),
+    "sample_data": (("sample_token", "sample_token"),),
+    "sample_annotation": (("sample_token", "sample_token"),),
+}
+_BATCH = 20_000
+
+
+def table_key(version_dir: Path) -> str:
+    """Return the key of a version folder's tables: a hash of names, sizes and mtimes."""
+    digest = hashlib.sha256(f"ovrecon-index-{INDEX_FORMAT}".encode())
+    for path in sorted(version_dir.glob("*.json")):
+        st = path.stat()
+        digest.update(f"{path.name}:{st.st_size}:{st.st_mtime_ns};".encode())
+    return digest.hexdigest()[:20]
+
+
+def _index_dirs(version_dir: Path) -> list[Path]:
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "ovrecon" / "index"
+    return [version_dir.parent / ".ovrecon-index", cache]
+
+
+def open_index(version_dir: Path) -> sqlite3.Connection:
+    """Return a read-only connection to the index of `version_dir`, building it if needed."""
+    version_dir = Path(version_dir)
+    missing = [t for t in REQUIRED_TABLES if not (version_dir / f"{t}.json").is_file()]
+    if missing:
+        raise DatasetError(version_dir / f"{missing[0]}.json", f"missing nuScenes table ({', '.join(missing)} absent)")
+    key = table_key(version_dir)
+    name = f"{version_dir.name}-{key}.sqlite"
+    for folder in _index_dirs(version_dir):
+        path = folder / name
+        if path.is_file():
+            return _connect(path)
+    for folder in _index_dirs(version_dir):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            if not os.access(folder, os.W_OK):
+                continue
+            path = folder / name
+            build_index(version_dir, path)
+            for stale in folder.glob(f"{version_dir.name}-*.sqlite"):
+                if stale != path:
+                    with contextlib.suppress(OSError):
+                        stale.unlink()
+            return _connect(path)
+        except PermissionError:
+            continue
+    raise DatasetError(version_dir, "no writable folder for the scene index (tried the dataset and ~/.cache)")
+
+
+def _connect(path: Path) -> sqlite3.Connection:
+    con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, check_same_thread=False)
+    con.row_factory = sqlite3.Row
+    return con
+
+
+def build_index(version_dir: Path, path: Path) -> None:
+    """Stream every table of `version_dir` into a new sqlite file at `path` (atomically)."""
+    from ovrecon.progress import progress
+
+    log.info("indexing nuScenes tables in %s (once; reused while the tables are unchanged)", version_dir)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        con = sqlite3.connect(tmp)
+        con.execute("PRAGMA journal_mode = OFF")
+        con.execute("PRAGMA synchronous = OFF")
+        tables = [t for t in REQUIRED_TABLES + OPTIONAL_TABLES if (version_dir / f"{t}.json").is_file()]
+        for table in progress(tables, desc="index tables", unit="table"):
+            _index_table(con, table, version_dir / f"{table}.json")
+        con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
+        con.execute("INSERT INTO meta VALUES ('key', ?), ('version', ?)", (table_key(version_dir), version_dir.name))
+        con.commit()
+        con.close()
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def _index_table(con: sqlite3.Connection, table: str, json_path: Path) -> None:
+    lookups = _LOOKUP_COLUMNS.get(table, ())
+    columns = ", ".join(["token TEXT PRIMARY KEY", "row TEXT"] + [f"{c} TEXT" for c, _ in lookups])
+    con.execute(f"CREATE TABLE {table} ({columns})")
+    placeholders = ", ".join("?" * (2 + len(lookups)))
+    insert = f"INSERT INTO {table} VALUES ({placeholders})"
+    batch = []
+    for i, row in enumerate(iter_json_array(json_path)):
+        if not isinstance(row, dict) or "token" not in row:
+            raise CorruptFileError(json_path, f"row {i} is not an object with a 'token'")
+        values = [row["token"], json.dumps(row, separators=(",", ":"))]
+        for _, key in lookups:
+            values.append(row.get(key))
+        batch.append(values)
+        if len(batch) >= _BATCH:
+            _insert(con, insert, batch, json_path)
+            batch = []
+    _insert(con, insert, batch, json_path)
+    for column, _ in lookups:
+        con.execute(f"CREATE INDEX {table}_{column} ON {table} ({column})")
+
+
+def _insert(con, sql, batch, json_path):
+    try:
+        con.executemany(sql, batch)
+    except sqlite3.IntegrityError as exc:
+        raise CorruptFileError(json_path, f"duplicate token ({exc})") from None
+
+
+class TableIndex:
+    """Row lookups on an index connection; rows come back as dicts."""
+
+    def __init__(self, version_dir: Path):
+        self.version_dir = Path(version_dir)
+        self.con = open_index(self.version_dir)
+
+    def get(self, table: str, token: str) -> dict:
+        row = self.con.execute(f"SELECT row FROM {table} WHERE token = ?", (token,)).fetchone()
+        if row is None:
+            raise CorruptFileError(self.version_dir / f"{table}.json", f"no row with token '{token}'")
+        return json.loads(row[0])
+
+    def where(self, table: str, column: str, value: str) -> list[dict]:
+        rows = self.con.execute(f"SELECT row FROM {table} WHERE {column} = ?", (value,)).fetchall()
+        return [json.loads(r[0]) for r in rows]
+
+    def all(self, table: str) -> list[dict]:
+        return [json.loads(r[0]) for r in self.con.execute(f"SELECT row FROM {table}")]
+
+    def count(self, table: str) -> int:
+        return self.con.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0]

@@ -1,0 +1,210 @@
+"""Reader of mmdet3d v1.x info pickles (``info_version`` 1.x), through a restricted unpickler.
+
+Pickles from elsewhere can run arbitrary code when loaded with `pickle.load`. `load_info_pickle`
+only lets numpy arrays, numpy scalars and dtypes, and plain builtins through; any other class
+raises `ForbiddenPickleError` naming the file and the class, before anything is constructed.
+
+Convention:
+    mmdet3d boxes ``bbox_3d = [x, y, z, l, w, h, yaw]`` are in the LiDAR frame, z at the box
+    centre (verified on the real nuScenes fixture: points-in-box counts reproduce
+    ``num_lidar_pts``), ``l`` along the heading, yaw about LiDAR +z from LiDAR +x,
+    counter-clockwise. They become `Box3D` in the sample's ego frame. Camera poses come from
+    ``lidar2cam``, which already folds in the ego motion between the LiDAR's and the camera's
+    timestamps: ``T_ego_cam = lidar2ego @ inv(lidar2cam)``.
+"""
+
+from __future__ import annotations
+
+import io
+import pickle
+from pathlib import Path
+
+import numpy as np
+
+from ovrecon.dataset.model import Annotation, CameraImage, LidarSweep, Sample, Scene, SceneSummary
+from ovrecon.errors import CorruptFileError, ForbiddenPickleError, InvalidValueError, SceneNotFoundError
+from ovrecon.geometry import Box3D, Camera, RigidTransform
+
+_ALLOWED_GLOBALS = {
+    ("numpy", "dtype"), ("numpy", "ndarray"),
+    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
+    ("numpy.core.numeric", "_frombuffer"), ("numpy._core.numeric", "_frombuffer"),
+    ("_codecs", "encode"),  # numpy scalars pickled under protocol 2 encode their bytes this way
+    ("builtins", "set"), ("builtins", "frozenset"), ("builtins", "complex"), ("builtins", "slice"),
+    ("builtins", "bytearray"), ("builtins", "range"),
+    ("collections", "OrderedDict"),
+}
+SCENE_GAP_S = 2.0  # keyframes are 0.5 s apart; a larger gap starts a new scene when no scene token is given
+
+
+class _RestrictedUnpickler(pickle.Unpickler):
+    def __init__(self, file, path: Path):
+        super().__init__(file)
+        self._path = path
+
+    def find_class(self, module: str, name: str):
+        if (module, name) in _ALLOWED_GLOBALS:
+            return super().find_class(module, name)
+        raise ForbiddenPickleError(self._path, f"pickle refers to forbidden class {module}.{name} (only numpy arrays and builtins are allowed)")
+
+
+def load_info_pickle(path: str | Path) -> dict:
+    """Return the content of an mmdet3d info pickle, refusing anything but numpy and builtins."""
+    path = Path(path)
+    if not path.is_file():
+        from ovrecon.errors import MissingFileError
+
+        raise MissingFileError(path, "info pickle not found")
+    try:
+        return _RestrictedUnpickler(io.BytesIO(path.read_bytes()), path).load()
+    except ForbiddenPickleError:
+        raise
+    except Exception as exc:
+        raise CorruptFileError(path, f"not a readable pickle: {type(exc).__name__}: {exc}") from None
+
+
+class MMDet3DInfos:
+    """Scenes of an mmdet3d v1.x info pickle; data files are looked up beside the pickle."""
+
+    def __init__(self, path: str | Path, max_sweeps: int = 10):
+        self.path = Path(path)
+        self.max_sweeps = max_sweeps
+        content = load_info_pickle(self.path)
+        if not isinstance(content, dict) or "data_list" not in content:
+            raise CorruptFileError(self.path, "not an mmdet3d v1.x info file (no 'data_list'; v0.x infos are not supported)")
+        self.metainfo = content.get("metainfo", {})
+        categories = self.metainfo.get("categories", {})
+        self.class_names = {int(v): k for k, v in categories.items()}
+        self.data_list = content["data_list"]
+        self._groups = self._group_scenes()
+
+    def _group_scenes(self) -> dict[str, list[int]]:
+        order = sorted(range(len(self.data_list)), key=lambda i: float(self.data_list[i].get("timestamp", 0)))
+        groups: dict[str, list[int]] = {}
+        if all("scene_token" in self.data_list[i] for i in order):
+            for i in order:
+                groups.setdefault(str(self.data_list[i]["scene_token"]), []).append(i)
+            keys = list(groups)
+        else:
+            keys, last = [], None
+            for i in order:
+                t = _seconds(self.data_list[i].get("timestamp", 0))
+                if last is None or t - last > SCENE_GAP_S:
+                    keys.append(str(len(keys)))
+                    groups[keys[-1]] = []
+                groups[keys[-1]].append(i)
+                last = t
+        stem = self.path.stem
+        if len(keys) == 1:
+            return {stem: groups[keys[0]]}
+        return {f"{stem}-{k:04d}": groups[key] for k, key in enumerate(keys)}
+
+    def scenes(self) -> list[SceneSummary]:
+        out = []
+        for name, idx in self._groups.items():
+            times = [_seconds(self.data_list[i].get("timestamp", 0)) for i in idx]
+            out.append(SceneSummary(name, name, len(idx), max(times) - min(times)))
+        return out
+
+    def has_scene(self, name: str) -> bool:
+        return name in self._groups
+
+    def scene(self, name: str) -> Scene:
+        if name not in self._groups:
+            raise SceneNotFoundError(f"{self.path}: no scene named '{name}'")
+        return Scene(name, name, tuple(self._sample(self.data_list[i], name, k) for k, i in enumerate(self._groups[name])))
+
+    # -- one info -> Sample ---------------------------------------------------------------------
+    def _matrix(self, info_token: str, key: str, value, to_frame: str, from_frame: str) -> RigidTransform:
+        try:
+            return RigidTransform(np.asarray(value, float), to_frame, from_frame)
+        except (InvalidValueError, ValueError) as exc:
+            raise CorruptFileError(self.path, f"sample {info_token}: {key}: {exc}") from None
+
+    def _data_file(self, name: str, channel: str, keyframe: bool = True) -> Path:
+        name = Path(name)
+        for candidate in (
+            self.path.parent / name,
+            self.path.parent / name.name,
+            self.path.parent / ("samples" if keyframe else "sweeps") / channel / name.name,
+        ):
+            if candidate.exists():
+                return candidate
+        return self.path.parent / name.name  # reading it raises MissingFileError naming this path
+
+    def _sample(self, info: dict, scene_name: str, index: int) -> Sample:
+        token = str(info.get("token", index))
+        timestamp = _micros(info["timestamp"])
+        T_global_ego = self._matrix(token, "ego2global", info["ego2global"], "global", "ego")
+        lp = info["lidar_points"]
+        T_ego_lidar = self._matrix(token, "lidar2ego", lp["lidar2ego"], "ego", "lidar")
+        lidar = LidarSweep(self._data_file(lp["lidar_path"], "LIDAR_TOP"), timestamp, T_global_ego, T_ego_lidar)
+
+        sweeps = []
+        for sw in (info.get("lidar_sweeps") or [])[: self.max_sweeps - 1]:
+            swp = sw["lidar_points"]
+            sweeps.append(LidarSweep(
+                self._data_file(swp["lidar_path"], "LIDAR_TOP", keyframe=False), _micros(sw["timestamp"]),
+                self._matrix(token, "sweep ego2global", sw["ego2global"], "global", "ego"),
+                self._matrix(token, "sweep lidar2ego", swp.get("lidar2ego", lp["lidar2ego"]), "ego", "lidar"),
+            ))
+
+        cameras = {}
+        for channel, img in (info.get("images") or {}).items():
+            if "img_path" not in img or img.get("img_path") is None:
+                continue
+            cam = f"cam:{channel}"
+            T_cam_lidar = self._matrix(token, f"{channel} lidar2cam", img["lidar2cam"], cam, "lidar")
+            T_ego_cam = T_ego_lidar @ T_cam_lidar.inverse()
+            T_egocam_cam = self._matrix(token, f"{channel} cam2ego", img["cam2ego"], "ego_cam", cam)
+            T_global_egocam = T_global_ego @ T_ego_cam @ T_egocam_cam.inverse()
+            path = self._data_file(img["img_path"], channel)
+            width, height = _image_size(path, img)
+            camera = Camera(channel, np.asarray(img["cam2img"], float)[:3, :3], width, height, T_ego_cam)
+            cameras[channel] = CameraImage(channel, path, _micros(img.get("timestamp", info["timestamp"])), camera,
+                                           T_global_egocam, T_egocam_cam, str(img.get("sample_data_token", "")))
+
+        annotations = []
+        for j, inst in enumerate(info.get("instances") or []):
+            try:
+                box_lidar = Box3D.from_mmdet3d(np.asarray(inst["bbox_3d"], float), "lidar")
+            except InvalidValueError as exc:
+                raise CorruptFileError(self.path, f"sample {token}: instance {j}: {exc}") from None
+            label = int(inst.get("bbox_label_3d", inst.get("bbox_label", -1)))
+            velocity = inst.get("velocity")
+            if velocity is not None and np.all(np.isfinite(np.asarray(velocity, float))):
+                v = np.zeros(3)
+                v[:2] = np.asarray(velocity, float)[:2]
+                velocity = (T_ego_lidar.rotation @ v)[:2]
+            else:
+                velocity = None
+            annotations.append(Annotation(
+                token=f"{token}-{j}", box=box_lidar.transform(T_ego_lidar),
+                category=self.class_names.get(label, "other"),
+                num_lidar_pts=int(inst.get("num_lidar_pts", -1)), velocity=velocity,
+            ))
+        return Sample(token=token, scene_name=scene_name, index=index, timestamp=timestamp, T_global_ego=T_global_ego,
+                      lidar=lidar, sweeps=tuple(sweeps), cameras=cameras, annotations=tuple(annotations),
+                      has_annotations="instances" in info)
+
+
+def _seconds(timestamp) -> float:
+    """mmdet3d stores seconds (float); nuScenes stores microseconds (int)."""
+    t = float(timestamp)
+    return t / 1e6 if t > 1e11 else t
+
+
+def _micros(timestamp) -> int:
+    return int(round(_seconds(timestamp) * 1e6))
+
+
+def _image_size(path: Path, img: dict) -> tuple[int, int]:
+    if "width" in img and "height" in img:
+        return int(img["width"]), int(img["height"])
+    if path.is_file():
+        from PIL import Image
+
+        with Image.open(path) as im:
+            return im.size
+    return 1600, 900  # nuScenes' camera size, used only to describe a sample whose image is missing
