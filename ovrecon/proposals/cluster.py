@@ -1,0 +1,346 @@
+"""Class-agnostic 3D proposals from LiDAR alone: ground removal, DBSCAN, closeness box fit.
+
+The recipe follows UNION (Lentsch et al. 2024) as DESIGN.md summarises it: aggregate sweeps,
+fit a global RANSAC ground plane and per-sector planes, drop ground, far and high points and
+the ego vehicle's own returns, cluster with DBSCAN, fit each cluster's box by a closeness search
+over yaw (Zhang et al. 2017, robust to the L-shaped partial views LiDAR gives of vehicles),
+extend the box down to the ground, and apply UNION's size and shape filters.
+
+Convention:
+    A ground plane is ``(a, b, c, d)`` with unit normal (a, b, c), c > 0; the height of a
+    point p above it is ``a x + b y + c z + d`` (signed, metres). Sector k covers azimuths
+    ``[-pi + k 2pi/S, -pi + (k+1) 2pi/S)`` of ``atan2(y, x)`` in the ego frame. Fitted boxes
+    have yaw in (-pi/2, pi/2] along their longer side (a class-agnostic box has no heading).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from ovrecon.errors import ConfigError
+from ovrecon.geometry import Box3D, require_finite, require_shape
+from ovrecon.proposals.config import ClusterConfig
+from ovrecon.proposals.model import Proposal
+
+if TYPE_CHECKING:
+    from ovrecon.dataset.model import Sample
+
+log = logging.getLogger(__name__)
+
+FLAT_GROUND = np.array([0.0, 0.0, 1.0, 0.0])  # z = 0: the ego frame's origin sits on the ground in nuScenes
+
+
+@dataclass(frozen=True, eq=False)
+class GroundModel:
+    """The fitted ground: a global plane [4], one plane per sector [S, 4], and which sectors fell back.
+
+    Attributes:
+        global_plane: (a, b, c, d), see the module's Convention.
+        sector_planes: [S, 4] the plane each sector uses (the global one where it fell back).
+        fallback: [S] bool, True where the sector uses the global plane.
+        global_found: False when no global plane could be fitted and z = 0 was assumed.
+    """
+
+    global_plane: np.ndarray
+    sector_planes: np.ndarray
+    fallback: np.ndarray
+    global_found: bool = True
+
+    def sector_of(self, xy: np.ndarray) -> np.ndarray:  # [N, 2] -> [N]
+        """Return the sector index of each xy point."""
+        return sector_index(xy, len(self.sector_planes))
+
+    def height(self, xyz: np.ndarray) -> np.ndarray:  # [N, 3] -> [N]
+        """Return each point's signed height above its sector's plane."""
+        planes = self.sector_planes[self.sector_of(xyz[:, :2])]
+        return np.einsum("ij,ij->i", xyz, planes[:, :3]) + planes[:, 3]
+
+    def ground_z(self, xy: np.ndarray) -> np.ndarray:  # [N, 2] -> [N]
+        """Return the z of the ground (the sector plane) below each xy point."""
+        planes = self.sector_planes[self.sector_of(xy)]
+        return -(planes[:, 0] * xy[:, 0] + planes[:, 1] * xy[:, 1] + planes[:, 3]) / planes[:, 2]
+
+
+@dataclass(frozen=True)
+class BoxFit2D:
+    """A rectangle fitted to xy points: centre [2], length >= width, yaw of the long side."""
+
+    center: np.ndarray
+    length: float
+    width: float
+    yaw: float
+
+
+def sector_index(xy: np.ndarray, count: int) -> np.ndarray:
+    """Return the sector [N] of xy points [N, 2] among `count` equal azimuth sectors."""
+    azimuth = np.arctan2(xy[:, 1], xy[:, 0])
+    return np.minimum(((azimuth + np.pi) / (2 * np.pi / count)).astype(np.int64), count - 1)
+
+
+def fit_plane_ransac(points: np.ndarray, residual: float, iterations: int, rng: np.random.Generator,
+                     max_tilt_deg: float = 15.0, max_points: int = 4000) -> tuple[np.ndarray | None, int]:
+    """Return the best near-horizontal plane [4] of points [N, 3] and its inlier count (None, 0 if none).
+
+    Hypotheses come from random point triplets, all scored at once on at most `max_points`
+    points; the winner is refined by least squares on its inliers.
+    """
+    points = require_shape("points", points, (None, 3))
+    if len(points) < 3:
+        return None, 0
+    if len(points) > max_points:
+        points = points[rng.choice(len(points), max_points, replace=False)]
+    triplets = points[rng.integers(0, len(points), size=(iterations, 3))]  # [I, 3, 3]
+    normals = np.cross(triplets[:, 1] - triplets[:, 0], triplets[:, 2] - triplets[:, 0])
+    norms = np.linalg.norm(normals, axis=1)
+    ok = norms > 1e-9
+    normals = normals[ok] / norms[ok, None]
+    normals *= np.where(normals[:, 2:3] < 0, -1.0, 1.0)
+    ok_tilt = normals[:, 2] >= np.cos(np.radians(max_tilt_deg))
+    normals, anchors = normals[ok_tilt], triplets[ok][ok_tilt, 0]
+    if len(normals) == 0:
+        return None, 0
+    d = -np.einsum("ij,ij->i", normals, anchors)
+    counts = (np.abs(points @ normals.T + d) < residual).sum(axis=0)
+    best = int(np.argmax(counts))
+    plane = np.append(normals[best], d[best])
+    inliers = points[np.abs(points @ plane[:3] + plane[3]) < residual]
+    if len(inliers) >= 3:
+        centroid = inliers.mean(axis=0)
+        normal = np.linalg.svd(inliers - centroid, full_matrices=False)[2][-1]
+        normal = -normal if normal[2] < 0 else normal
+        if normal[2] >= np.cos(np.radians(max_tilt_deg)):
+            plane = np.append(normal, -normal @ centroid)
+    count = int((np.abs(points @ plane[:3] + plane[3]) < residual).sum())
+    return plane, count
+
+
+def plane_z(plane: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Return the plane's z at xy points [N, 2]."""
+    return -(plane[0] * xy[:, 0] + plane[1] * xy[:, 1] + plane[3]) / plane[2]
+
+
+def estimate_ground(points_ego: np.ndarray, config: ClusterConfig) -> GroundModel:
+    """Return the ground model of ego points [N, 3]: global RANSAC plane, then per-sector planes.
+
+    A sector keeps its own plane only when it has >= ``sector_min_points`` inliers and does not
+    rise more than ``sector_max_rise`` above the global plane at the sector's centroid (UNION).
+    """
+    rng = np.random.default_rng(config.seed)
+    xy_range = np.hypot(points_ego[:, 0], points_ego[:, 1])
+    lo, hi = config.ground_z_range
+    candidates = points_ego[(xy_range <= config.ground_disc) & (points_ego[:, 2] >= lo) & (points_ego[:, 2] <= hi)]
+    plane, count = fit_plane_ransac(candidates, config.ground_residual, config.ransac_iterations, rng,
+                                    config.ground_max_tilt, config.ransac_max_points)
+    found = plane is not None and count >= 3
+    if not found:
+        log.warning("ground: no plane among %d candidate points, assuming the ego frame's z = 0", len(candidates))
+        plane = FLAT_GROUND.copy()
+    S = config.sector_count
+    sector_planes = np.tile(plane, (S, 1))
+    fallback = np.ones(S, bool)
+    if found:
+        height = points_ego @ plane[:3] + plane[3]
+        near = (np.abs(height) < config.sector_band) & (xy_range <= config.max_range)
+        sectors = sector_index(points_ego[near, :2], S)
+        near_points = points_ego[near]
+        for k in range(S):
+            pts = near_points[sectors == k]
+            if len(pts) < config.sector_min_points:
+                continue
+            own, own_count = fit_plane_ransac(pts, config.sector_residual, config.ransac_iterations, rng,
+                                              config.ground_max_tilt, config.ransac_max_points)
+            if own is None or own_count < min(config.sector_min_points, len(pts)):
+                continue
+            centroid = pts[:, :2].mean(axis=0, keepdims=True)
+            if (plane_z(own, centroid) - plane_z(plane, centroid))[0] > config.sector_max_rise:
+                continue
+            sector_planes[k] = own
+            fallback[k] = False
+    return GroundModel(plane, sector_planes, fallback, found)
+
+
+def voxel_downsample(points: np.ndarray, voxel_size: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return voxel centroids [M, 3] of points [N, 3] and each point's voxel index [N]."""
+    if voxel_size <= 0 or len(points) == 0:
+        return points, np.arange(len(points))
+    keys = np.floor(points / voxel_size).astype(np.int64)
+    keys -= keys.min(axis=0)
+    dims = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+    _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    centroids = np.zeros((len(counts), 3))
+    np.add.at(centroids, inverse, points)
+    return centroids / counts[:, None], inverse
+
+
+def cluster_dbscan(points: np.ndarray, eps: float, min_points: int, backend: str = "auto") -> np.ndarray:
+    """Return DBSCAN labels [N] (-1 = noise) of points [N, 3], with Open3D or scikit-learn."""
+    points = require_shape("points", points, (None, 3))
+    if len(points) == 0:
+        return np.zeros(0, np.int64)
+    if backend in ("auto", "open3d"):
+        try:
+            import open3d as o3d
+        except ImportError:
+            if backend == "open3d":
+                raise ConfigError("ClusterConfig.backend='open3d' but open3d cannot be imported") from None
+        else:
+            cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(points, np.float64)))
+            with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+                return np.asarray(cloud.cluster_dbscan(eps=eps, min_points=min_points, print_progress=False), np.int64)
+    from sklearn.cluster import DBSCAN
+
+    return DBSCAN(eps=eps, min_samples=min_points, algorithm="kd_tree").fit_predict(points).astype(np.int64)
+
+
+def closeness_scores(xy: np.ndarray, yaws: np.ndarray, d0: float = 0.01) -> np.ndarray:
+    """Return the closeness criterion [T] of xy points [N, 2] for each candidate yaw [T].
+
+    For each yaw the points are projected on the rectangle's two axes; each point's distance to
+    the nearer of the two closest edges (floored at `d0`) contributes 1/d (Zhang et al. 2017).
+    """
+    c, s = np.cos(yaws), np.sin(yaws)
+    c1 = xy[:, :1] * c + xy[:, 1:2] * s  # [N, T]
+    c2 = -xy[:, :1] * s + xy[:, 1:2] * c
+    d1 = np.minimum(c1.max(axis=0) - c1, c1 - c1.min(axis=0))
+    d2 = np.minimum(c2.max(axis=0) - c2, c2 - c2.min(axis=0))
+    return (1.0 / np.maximum(np.minimum(d1, d2), d0)).sum(axis=0)
+
+
+def fit_box_closeness(xy: np.ndarray, yaw_step_deg: float = 1.0, d0: float = 0.01,
+                      search_xy: np.ndarray | None = None) -> BoxFit2D:
+    """Return the rectangle of xy points [N, 2] whose yaw in [0, 90) deg maximises closeness.
+
+    Args:
+        xy: [N, 2] points whose extent the rectangle encloses.
+        yaw_step_deg: search step (UNION: 1 deg).
+        d0: the criterion's distance floor.
+        search_xy: [M, 2] points scored in the search (default: xy), e.g. a subsample.
+    """
+    xy = require_finite("xy", require_shape("xy", xy, (None, 2)))
+    if len(xy) == 0:
+        raise ValueError("fit_box_closeness: no points")
+    origin = xy.mean(axis=0)
+    local = xy - origin
+    search = local if search_xy is None else require_shape("search_xy", search_xy, (None, 2)) - origin
+    yaws = np.radians(np.arange(0.0, 90.0, yaw_step_deg))
+    yaw = float(yaws[int(np.argmax(closeness_scores(search, yaws, d0)))]) if len(search) > 1 else 0.0
+    e1 = np.array([np.cos(yaw), np.sin(yaw)])
+    e2 = np.array([-np.sin(yaw), np.cos(yaw)])
+    c1, c2 = local @ e1, local @ e2
+    ext1, ext2 = c1.max() - c1.min(), c2.max() - c2.min()
+    center = origin + e1 * (c1.max() + c1.min()) / 2 + e2 * (c2.max() + c2.min()) / 2
+    if ext2 > ext1:
+        ext1, ext2, yaw = ext2, ext1, yaw + np.pi / 2
+    yaw = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
+    if yaw <= -np.pi / 2:
+        yaw += np.pi
+    elif yaw > np.pi / 2:
+        yaw -= np.pi
+    return BoxFit2D(center, float(ext1), float(ext2), yaw)
+
+
+def preprocess_points(points_ego: np.ndarray, config: ClusterConfig) -> tuple[np.ndarray, np.ndarray, GroundModel]:
+    """Return (object points [M, 3], their heights above ground [M], the ground model) of an ego cloud."""
+    x0, x1, y0, y1 = config.ego_box
+    own = (points_ego[:, 0] >= x0) & (points_ego[:, 0] <= x1) & (points_ego[:, 1] >= y0) & (points_ego[:, 1] <= y1)
+    points = points_ego[~own & (np.hypot(points_ego[:, 0], points_ego[:, 1]) <= config.max_range)]
+    ground = estimate_ground(points, config)
+    height = ground.height(points)
+    keep = (height >= config.ground_threshold) & (height <= config.max_height)
+    return points[keep], height[keep], ground
+
+
+def propose_from_points(points_ego: np.ndarray, config: ClusterConfig | None = None,
+                        source: str = "cluster") -> list[Proposal]:
+    """Return class-agnostic proposals from ego-frame LiDAR points [N, 3], best score first.
+
+    An empty or all-ground cloud gives [] with a logged warning, never an error.
+    """
+    config = config or ClusterConfig()
+    points_ego = require_finite("points_ego", require_shape("points_ego", points_ego, (None, 3))).astype(np.float64)
+    if len(points_ego) == 0:
+        log.warning("propose: empty point cloud, no proposals")
+        return []
+    points, height, ground = preprocess_points(points_ego, config)
+    if len(points) < config.min_points:
+        log.warning("propose: %d points above the ground (of %d), no proposals", len(points), len(points_ego))
+        return []
+    cluster_input = points.copy()
+    if config.cluster_2d:
+        cluster_input[:, 2] = 0.0
+    voxels, voxel_of_point = voxel_downsample(cluster_input, config.voxel_size)
+    voxel_labels = cluster_dbscan(voxels, config.dbscan_eps, config.dbscan_min_points, config.backend)
+    labels = voxel_labels[voxel_of_point]
+    valid = labels >= 0
+    if not valid.any():
+        return []
+    order = np.argsort(labels[valid], kind="stable")
+    idx = np.flatnonzero(valid)[order]
+    sorted_labels = labels[idx]
+    starts = np.flatnonzero(np.r_[True, sorted_labels[1:] != sorted_labels[:-1]])
+    ends = np.r_[starts[1:], len(idx)]
+    rng = np.random.default_rng(config.seed)
+    # Voxels per cluster for the yaw search: density-normalised and fewer points.
+    vox_order = np.argsort(voxel_labels, kind="stable")
+    vox_sorted = voxel_labels[vox_order]
+    proposals = []
+    for start, end in zip(starts, ends):
+        n = int(end - start)
+        if n < config.min_points:
+            continue
+        members = idx[start:end]
+        label = sorted_labels[start]
+        lo, hi = np.searchsorted(vox_sorted, [label, label + 1])
+        search = voxels[vox_order[lo:hi], :2]
+        if len(search) > config.fit_max_points:
+            search = search[rng.choice(len(search), config.fit_max_points, replace=False)]
+        proposal = _box_from_cluster(points[members], height[members], search, ground, config, source)
+        if proposal is not None:
+            proposals.append(proposal)
+    proposals.sort(key=lambda p: -p.score)
+    return proposals
+
+
+def _box_from_cluster(points: np.ndarray, height: np.ndarray, search_xy: np.ndarray, ground: GroundModel,
+                      config: ClusterConfig, source: str) -> Proposal | None:
+    """Return the proposal of one cluster, or None when UNION's filters reject it."""
+    fit = fit_box_closeness(points[:, :2], config.yaw_step, config.closeness_d0, search_xy)
+    length, width = fit.length, fit.width
+    if length > config.max_length or width > config.max_width:
+        return None
+    if length * width < config.min_area or length > config.max_aspect * max(width, 1e-6):
+        return None
+    if height.min() > config.max_bottom:
+        return None
+    bottom = float(ground.ground_z(fit.center[None])[0])
+    top = float(points[:, 2].max())
+    box_height = top - bottom
+    if box_height < config.min_height:
+        return None
+    box = Box3D.from_yaw([fit.center[0], fit.center[1], (top + bottom) / 2], [width, length, box_height], fit.yaw, "ego")
+    return Proposal(box, min(1.0, len(points) / config.score_points), source, len(points))
+
+
+def propose_sample(sample: "Sample", config: ClusterConfig | None = None,
+                   imported: Sequence[Proposal] | None = None) -> list[Proposal]:
+    """Return a sample's proposals: the `imported` ones when given, else clustered from its LiDAR.
+
+    Args:
+        sample: the keyframe (its LiDAR is read only when clustering).
+        config: clustering parameters (default `ClusterConfig()`); ``config.nsweeps`` sweeps are aggregated.
+        imported: proposals already in the sample's ego frame (from `ovrecon.proposals.importers`);
+            an empty sequence means "the importer had no boxes for this sample" and gives [].
+    """
+    if imported is not None:
+        return sorted(imported, key=lambda p: -p.score)
+    config = config or ClusterConfig()
+    cloud = sample.load_lidar(nsweeps=config.nsweeps)
+    if len(cloud) == 0:
+        log.warning("sample %s: empty LiDAR sweep, no proposals", sample.token)
+        return []
+    return propose_from_points(cloud.xyz, config)

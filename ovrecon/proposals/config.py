@@ -1,0 +1,123 @@
+"""The LiDAR clustering fallback's parameters, with UNION's published defaults where they exist."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from ovrecon.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class ClusterConfig:
+    """Every parameter of `ovrecon.proposals.cluster`; defaults follow UNION (DESIGN.md).
+
+    Distances are metres, angles degrees; "height" is above the local ground plane.
+
+    Attributes:
+        nsweeps: LiDAR sweeps aggregated into the keyframe's ego frame (keyframe included).
+        ego_box: (x_min, x_max, y_min, y_max) in the ego frame of the ego vehicle's own
+            points, removed first (nuScenes' Renault Zoe: rear axle at the origin).
+        max_range: points beyond this xy distance from the ego origin are dropped (UNION 55).
+        max_height: points this far above the ground are dropped (UNION 4).
+        ground_disc: radius of the disc whose points fit the global ground plane (UNION 40).
+        ground_z_range: (lo, hi) ego z of candidate ground points for the global plane.
+        ground_residual: RANSAC inlier distance of the global plane (UNION 0.10).
+        ground_max_tilt: planes tilted more than this from horizontal are rejected.
+        sector_count: angular sectors with their own plane (UNION 8).
+        sector_residual: RANSAC inlier distance of a sector plane (UNION 0.05).
+        sector_band: only points within this distance of the global plane fit a sector plane.
+        sector_min_points: a sector plane needs this many inliers, else the global plane (UNION 500).
+        sector_max_rise: a sector plane more than this above the global plane at the sector's
+            centre is discarded for the global plane (UNION 0.15).
+        ground_threshold: points within this height of their sector's plane are ground (UNION 0.30).
+        ransac_iterations: plane hypotheses per fit.
+        ransac_max_points: the fit uses at most this many (random) points.
+        voxel_size: non-ground points are voxel-downsampled to this size before DBSCAN (0 = off).
+        dbscan_eps: DBSCAN neighbourhood radius (UNION: HDBSCAN epsilon 0.5; DBSCAN on 0.15 m
+            voxels splits trucks at 0.5 and recovers them at 0.7 on the real keyframe).
+        dbscan_min_points: DBSCAN core-point neighbour count, counted on voxels.
+        cluster_2d: cluster on (x, y) only (merges stacked parts of one object) instead of xyz.
+        min_points: clusters with fewer LiDAR points (all sweeps) are dropped.
+        yaw_step: the closeness search tries yaw 0..90 deg in these steps (UNION 1).
+        closeness_d0: the closeness criterion's minimum distance (Zhang et al. 2017: 0.01).
+        fit_max_points: the yaw search uses at most this many (random) points of a cluster.
+        max_length, max_width, min_height, max_bottom, max_aspect, min_area: UNION's filters
+            (20, 6, 0.25, 0.75, 8, 0.25): length <= 20 m, width <= 6 m, height >= 0.25 m,
+            lowest point <= 0.75 m above the ground, length/width <= 8, area >= 0.25 m^2.
+        score_points: the score is min(1, num_points / score_points).
+        seed: random seed of RANSAC and subsampling (results are deterministic).
+        backend: "auto" (Open3D when importable, else scikit-learn), "open3d" or "sklearn".
+    """
+
+    nsweeps: int = 1
+    ego_box: tuple[float, float, float, float] = (-1.5, 4.5, -1.2, 1.2)
+    max_range: float = 55.0
+    max_height: float = 4.0
+    ground_disc: float = 40.0
+    ground_z_range: tuple[float, float] = (-1.5, 0.6)
+    ground_residual: float = 0.10
+    ground_max_tilt: float = 15.0
+    sector_count: int = 8
+    sector_residual: float = 0.05
+    sector_band: float = 0.5
+    sector_min_points: int = 500
+    sector_max_rise: float = 0.15
+    ground_threshold: float = 0.30
+    ransac_iterations: int = 100
+    ransac_max_points: int = 4000
+    voxel_size: float = 0.15
+    dbscan_eps: float = 0.7
+    dbscan_min_points: int = 3
+    cluster_2d: bool = False
+    min_points: int = 10
+    yaw_step: float = 1.0
+    closeness_d0: float = 0.01
+    fit_max_points: int = 300
+    max_length: float = 20.0
+    max_width: float = 6.0
+    min_height: float = 0.25
+    max_bottom: float = 0.75
+    max_aspect: float = 8.0
+    min_area: float = 0.25
+    score_points: float = 100.0
+    seed: int = 0
+    backend: str = "auto"
+
+    def __post_init__(self):
+        positive = ("max_range", "max_height", "ground_disc", "ground_residual", "sector_residual", "sector_band",
+                    "ground_threshold", "dbscan_eps", "yaw_step", "closeness_d0", "max_length", "max_width",
+                    "max_aspect", "score_points")
+        for name in positive:
+            if not float(getattr(self, name)) > 0:
+                raise ConfigError(f"ClusterConfig.{name}: must be > 0, got {getattr(self, name)}")
+        for name in ("nsweeps", "sector_count", "ransac_iterations", "ransac_max_points", "dbscan_min_points",
+                     "min_points", "fit_max_points", "sector_min_points"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ConfigError(f"ClusterConfig.{name}: must be an integer >= 1, got {value!r}")
+        if self.voxel_size < 0:
+            raise ConfigError(f"ClusterConfig.voxel_size: must be >= 0, got {self.voxel_size}")
+        if self.backend not in ("auto", "open3d", "sklearn"):
+            raise ConfigError(f"ClusterConfig.backend: must be 'auto', 'open3d' or 'sklearn', got {self.backend!r}")
+        if len(self.ego_box) != 4 or len(self.ground_z_range) != 2:
+            raise ConfigError("ClusterConfig: ego_box needs 4 numbers and ground_z_range 2")
+        object.__setattr__(self, "ego_box", tuple(float(v) for v in self.ego_box))
+        object.__setattr__(self, "ground_z_range", tuple(float(v) for v in self.ground_z_range))
+
+    def to_dict(self) -> dict:
+        """Return every parameter as plain JSON values."""
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ClusterConfig":
+        """Return a config from a (partial) dict; unknown keys are a ConfigError."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"ClusterConfig: unknown key(s) {', '.join(unknown)}")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(**values)
+
+    def replace(self, **changes) -> "ClusterConfig":
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,165 @@
+"""Imported proposals: mmdet3d info pickles (UNION), nuScenes detection results, ovrecon's own JSON.
+
+Every importer returns ``{sample_token: [Proposal, ...]}`` for the samples it is given, boxes in
+each sample's ego frame, and only for those samples. Boxes with a non-positive or non-finite
+size, position or rotation are skipped with a logged warning (counted per file); a file that
+holds none of the given samples' tokens is an error, since it almost surely belongs to another
+scene or split.
+
+Convention:
+    - mmdet3d v1.x infos: ``data_list[i]["token"]``; ``data_list[i]["instances"][j]["bbox_3d"]`` =
+      ``[x, y, z, l, w, h, yaw]`` in the **LiDAR** frame, z the box centre (verified on the real
+      fixture), moved to ego with the sample's ``T_ego_lidar``; the score is
+      ``bbox_score_3d`` or ``score`` when present (else 1), ``num_lidar_pts`` the point count.
+    - nuScenes detection results (the official submission format):
+      ``{"meta": {...}, "results": {sample_token: [{"sample_token", "translation", "size" (wlh),
+      "rotation" (wxyz), "velocity", "detection_name", "detection_score", "attribute_name"}]}}``
+      in the **global** frame, moved to ego with the sample's ``T_global_ego``.
+    - ovrecon proposals: one ``proposals/<sample>.json`` file or a folder of them.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ovrecon.errors import CorruptFileError, InvalidValueError, MissingFileError, OvreconError
+from ovrecon.geometry import Box3D, RigidTransform
+from ovrecon.proposals.model import Proposal, ProposalSet, read_proposals
+
+if TYPE_CHECKING:
+    from ovrecon.dataset.model import Sample
+
+log = logging.getLogger(__name__)
+
+
+def load_imported_proposals(path: str | os.PathLike, samples: Sequence["Sample"]) -> dict[str, list[Proposal]]:
+    """Return {sample_token: proposals (ego frame)} read from `path`, whatever its format.
+
+    ``.pkl`` is an mmdet3d info pickle, a folder or a JSON with ``"proposals"`` is ovrecon's
+    own format, a JSON with ``"results"`` is a nuScenes detection-results file. Samples the file
+    does not mention get no entry (the caller decides whether to cluster them instead).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise MissingFileError(path, "boxes file not found")
+    if path.is_dir():
+        return import_proposals_json(path, samples)
+    if path.suffix == ".pkl":
+        return import_mmdet3d_pkl(path, samples)
+    data = _read_json(path)
+    if isinstance(data, dict) and "results" in data:
+        return import_nuscenes_results(path, samples, data=data)
+    if isinstance(data, dict) and "proposals" in data:
+        return import_proposals_json(path, samples)
+    raise CorruptFileError(path, "unknown boxes format: expected an mmdet3d .pkl, a nuScenes results JSON "
+                                 "(with 'results') or an ovrecon proposals JSON (with 'proposals')")
+
+
+def import_mmdet3d_pkl(path: str | os.PathLike, samples: Sequence["Sample"]) -> dict[str, list[Proposal]]:
+    """Return {sample_token: proposals} from an mmdet3d v1.x info pickle (UNION's output format)."""
+    from ovrecon.dataset.mmdet3d import load_info_pickle
+
+    path = Path(path)
+    infos = load_info_pickle(path)
+    data_list = infos.get("data_list") if isinstance(infos, dict) else None
+    if not isinstance(data_list, list):
+        raise CorruptFileError(path, "not an mmdet3d v1.x info pickle (no 'data_list' list)")
+    by_token = {s.token: s for s in samples}
+    entries = {str(e.get("token")): e for e in data_list if isinstance(e, dict)}
+    _check_overlap(path, entries.keys(), by_token)
+    source = f"mmdet3d:{path.name}"
+    out, skipped = {}, 0
+    for token, entry in entries.items():
+        sample = by_token.get(token)
+        if sample is None:
+            continue
+        T_ego_lidar = sample.T_ego_lidar
+        proposals = []
+        for j, inst in enumerate(entry.get("instances") or []):
+            try:
+                box = Box3D.from_mmdet3d(np.asarray(inst["bbox_3d"], float), "lidar")
+                box = box.transform(_as_lidar(T_ego_lidar))
+                score = float(inst.get("bbox_score_3d", inst.get("score", 1.0)))
+                proposals.append(Proposal(box, score, source, int(inst.get("num_lidar_pts", -1))))
+            except (OvreconError, KeyError, TypeError, ValueError) as exc:
+                skipped += 1
+                log.debug("%s: sample %s instance %d skipped: %s", path, token, j, exc)
+        out[token] = proposals
+    if skipped:
+        log.warning("%s: skipped %d box(es) with invalid values (zero/negative size, NaN, ...)", path, skipped)
+    return out
+
+
+def import_nuscenes_results(path: str | os.PathLike, samples: Sequence["Sample"],
+                            data: dict | None = None) -> dict[str, list[Proposal]]:
+    """Return {sample_token: proposals} from a nuScenes detection-results JSON (global frame)."""
+    path = Path(path)
+    data = _read_json(path) if data is None else data
+    results = data.get("results") if isinstance(data, dict) else None
+    if not isinstance(results, dict):
+        raise CorruptFileError(path, "not a nuScenes detection-results file ('results' must map sample tokens to lists)")
+    by_token = {s.token: s for s in samples}
+    _check_overlap(path, results.keys(), by_token)
+    source = f"nuscenes-results:{path.name}"
+    out, skipped = {}, 0
+    for token, records in results.items():
+        sample = by_token.get(token)
+        if sample is None:
+            continue
+        T_ego_global = sample.T_global_ego.inverse()
+        proposals = []
+        for j, rec in enumerate(records or []):
+            try:
+                box = Box3D(np.asarray(rec["translation"], float), np.asarray(rec["size"], float),
+                            np.asarray(rec["rotation"], float), "global").transform(T_ego_global)
+                proposals.append(Proposal(box, float(rec.get("detection_score", 1.0)), source, -1))
+            except (OvreconError, KeyError, TypeError, ValueError) as exc:
+                skipped += 1
+                log.debug("%s: sample %s result %d skipped: %s", path, token, j, exc)
+        out[token] = proposals
+    if skipped:
+        log.warning("%s: skipped %d box(es) with invalid values (zero/negative size, NaN, ...)", path, skipped)
+    return out
+
+
+def import_proposals_json(path: str | os.PathLike, samples: Sequence["Sample"]) -> dict[str, list[Proposal]]:
+    """Return {sample_token: proposals} from an ovrecon proposals file or a folder of them."""
+    path = Path(path)
+    files = sorted(p for p in path.glob("*.json") if not p.name.startswith(".")) if path.is_dir() else [path]
+    sets: list[ProposalSet] = [read_proposals(f) for f in files]
+    by_token = {s.token for s in samples}
+    _check_overlap(path, [s.sample_token for s in sets], by_token)
+    return {s.sample_token: list(s.proposals) for s in sets if s.sample_token in by_token}
+
+
+def _as_lidar(T_ego_lidar: RigidTransform) -> RigidTransform:
+    """Return the transform with its source frame named 'lidar' (readers may name it 'lidar' or 'LIDAR_TOP')."""
+    return T_ego_lidar if T_ego_lidar.from_frame == "lidar" else RigidTransform(T_ego_lidar.matrix, "ego", "lidar")
+
+
+def _check_overlap(path: Path, tokens: Iterable[str], wanted) -> None:
+    tokens = list(tokens)
+    hits = sum(1 for t in tokens if t in wanted)
+    if tokens and hits == 0:
+        raise InvalidValueError(
+            f"{path}: none of its {len(tokens)} sample token(s) belong to the scene's {len(wanted)} sample(s) "
+            f"(first: {tokens[0]}); wrong scene or split?")
+    if not tokens:
+        log.warning("%s: holds no samples", path)
+    missing = [t for t in wanted if t not in set(tokens)]
+    if tokens and missing:
+        log.warning("%s: no boxes for %d of the scene's %d sample(s)", path, len(missing), len(wanted))
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CorruptFileError(path, f"invalid JSON: {exc}") from None

@@ -1,0 +1,128 @@
+"""Class-agnostic 3D proposals and the ``proposals/<sample>.json`` file format.
+
+Convention:
+    A `Proposal` box is always in the sample's ``ego`` frame (the keyframe's ego pose at the
+    LiDAR timestamp), nuScenes box convention (centre, wlh, wxyz). The file written per
+    keyframe is::
+
+        {"format": "ovrecon.proposals", "version": 1,
+         "sample_token": "<token>",
+         "source": "cluster" | "mmdet3d:<file>" | "nuscenes-results:<file>" | ...,
+         "config": {... resolved ClusterConfig, or {} for imported boxes ...},
+         "proposals": [{"center": [x, y, z], "wlh": [w, l, h], "wxyz": [w, x, y, z],
+                        "score": float, "source": str, "num_points": int}, ...]}
+
+    ``num_points`` is the number of LiDAR points (all aggregated sweeps) that produced or
+    fall in the box, -1 when unknown; ``score`` is in [0, 1] for clustering (a point-count
+    heuristic) and the detector's score for imported boxes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ovrecon.atomic import write_json
+from ovrecon.errors import CorruptFileError, InvalidValueError, MissingFileError
+from ovrecon.geometry import Box3D
+
+PROPOSALS_FORMAT = "ovrecon.proposals"
+PROPOSALS_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class Proposal:
+    """A class-agnostic box in the ego frame, with a score, its origin and its LiDAR support."""
+
+    box: Box3D
+    score: float = 1.0
+    source: str = "cluster"
+    num_points: int = -1
+
+    def __post_init__(self):
+        if not isinstance(self.box, Box3D):
+            raise InvalidValueError(f"Proposal.box: expected a Box3D, got {type(self.box).__name__}")
+        if self.box.frame != "ego":
+            raise InvalidValueError(f"Proposal.box: must be in the 'ego' frame, got '{self.box.frame}'")
+        score = float(self.score)
+        if not math.isfinite(score):
+            raise InvalidValueError(f"Proposal.score: must be finite, got {self.score}")
+        object.__setattr__(self, "score", score)
+        object.__setattr__(self, "num_points", int(self.num_points))
+
+    def to_dict(self) -> dict:
+        """Return the JSON record of this proposal (see the module's Convention)."""
+        return {
+            "center": self.box.center.tolist(),
+            "wlh": self.box.wlh.tolist(),
+            "wxyz": self.box.wxyz.tolist(),
+            "score": self.score,
+            "source": self.source,
+            "num_points": self.num_points,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Proposal":
+        """Return the proposal of a JSON record; raises InvalidValueError on bad values."""
+        try:
+            box = Box3D(np.asarray(d["center"], float), np.asarray(d["wlh"], float), np.asarray(d["wxyz"], float), "ego")
+        except KeyError as exc:
+            raise InvalidValueError(f"proposal record lacks key {exc}") from None
+        return cls(box, float(d.get("score", 1.0)), str(d.get("source", "")), int(d.get("num_points", -1)))
+
+
+@dataclass(frozen=True, eq=False)
+class ProposalSet:
+    """The content of one ``proposals/<sample>.json``: the sample, who made the boxes, how, and the boxes."""
+
+    sample_token: str
+    source: str
+    proposals: tuple[Proposal, ...]
+    config: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {
+            "format": PROPOSALS_FORMAT,
+            "version": PROPOSALS_VERSION,
+            "sample_token": self.sample_token,
+            "source": self.source,
+            "config": self.config,
+            "proposals": [p.to_dict() for p in self.proposals],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict, origin: str = "proposals") -> "ProposalSet":
+        if not isinstance(d, dict) or "sample_token" not in d or "proposals" not in d:
+            raise InvalidValueError(f"{origin}: not an ovrecon proposals file (needs 'sample_token' and 'proposals')")
+        proposals = []
+        for i, record in enumerate(d["proposals"]):
+            try:
+                proposals.append(Proposal.from_dict(record))
+            except InvalidValueError as exc:
+                raise InvalidValueError(f"{origin}: proposal {i}: {exc}") from None
+        return cls(str(d["sample_token"]), str(d.get("source", "")), tuple(proposals), dict(d.get("config") or {}))
+
+
+def write_proposals(path: str | os.PathLike, proposal_set: ProposalSet) -> None:
+    """Atomically write a `ProposalSet` as ``proposals/<sample>.json``."""
+    write_json(path, proposal_set.to_dict())
+
+
+def read_proposals(path: str | os.PathLike) -> ProposalSet:
+    """Return the `ProposalSet` of a ``proposals/<sample>.json`` file."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(path, "proposals file not found")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CorruptFileError(path, f"invalid JSON: {exc}") from None
+    try:
+        return ProposalSet.from_dict(data, origin=str(path))
+    except InvalidValueError as exc:
+        raise CorruptFileError(path, str(exc).removeprefix(f"{path}: ")) from None
