@@ -1,0 +1,133 @@
+"""The standard 3DGS PLY: write and read Gaussians as common splat viewers and gsplat do.
+
+Convention:
+    Binary little-endian, one float32 vertex property each, in this order: ``x y z``,
+    ``nx ny nz`` (zeros), ``f_dc_0..2`` (SH degree-0 coefficients), optional ``f_rest_*``
+    (higher SH bands, channel-major: all of red's coefficients, then green's, then blue's),
+    ``opacity`` (a logit), ``scale_0..2`` (log standard deviations), ``rot_0..3`` (a wxyz
+    quaternion, scalar first). Extra ``f_*`` feature columns are not written.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ovrecon.atomic import write_bytes
+from ovrecon.errors import CorruptFileError, MissingFileError, ShapeError
+
+SH_C0 = 0.28209479177387814  # Y_0^0; colour = 0.5 + SH_C0 * f_dc
+
+
+@dataclass(frozen=True, eq=False)
+class GaussianCloud:
+    """Gaussians as arrays: means [N, 3], quats [N, 4] wxyz, log_scales [N, 3], opacity_logits [N],
+    sh_dc [N, 3], sh_rest [N, K, 3] (K = 0 for SH degree 0), all float32."""
+
+    means: np.ndarray
+    quats: np.ndarray
+    log_scales: np.ndarray
+    opacity_logits: np.ndarray
+    sh_dc: np.ndarray
+    sh_rest: np.ndarray | None = None
+
+    def __post_init__(self):
+        n = len(self.means)
+        for name, shape in (("means", (n, 3)), ("quats", (n, 4)), ("log_scales", (n, 3)),
+                            ("opacity_logits", (n,)), ("sh_dc", (n, 3))):
+            value = np.asarray(getattr(self, name), dtype=np.float32)
+            if value.shape != shape:
+                raise ShapeError(f"{name}: expected shape {shape}, got {value.shape}")
+            object.__setattr__(self, name, value)
+        rest = np.zeros((n, 0, 3), np.float32) if self.sh_rest is None else np.asarray(self.sh_rest, np.float32)
+        if rest.ndim != 3 or rest.shape[0] != n or rest.shape[2] != 3:
+            raise ShapeError(f"sh_rest: expected shape ({n}, K, 3), got {rest.shape}")
+        object.__setattr__(self, "sh_rest", rest)
+
+    def __len__(self) -> int:
+        return len(self.means)
+
+    @property
+    def colours(self) -> np.ndarray:
+        """Return the SH-0 RGB colours [N, 3] (0.5 + C0 f_dc, unclipped)."""
+        return 0.5 + SH_C0 * self.sh_dc
+
+
+def _property_names(rest_count: int) -> list[str]:
+    names = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
+    names += [f"f_rest_{i}" for i in range(rest_count)]
+    names += ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+    return names
+
+
+def write_ply(path: str | os.PathLike, cloud: GaussianCloud) -> None:
+    """Atomically write `cloud` as a binary little-endian 3DGS PLY at `path`."""
+    n, k = len(cloud), cloud.sh_rest.shape[1]
+    rest = cloud.sh_rest.transpose(0, 2, 1).reshape(n, 3 * k)  # channel-major
+    columns = [cloud.means, np.zeros((n, 3), np.float32), cloud.sh_dc, rest, cloud.opacity_logits[:, None],
+               cloud.log_scales, cloud.quats]
+    data = np.ascontiguousarray(np.concatenate(columns, axis=1), dtype="<f4")
+    names = _property_names(3 * k)
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {n}"]
+    header += [f"property float {name}" for name in names] + ["end_header"]
+    write_bytes(path, ("\n".join(header) + "\n").encode("ascii") + data.tobytes())
+
+
+_TYPES = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8", "uchar": "u1", "uint8": "u1",
+          "char": "i1", "int8": "i1", "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+          "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4"}
+
+
+def read_ply(path: str | os.PathLike) -> GaussianCloud:
+    """Return the `GaussianCloud` of a binary little-endian 3DGS PLY (any property order, float or double)."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(path, "PLY file not found")
+    raw = path.read_bytes()
+    end = raw.find(b"end_header\n")
+    if not raw.startswith(b"ply") or end < 0:
+        raise CorruptFileError(path, "not a PLY file (no 'ply' magic or 'end_header')")
+    lines = raw[:end].decode("ascii", "replace").splitlines()
+    if "format binary_little_endian 1.0" not in lines:
+        raise CorruptFileError(path, "only binary_little_endian 1.0 PLY is supported")
+    count, props, in_vertex = None, [], False
+    for line in lines:
+        parts = line.split()
+        if parts[:1] == ["element"]:
+            in_vertex = parts[1] == "vertex"
+            if in_vertex:
+                count = int(parts[2])
+        elif parts[:1] == ["property"] and in_vertex:
+            if parts[1] == "list" or parts[1] not in _TYPES:
+                raise CorruptFileError(path, f"unsupported vertex property '{line}'")
+            props.append((parts[2], "<" + _TYPES[parts[1]]))
+    if count is None:
+        raise CorruptFileError(path, "no vertex element")
+    dtype = np.dtype(props)
+    body = raw[end + len(b"end_header\n"):]
+    if len(body) < count * dtype.itemsize:
+        raise CorruptFileError(path, f"truncated: {count} vertices need {count * dtype.itemsize} bytes, got {len(body)}")
+    v = np.frombuffer(body, dtype=dtype, count=count)
+    names = set(dtype.names)
+    required = ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1", "scale_2",
+                "rot_0", "rot_1", "rot_2", "rot_3"]
+    missing = [r for r in required if r not in names]
+    if missing:
+        raise CorruptFileError(path, f"missing 3DGS properties {missing}")
+    stack = lambda keys: np.stack([v[key].astype(np.float32) for key in keys], axis=1)  # noqa: E731
+    rest_keys = sorted((k for k in names if re.fullmatch(r"f_rest_\d+", k)), key=lambda k: int(k[7:]))
+    if len(rest_keys) % 3:
+        raise CorruptFileError(path, f"{len(rest_keys)} f_rest_* properties is not a multiple of 3")
+    rest = stack(rest_keys).reshape(count, 3, -1).transpose(0, 2, 1) if rest_keys else None
+    return GaussianCloud(
+        means=stack(["x", "y", "z"]),
+        quats=stack(["rot_0", "rot_1", "rot_2", "rot_3"]),
+        log_scales=stack(["scale_0", "scale_1", "scale_2"]),
+        opacity_logits=v["opacity"].astype(np.float32),
+        sh_dc=stack(["f_dc_0", "f_dc_1", "f_dc_2"]),
+        sh_rest=rest,
+    )
