@@ -18,6 +18,12 @@ SEGMENTERS = ("grabcut", "sam", "box")
 DEFAULT_SEGMENTER = "grabcut"
 
 
+def _keywords(cls) -> set[str]:
+    """Return the keyword options a backend's constructor takes."""
+    params = inspect.signature(cls.__init__).parameters.values()
+    return {p.name for p in params if p.name != "self" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+
+
 def _backend_class(name: str):
     if name == "grabcut":
         from ovrecon.segment.grabcut import GrabCutSegmenter
@@ -41,7 +47,7 @@ def get_segmenter(name: str = DEFAULT_SEGMENTER, **options) -> Segmenter:
         ConfigError: for an unknown backend or an option the backend does not take.
     """
     cls = _backend_class(name)
-    accepted = set(inspect.signature(cls.__init__).parameters) - {"self"}
+    accepted = _keywords(cls)
     unknown = sorted(set(options) - accepted)
     if unknown:
         takes = ", ".join(sorted(accepted)) or "no options"

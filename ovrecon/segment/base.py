@@ -121,23 +121,41 @@ def box_mask(box_xyxy: tuple[float, float, float, float], width: int, height: in
 
 def polygon_mask(polygon: np.ndarray, width: int, height: int, offset: tuple[float, float] = (0.0, 0.0),
                  scale: float = 1.0) -> np.ndarray:
-    """Return the bool mask [H, W] of pixel centres inside `polygon` [M, 2] (pixels, convex or not).
+    """Return the bool mask [H, W] of the pixels whose centres lie inside `polygon` [M, 2] (pixels).
 
-    The polygon is first mapped by ``(uv - offset) * scale`` (to draw it into a crop). Uses
-    cv2.fillPoly with 4 fractional bits; cv2 puts integer coordinates at pixel centres, so the
-    half-pixel shift of the convention is applied here.
+    The polygon is first mapped by ``(uv - offset) * scale`` (to draw it into a crop). Exact
+    even-odd scanline fill at pixel-centre rows, with half-open spans ``[x_in, x_out)``, so
+    adjacent polygons never share a pixel (cv2.fillPoly also paints pixels its outline
+    touches, about one extra pixel per boundary row).
     """
-    import cv2
-
     polygon = require_shape("polygon", np.asarray(polygon, float), (None, 2))
-    mask = np.zeros((height, width), dtype=np.uint8)
+    mask = np.zeros((height, width), dtype=bool)
     if len(polygon) < 3:
-        return mask.astype(bool)
-    pts = ((polygon - np.asarray(offset, float)) * scale - 0.5) * 16.0
-    # Keep coordinates inside int32 range for boxes projected far off-image.
-    pts = np.clip(np.round(pts), -(2**26), 2**26).astype(np.int32)
-    cv2.fillPoly(mask, [pts.reshape(-1, 1, 2)], 1, lineType=cv2.LINE_8, shift=4)
-    return mask.astype(bool)
+        return mask
+    pts = (polygon - np.asarray(offset, float)) * scale
+    r0, r1 = (min(max(i, 0), height) for i in pixel_range(pts[:, 1].min(), pts[:, 1].max() + 1e-9))
+    if r1 <= r0:
+        return mask
+    y = np.arange(r0, r1, dtype=np.float64)[:, None] + 0.5  # [R, 1] row centres
+    a, b = pts, np.roll(pts, -1, axis=0)  # edges a -> b, [M, 2]
+    ya, yb = a[None, :, 1], b[None, :, 1]
+    crosses = ((ya <= y) & (y < yb)) | ((yb <= y) & (y < ya))  # [R, M], half-open in y
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = a[None, :, 0] + (y - ya) * (b[None, :, 0] - a[None, :, 0]) / (yb - ya)
+    x = np.sort(np.where(crosses, x, np.inf), axis=1)  # crossings first, in order along each row
+    # Even-odd pairs (x[0], x[1]), (x[2], x[3]), ...; a difference array per row fills the spans.
+    starts, stops = x[:, 0::2], x[:, 1::2][:, : x[:, 0::2].shape[1]]
+    if stops.shape[1] < starts.shape[1]:
+        starts = starts[:, : stops.shape[1]]
+    valid = np.isfinite(starts) & np.isfinite(stops)
+    rows = np.broadcast_to(np.arange(r1 - r0)[:, None], starts.shape)[valid]
+    c_start = np.clip(np.ceil(starts[valid] - 0.5), 0, width).astype(np.int64)
+    c_stop = np.clip(np.ceil(stops[valid] - 0.5), 0, width).astype(np.int64)
+    diff = np.zeros((r1 - r0, width + 1), np.int32)
+    np.add.at(diff, (rows, c_start), 1)
+    np.add.at(diff, (rows, c_stop), -1)
+    mask[r0:r1] = np.cumsum(diff, axis=1)[:, :width] > 0
+    return mask
 
 
 def prior_mask(prompt: BoxPrompt, box_xyxy: tuple[float, float, float, float], width: int, height: int) -> np.ndarray:
