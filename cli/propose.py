@@ -1,0 +1,67 @@
+"""``ovrecon propose``: class-agnostic 3D proposals for every keyframe of a scene."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from ovrecon.cli.options import dataroot_option, json_option, out_option
+
+
+def _load_config(path: Path | None, sweeps: int | None):
+    from ovrecon.errors import ConfigError
+    from ovrecon.proposals.config import ClusterConfig
+
+    values = {}
+    if path is not None:
+        import yaml
+
+        try:
+            values = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ConfigError(f"{path}: cannot read the config: {exc}") from None
+        if not isinstance(values, dict):
+            raise ConfigError(f"{path}: the config must be a mapping of ClusterConfig fields")
+        values = values.get("cluster", values)
+    config = ClusterConfig.from_dict(values)
+    return config.replace(nsweeps=sweeps) if sweeps is not None else config
+
+
+@click.command()
+@click.argument("scene")
+@dataroot_option
+@click.option("--boxes", type=click.Path(exists=True, path_type=Path), default=None,
+              help="Import boxes instead of clustering: an mmdet3d info .pkl (e.g. UNION's), a nuScenes "
+                   "detection-results JSON, or ovrecon proposals (a file or a proposals/ folder).")
+@click.option("--sweeps", type=click.IntRange(1, 20), default=None,
+              help="LiDAR sweeps aggregated per keyframe for clustering (default: the config's, 1).")
+@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="YAML/JSON file of ClusterConfig fields (see docs/proposals.md).")
+@out_option()
+@click.option("--force", is_flag=True, help="Redo samples already proposed, and allow a changed source/config.")
+@json_option
+def propose(scene, dataroot, boxes, sweeps, config_path, out, force, as_json):
+    """Write RUN/proposals/<sample>.json for every keyframe of SCENE.
+
+    Without --boxes the LiDAR is clustered (ground removal, DBSCAN, closeness box fit, UNION's
+    filters); with --boxes the file's boxes are moved into each keyframe's ego frame. Finished
+    samples are skipped on a re-run.
+    """
+    from ovrecon.dataset import open_dataset
+    from ovrecon.proposals.scene import propose_scene
+    from ovrecon.run import RunDirectory
+
+    config = _load_config(config_path, sweeps)
+    opened = open_dataset(dataroot).scene(scene)
+    run = RunDirectory(out or Path("runs") / opened.name)
+    summary = propose_scene(opened, run, config, boxes=boxes, dataroot=dataroot.resolve(), force=force,
+                            command=" ".join(click.get_os_args()) if hasattr(click, "get_os_args") else None)
+    result = {"run": str(run.root), "scene": opened.name, "source": summary.source, "written": summary.written,
+              "skipped": summary.skipped, "proposals": summary.proposals, "seconds": round(summary.seconds, 3)}
+    if as_json:
+        click.echo(json.dumps(result))
+    else:
+        click.echo(f"{opened.name}: {summary.written} sample(s) written, {summary.skipped} already done, "
+                   f"{summary.proposals} proposal(s) ({summary.source}) in {summary.seconds:.1f} s -> {run.proposals_dir}")

@@ -1,0 +1,249 @@
+"""Writers (and readers where a format has one) of BEV labels for other BEV trainers.
+
+Convention:
+    - **ovrecon NPZ** (``bev/<sample>.npz``): ``labels`` (C, H, W) uint8 {0, 1}, ``instance``
+      (H, W) int32, ``visibility`` (H, W) uint8, ``classes`` (C,) unicode, ``grid`` a JSON string
+      ``{"extent": [-50, 50], "resolution": 0.5, "axes": ...}`` (see `BEVGrid`).
+    - **CVT** (cross_view_transformers, Zhou & Kraehenbuehl 2022, ``SaveDataTransform``): per
+      scene folder, ``bev_<token>.png`` holds the 12 CVT channels bit-packed (bit k = channel k,
+      ``decode(img, 12)`` in CVT's ``data/common.py``) in a 16-bit PNG; channel order
+      ``lane, road_segment, road_divider, lane_divider, car, truck, bus, trailer, construction,
+      pedestrian, motorcycle, bicycle``: the four map channels stay 0 (ovrecon draws no map);
+      ``visibility_<token>.png`` is uint8, the visibility token where an object is, 255 elsewhere
+      (CVT's "no object" value). CVT builds both in the yaw-only ("flat") ego frame with a
+      rounded-corner ``cv2.fillPoly``; ovrecon uses its own ego-frame cell-centre rasters,
+      which agree up to half a cell at box edges and the ego frame's pitch and roll.
+    - **GaussianLSS** (HCIS-Lab/GaussianLSS, ``get_gt_box``): ``gt_box_<token>.npz`` with key
+      ``gt_box``, float (N, 9) rows ``[cx, cy, l, w, cz, h, yaw, cls, vis]`` in the flat ego frame
+      (ego pose with its pitch and roll removed), yaw the nuScenes heading in that frame (CCW
+      from +x; GaussianLSS's loader turns it into ``-yaw - pi/2`` for its own rotation matrix),
+      ``cls`` the index in GaussianLSS's DYNAMIC list ``car, truck, bus, trailer, construction,
+      pedestrian, motorcycle, bicycle, emergency`` and ``vis`` the visibility token. Note that
+      GaussianLSS's docstring says ``w, l`` but its code writes ``l, w``: we follow the code.
+    - **nuScenes detection results** JSON of the boxes (global frame), readable by
+      `ovrecon.proposals.importers.import_nuscenes_results` and the nuScenes devkit.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ovrecon.atomic import write_json, write_npz, write_png
+from ovrecon.bev.rasterize import BEVRaster
+from ovrecon.errors import CorruptFileError, InvalidValueError, MissingFileError
+from ovrecon.geometry import BEVGrid, RigidTransform, matrix_to_quat, yaw_to_quat
+
+CVT_CHANNELS = ("lane", "road_segment", "road_divider", "lane_divider", "car", "truck", "bus", "trailer",
+                "construction", "pedestrian", "motorcycle", "bicycle")
+CVT_FROM_CLASS = {"car": "car", "truck": "truck", "bus": "bus", "trailer": "trailer",
+                  "construction_vehicle": "construction", "pedestrian": "pedestrian",
+                  "motorcycle": "motorcycle", "bicycle": "bicycle"}
+CVT_NO_OBJECT = 255
+GAUSSIANLSS_CLASSES = ("car", "truck", "bus", "trailer", "construction", "pedestrian", "motorcycle", "bicycle",
+                       "emergency")
+GAUSSIANLSS_FROM_CLASS = {"car": 0, "truck": 1, "bus": 2, "trailer": 3, "construction_vehicle": 4,
+                          "pedestrian": 5, "motorcycle": 6, "bicycle": 7, "emergency": 8}
+# Colours of the preview (RGB), by class name; other classes get a hashed colour.
+PREVIEW_COLOURS = {
+    "car": (0, 114, 189), "truck": (217, 83, 25), "trailer": (237, 177, 32), "bus": (126, 47, 142),
+    "construction_vehicle": (119, 172, 48), "bicycle": (77, 190, 238), "motorcycle": (162, 20, 47),
+    "pedestrian": (255, 0, 255), "traffic_cone": (255, 128, 0), "barrier": (128, 128, 128), "object": (0, 170, 0),
+}
+
+
+# ovrecon NPZ --------------------------------------------------------------------------------
+def write_bev_npz(path: str | os.PathLike, raster: BEVRaster) -> None:
+    """Atomically write a raster as ovrecon's ``bev/<sample>.npz``."""
+    grid = raster.grid.to_dict()
+    write_npz(path, labels=raster.labels, instance=raster.instance, visibility=raster.visibility,
+              classes=np.array(raster.classes, dtype=str), grid=np.array(json.dumps(grid)))
+
+
+def read_bev_npz(path: str | os.PathLike) -> BEVRaster:
+    """Return the `BEVRaster` of an ovrecon ``bev/<sample>.npz``."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(path, "BEV npz not found")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in ("labels", "instance", "visibility", "classes", "grid")}
+    except KeyError as exc:
+        raise CorruptFileError(path, f"BEV npz lacks key {exc}") from None
+    except (OSError, ValueError) as exc:
+        raise CorruptFileError(path, f"not a readable npz: {exc}") from None
+    grid = json.loads(str(arrays["grid"]))
+    lo, hi = grid["extent"]
+    try:
+        return BEVRaster(arrays["labels"], arrays["instance"], arrays["visibility"],
+                         tuple(str(c) for c in arrays["classes"]), BEVGrid((hi - lo) / 2, grid["resolution"]))
+    except (InvalidValueError, ValueError) as exc:
+        raise CorruptFileError(path, str(exc)) from None
+
+
+# PNG preview ---------------------------------------------------------------------------------
+def class_colour(name: str) -> tuple[int, int, int]:
+    """Return the preview colour of a class (fixed for nuScenes classes, hashed otherwise)."""
+    if name in PREVIEW_COLOURS:
+        return PREVIEW_COLOURS[name]
+    h = sum((i + 1) * ord(c) for i, c in enumerate(name))
+    return (64 + h * 37 % 192, 64 + h * 71 % 192, 64 + h * 113 % 192)
+
+
+def preview_image(raster: BEVRaster, scale: int = 2) -> np.ndarray:
+    """Return an RGB preview [H*scale, W*scale + legend, 3] uint8: colour per class, legend, ego marker."""
+    from PIL import Image, ImageDraw
+
+    H, W = raster.grid.shape
+    rgb = np.full((H, W, 3), 255, np.uint8)
+    for c, name in enumerate(raster.classes):
+        rgb[raster.labels[c] > 0] = class_colour(name)
+    image = Image.fromarray(rgb).resize((W * scale, H * scale), Image.NEAREST)
+    legend_w = 150
+    canvas = Image.new("RGB", (W * scale + legend_w, max(H * scale, 16 * len(raster.classes) + 8)), (255, 255, 255))
+    canvas.paste(image, (0, 0))
+    draw = ImageDraw.Draw(canvas)
+    # Ego marker: a triangle at the ego origin pointing forward (+x = up), 4.5 m x 2 m.
+    r0, c0 = raster.grid.xy_to_cell(np.array([0.0, 4.5, 0.0]), np.array([1.0, 0.0, -1.0]))
+    pts = [((c + 0.5) * scale, (r + 0.5) * scale) for r, c in zip(r0, c0)]
+    draw.polygon(pts, fill=(0, 0, 0))
+    for i, name in enumerate(raster.classes):
+        y = 6 + 16 * i
+        draw.rectangle([W * scale + 8, y, W * scale + 20, y + 12], fill=class_colour(name), outline=(0, 0, 0))
+        draw.text((W * scale + 26, y), f"{name} ({int(raster.labels[i].sum())})", fill=(0, 0, 0))
+    return np.asarray(canvas)
+
+
+def write_bev_preview(path: str | os.PathLike, raster: BEVRaster, scale: int = 2) -> None:
+    """Atomically write the PNG preview of a raster (see `preview_image`)."""
+    write_png(path, preview_image(raster, scale))
+
+
+# CVT ----------------------------------------------------------------------------------------
+def cvt_channels(raster: BEVRaster) -> np.ndarray:
+    """Return the raster's classes in CVT's 12-channel order [H, W, 12] uint8 {0, 1}."""
+    H, W = raster.grid.shape
+    out = np.zeros((H, W, len(CVT_CHANNELS)), np.uint8)
+    for name in raster.classes:
+        target = CVT_FROM_CLASS.get(name)
+        if target is not None:
+            out[..., CVT_CHANNELS.index(target)] |= raster.channel(name)
+    return out
+
+
+def encode_cvt(channels: np.ndarray) -> np.ndarray:
+    """Return CVT's bit-packed label image [H, W] uint16 of channels [H, W, C <= 16] (bit k = channel k)."""
+    channels = np.asarray(channels)
+    if channels.ndim != 3 or channels.shape[2] > 16:
+        raise InvalidValueError(f"encode_cvt: expected (H, W, C <= 16), got {channels.shape}")
+    shift = np.arange(channels.shape[2], dtype=np.uint32)
+    return ((channels > 0).astype(np.uint32) << shift).sum(axis=-1).astype(np.uint16)
+
+
+def decode_cvt(image: np.ndarray, n: int = len(CVT_CHANNELS)) -> np.ndarray:
+    """Return the channels [H, W, n] uint8 {0, 1} of a CVT bit-packed label image (CVT's ``decode``)."""
+    image = np.asarray(image).astype(np.int64)
+    return ((image[..., None] >> np.arange(n)) & 1).astype(np.uint8)
+
+
+def write_cvt_labels(folder: str | os.PathLike, sample_token: str, raster: BEVRaster) -> tuple[Path, Path]:
+    """Atomically write CVT's ``bev_<token>.png`` and ``visibility_<token>.png`` into `folder`; return both paths."""
+    folder = Path(folder)
+    bev_path = folder / f"bev_{sample_token}.png"
+    vis_path = folder / f"visibility_{sample_token}.png"
+    write_png(bev_path, encode_cvt(cvt_channels(raster)))
+    covered = cvt_channels(raster)[..., 4:].any(axis=-1)
+    vis = np.where(covered & (raster.visibility > 0), raster.visibility, CVT_NO_OBJECT).astype(np.uint8)
+    write_png(vis_path, vis)
+    return bev_path, vis_path
+
+
+def read_cvt_labels(folder: str | os.PathLike, sample_token: str) -> tuple[np.ndarray, np.ndarray]:
+    """Return (channels [H, W, 12] uint8, visibility [H, W] uint8) of CVT label files."""
+    from PIL import Image
+
+    folder = Path(folder)
+    bev_path, vis_path = folder / f"bev_{sample_token}.png", folder / f"visibility_{sample_token}.png"
+    for p in (bev_path, vis_path):
+        if not p.is_file():
+            raise MissingFileError(p, "CVT label file not found")
+    return decode_cvt(np.array(Image.open(bev_path))), np.array(Image.open(vis_path), np.uint8)
+
+
+# GaussianLSS ---------------------------------------------------------------------------------
+def flat_from_ego(T_global_ego: RigidTransform) -> RigidTransform:
+    """Return ``T_flat_ego``: from the ego frame to the yaw-only ("flat") ego frame CVT and GaussianLSS use."""
+    R = T_global_ego.rotation
+    yaw = np.arctan2(R[1, 0], R[0, 0])
+    from ovrecon.geometry import quat_to_matrix
+
+    R_flat = quat_to_matrix(yaw_to_quat(yaw))
+    M = np.eye(4)
+    M[:3, :3] = R_flat.T @ R
+    return RigidTransform(M, "flat", "ego")
+
+
+def gaussianlss_boxes(boxes, T_global_ego: RigidTransform) -> np.ndarray:
+    """Return GaussianLSS ``gt_box`` rows [N, 9] of `LabeledBox` values; classes GaussianLSS lacks are left out."""
+    T_flat_ego = flat_from_ego(T_global_ego)
+    rows = []
+    for b in boxes:
+        cls = GAUSSIANLSS_FROM_CLASS.get(b.label)
+        if cls is None:
+            continue
+        box = b.box.transform(T_flat_ego)
+        w, l, h = box.wlh
+        cx, cy, cz = box.center
+        rows.append([cx, cy, l, w, cz, h, box.yaw, cls, b.visibility])
+    return np.array(rows, np.float64).reshape(-1, 9)
+
+
+def write_gaussianlss_boxes(folder: str | os.PathLike, sample_token: str, boxes, T_global_ego: RigidTransform) -> Path:
+    """Atomically write GaussianLSS's ``gt_box_<token>.npz`` (key ``gt_box``) into `folder`; return its path."""
+    path = Path(folder) / f"gt_box_{sample_token}.npz"
+    write_npz(path, gt_box=gaussianlss_boxes(boxes, T_global_ego))
+    return path
+
+
+def read_gaussianlss_boxes(path: str | os.PathLike) -> np.ndarray:
+    """Return the ``gt_box`` array [N, 9] of a GaussianLSS npz."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(path, "GaussianLSS gt_box npz not found")
+    with np.load(path, allow_pickle=False) as data:
+        if "gt_box" not in data:
+            raise CorruptFileError(path, "npz lacks key 'gt_box'")
+        return data["gt_box"]
+
+
+# nuScenes detection results -------------------------------------------------------------------
+def nuscenes_results(boxes_by_sample: Mapping[str, tuple[Sequence, RigidTransform]],
+                     meta: dict | None = None) -> dict:
+    """Return a nuScenes detection-results dict of {token: (LabeledBoxes, T_global_ego)} (global frame).
+
+    ``detection_name`` is the box's label, ``detection_score`` its score, velocity (0, 0) and
+    ``attribute_name`` empty (pseudo-labels have neither).
+    """
+    results = {}
+    for token, (boxes, T_global_ego) in boxes_by_sample.items():
+        records = []
+        for b in boxes:
+            g = b.box.transform(T_global_ego)
+            records.append({
+                "sample_token": token, "translation": g.center.tolist(), "size": g.wlh.tolist(),
+                "rotation": matrix_to_quat(g.rotation).tolist(), "velocity": [0.0, 0.0],
+                "detection_name": b.label, "detection_score": float(b.score), "attribute_name": "",
+            })
+        results[token] = records
+    meta = meta or {"use_camera": True, "use_lidar": True, "use_radar": False, "use_map": False, "use_external": False}
+    return {"meta": meta, "results": results}
+
+
+def write_nuscenes_results(path: str | os.PathLike, boxes_by_sample: Mapping[str, tuple[Sequence, RigidTransform]],
+                           meta: dict | None = None) -> None:
+    """Atomically write `nuscenes_results` as JSON."""
+    write_json(path, nuscenes_results(boxes_by_sample, meta))

@@ -1,0 +1,393 @@
+"""BEV evaluation of proposals and pseudo-labels against ground truth.
+
+Convention:
+    - **BEV IoU** per class is accumulated over every evaluated cell of every sample of the run
+      (intersection and union summed, then divided), predictions thresholded at a fixed 0.5
+      (rasters are {0, 1}, so a cell is predicted when it is covered). Cells covered only by GT
+      boxes with a visibility token below ``min_visibility`` (the GT visibility raster is 1..
+      min_visibility-1 there) are ignored, neither hit nor miss, as CVT and GaussianLSS do.
+      A class whose union is 0 has IoU None and stays out of the means (base, novel, all).
+    - **Vehicle IoU** is class-agnostic: predicted cells of any vehicle class (labeled runs) or of
+      any proposal (proposal-only runs) against the union of GT vehicles (car, truck, bus,
+      trailer, construction_vehicle). In proposal-only runs cells covered by non-vehicle GT
+      (and no vehicle) are also ignored, since a class-agnostic proposal there is no error.
+      **Object IoU** compares all predictions with all GT boxes of the ten detection classes.
+    - **Box recall / precision**: predictions and GT within ``max_distance`` (50 m, xy from the
+      ego origin) are matched greedily by descending score, one GT per prediction, by BEV IoU
+      >= 0.3 or by centre distance <= 2 m (two separate matchings). GT counts (is "eligible")
+      when it has >= ``min_points`` LiDAR points (10; unknown counts as eligible). A prediction
+      matched to a non-eligible GT is ignored; in proposal-only runs one matched to a non-vehicle
+      GT is ignored for the vehicle figures. Recall = TP / eligible GT, precision = TP / (TP + FP).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ovrecon.bev.rasterize import rasterize_boxes
+from ovrecon.errors import InvalidValueError
+from ovrecon.geometry import BEVGrid, Box3D
+
+log = logging.getLogger(__name__)
+
+DEFAULT_SPLIT = {
+    "base": ("car", "trailer", "construction_vehicle", "pedestrian", "bicycle"),
+    "novel": ("truck", "bus", "motorcycle"),
+}
+VEHICLE_CLASSES = ("car", "truck", "bus", "trailer", "construction_vehicle")
+DETECTION_CLASSES = ("car", "truck", "trailer", "bus", "construction_vehicle", "bicycle", "motorcycle",
+                     "pedestrian", "traffic_cone", "barrier")
+PROPOSAL_LABEL = "object"
+
+
+@dataclass(frozen=True, eq=False)
+class EvalBox:
+    """A box to evaluate: ego-frame box, label (None for class-agnostic), score, visibility, LiDAR points."""
+
+    box: Box3D
+    label: str | None = None
+    score: float = 1.0
+    visibility: int = 0
+    num_points: int = -1
+
+
+@dataclass(frozen=True, eq=False)
+class SampleEval:
+    """One sample's GT and predictions."""
+
+    token: str
+    gt: Sequence[EvalBox]
+    predictions: Sequence[EvalBox]
+
+
+def parse_split(text: str | None) -> dict[str, tuple[str, ...]]:
+    """Return {"base": classes, "novel": classes} of ``base=a,b;novel=c`` (``:`` or ``;`` between groups)."""
+    if not text:
+        return dict(DEFAULT_SPLIT)
+    split = {"base": (), "novel": ()}
+    import re
+
+    for part in re.split(r"[;:]|\s+(?=(?:base|novel)=)", text.strip()):
+        if not part.strip():
+            continue
+        if "=" not in part:
+            raise InvalidValueError(f"--split: expected 'base=a,b;novel=c', got {text!r}")
+        key, value = part.split("=", 1)
+        key = key.strip().lower()
+        if key not in split:
+            raise InvalidValueError(f"--split: unknown group '{key}' (use base and novel)")
+        split[key] = tuple(c.strip() for c in value.split(",") if c.strip())
+    if not split["base"] and not split["novel"]:
+        raise InvalidValueError(f"--split: no classes in {text!r}")
+    overlap = set(split["base"]) & set(split["novel"])
+    if overlap:
+        raise InvalidValueError(f"--split: class(es) {sorted(overlap)} in both base and novel")
+    return split
+
+
+# Geometry --------------------------------------------------------------------------------------
+def _clip_polygon(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
+    """Return subject [N, 2] clipped by the convex counter-clockwise polygon clip [M, 2] (Sutherland-Hodgman)."""
+    out = subject
+    for k in range(len(clip)):
+        if len(out) == 0:
+            break
+        a, b = clip[k], clip[(k + 1) % len(clip)]
+        edge = b - a
+        side = edge[0] * (out[:, 1] - a[1]) - edge[1] * (out[:, 0] - a[0])
+        new = []
+        for i in range(len(out)):
+            j = (i + 1) % len(out)
+            pi, pj, si, sj = out[i], out[j], side[i], side[j]
+            if si >= 0:
+                new.append(pi)
+            if (si >= 0) != (sj >= 0):
+                t = si / (si - sj)
+                new.append(pi + t * (pj - pi))
+        out = np.array(new).reshape(-1, 2)
+    return out
+
+
+def _area(poly: np.ndarray) -> float:
+    if len(poly) < 3:
+        return 0.0
+    x, y = poly[:, 0], poly[:, 1]
+    return float(abs(0.5 * (x @ np.roll(y, -1) - np.roll(x, -1) @ y)))
+
+
+def bev_box_iou(a: Box3D, b: Box3D) -> float:
+    """Return the IoU of two boxes' footprints (rotated rectangles in xy)."""
+    fa, fb = _ccw(a.footprint()), _ccw(b.footprint())
+    inter = _area(_clip_polygon(fa, fb))
+    union = _area(fa) + _area(fb) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def _ccw(poly: np.ndarray) -> np.ndarray:
+    x, y = poly[:, 0], poly[:, 1]
+    return poly if (x @ np.roll(y, -1) - np.roll(x, -1) @ y) >= 0 else poly[::-1]
+
+
+def match_greedy(preds: Sequence[EvalBox], gts: Sequence[EvalBox], criterion: str, threshold: float) -> list[int]:
+    """Return, for each prediction, the index of its matched GT or -1 (greedy by descending score).
+
+    `criterion` is ``"iou"`` (match when BEV IoU >= threshold, best IoU first) or ``"distance"``
+    (match when the xy centre distance <= threshold, nearest first).
+    """
+    match = [-1] * len(preds)
+    if not preds or not gts:
+        return match
+    gc = np.array([g.box.center[:2] for g in gts])
+    gr = np.array([np.hypot(*g.box.wlh[:2]) / 2 for g in gts])
+    taken = np.zeros(len(gts), bool)
+    for i in sorted(range(len(preds)), key=lambda k: -preds[k].score):
+        p = preds[i]
+        dist = np.hypot(*(gc - p.box.center[:2]).T)
+        if criterion == "distance":
+            cand = np.where(~taken & (dist <= threshold), dist, np.inf)
+            j = int(np.argmin(cand))
+            if np.isfinite(cand[j]):
+                match[i], taken[j] = j, True
+        elif criterion == "iou":
+            reach = np.hypot(*p.box.wlh[:2]) / 2 + gr
+            best, best_j = threshold, -1
+            for j in np.flatnonzero(~taken & (dist < reach)):
+                iou = bev_box_iou(p.box, gts[j].box)
+                if iou >= best:
+                    best, best_j = iou, int(j)
+            if best_j >= 0:
+                match[i], taken[best_j] = best_j, True
+        else:
+            raise InvalidValueError(f"criterion: expected 'iou' or 'distance', got {criterion!r}")
+    return match
+
+
+# Accumulation ----------------------------------------------------------------------------------
+@dataclass
+class _Counts:
+    tp: int = 0
+    fp: int = 0
+    gt: int = 0
+
+    def to_dict(self) -> dict:
+        return {"recall": self.tp / self.gt if self.gt else None,
+                "precision": self.tp / (self.tp + self.fp) if (self.tp + self.fp) else None,
+                "tp": self.tp, "fp": self.fp, "gt": self.gt}
+
+
+@dataclass
+class _Accumulator:
+    classes: tuple[str, ...]
+    inter: np.ndarray = None
+    union: np.ndarray = None
+    extra: dict = field(default_factory=lambda: {"vehicle": [0, 0], "object": [0, 0]})
+    boxes: dict = field(default_factory=dict)
+    gt_count: dict = field(default_factory=dict)
+    pred_count: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.inter = np.zeros(len(self.classes), np.int64)
+        self.union = np.zeros(len(self.classes), np.int64)
+
+    def add_iou(self, key, pred, gt, valid):
+        self.extra[key][0] += int((pred & gt & valid).sum())
+        self.extra[key][1] += int(((pred | gt) & valid).sum())
+
+
+def evaluation_mask(gt_visibility: np.ndarray, min_visibility: int) -> np.ndarray:
+    """Return the cells [H, W] that count: no GT (0) or GT visibility >= min_visibility."""
+    return (gt_visibility == 0) | (gt_visibility >= min_visibility)
+
+
+def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, min_visibility: int = 2,
+                     grid: BEVGrid | None = None, max_distance: float = 50.0, min_points: int = 10,
+                     iou_threshold: float = 0.3, distance_threshold: float = 2.0) -> dict:
+    """Return the evaluation report (one JSON-ready dict) of samples' predictions against their GT.
+
+    Predictions with ``label=None`` make a proposal-only (class-agnostic) evaluation: per-class
+    IoU and its means are then None. See the module's Convention for every figure.
+    """
+    split = split or dict(DEFAULT_SPLIT)
+    grid = grid or BEVGrid()
+    if not 1 <= min_visibility <= 4:
+        raise InvalidValueError(f"min_visibility: must be 1..4, got {min_visibility}")
+    classes = tuple(split.get("base", ())) + tuple(split.get("novel", ()))
+    labeled = any(p.label is not None for s in samples for p in s.predictions)
+    acc = _Accumulator(classes)
+    for key in ("vehicle", "object"):
+        acc.boxes[key] = {"iou": _Counts(), "distance": _Counts()}
+    eval_classes = tuple(dict.fromkeys(classes + DETECTION_CLASSES))
+    for s in samples:
+        gt_r = rasterize_boxes([g.box for g in s.gt], [g.label or "" for g in s.gt], eval_classes, grid,
+                               [g.visibility for g in s.gt])
+        valid = evaluation_mask(gt_r.visibility, min_visibility)
+        pred_labels = [p.label or PROPOSAL_LABEL for p in s.predictions]
+        pred_classes = tuple(dict.fromkeys(eval_classes + (PROPOSAL_LABEL,) + tuple(pred_labels)))
+        pred_r = rasterize_boxes([p.box for p in s.predictions], pred_labels, pred_classes, grid)
+        if labeled:
+            for c, name in enumerate(classes):
+                p, g = pred_r.channel(name) > 0, gt_r.channel(name) > 0
+                acc.inter[c] += int((p & g & valid).sum())
+                acc.union[c] += int(((p | g) & valid).sum())
+        gt_vehicle = gt_r.union(VEHICLE_CLASSES)
+        gt_object = gt_r.union(DETECTION_CLASSES)
+        pred_any = pred_r.labels.any(axis=0)
+        pred_vehicle = pred_r.union(VEHICLE_CLASSES) if labeled else pred_any
+        vehicle_valid = valid if labeled else valid & ~(gt_object & ~gt_vehicle)
+        acc.add_iou("vehicle", pred_vehicle, gt_vehicle, vehicle_valid)
+        acc.add_iou("object", pred_any, gt_object, valid)
+        _box_counts(acc, s, labeled, max_distance, min_points, iou_threshold, distance_threshold)
+        for g in s.gt:
+            if g.label in DETECTION_CLASSES or g.label in classes:
+                acc.gt_count[g.label] = acc.gt_count.get(g.label, 0) + 1
+        for label in pred_labels:
+            acc.pred_count[label] = acc.pred_count.get(label, 0) + 1
+    return _report(acc, split, labeled, len(samples), min_visibility, max_distance, min_points,
+                   iou_threshold, distance_threshold)
+
+
+def _box_counts(acc, s: SampleEval, labeled, max_distance, min_points, iou_threshold, distance_threshold):
+    near = lambda b: float(np.hypot(*b.box.center[:2])) <= max_distance  # noqa: E731
+    gts = [g for g in s.gt if near(g)]
+    eligible = [g.num_points < 0 or g.num_points >= min_points for g in gts]
+    is_vehicle = [g.label in VEHICLE_CLASSES for g in gts]
+    preds_all = [p for p in s.predictions if near(p)]
+    for key in ("vehicle", "object"):
+        if key == "vehicle":
+            preds = [p for p in preds_all if p.label in VEHICLE_CLASSES] if labeled else preds_all
+            counted = [e and v for e, v in zip(eligible, is_vehicle)]
+        else:
+            preds, counted = preds_all, [e and g.label in DETECTION_CLASSES for e, g in zip(eligible, gts)]
+        for criterion, threshold in (("iou", iou_threshold), ("distance", distance_threshold)):
+            counts = acc.boxes[key][criterion]
+            counts.gt += sum(counted)
+            for j in match_greedy(preds, gts, criterion, threshold):
+                if j < 0:
+                    counts.fp += 1
+                elif counted[j]:
+                    counts.tp += 1
+                elif key == "vehicle" and labeled and not is_vehicle[j]:
+                    counts.fp += 1  # a vehicle label on a non-vehicle object is a false vehicle
+                # else: matched to a far / sparse GT, or (proposals) to a non-vehicle: ignored
+
+
+def _mean(values):
+    values = [v for v in values if v is not None]
+    return float(np.mean(values)) if values else None
+
+
+def _report(acc, split, labeled, n_samples, min_visibility, max_distance, min_points, iou_thr, dist_thr) -> dict:
+    per_class = {c: (float(acc.inter[i] / acc.union[i]) if acc.union[i] else None) for i, c in enumerate(acc.classes)}
+    if not labeled:
+        per_class = {c: None for c in acc.classes}
+    ratio_keys = sorted(set(acc.gt_count) | set(acc.pred_count))
+    return {
+        "mode": "labeled" if labeled else "proposals",
+        "samples": n_samples,
+        "split": {k: list(v) for k, v in split.items()},
+        "min_visibility": min_visibility,
+        "threshold": 0.5,
+        "iou": {
+            "per_class": per_class,
+            "base": _mean(per_class[c] for c in split.get("base", ())),
+            "novel": _mean(per_class[c] for c in split.get("novel", ())),
+            "all": _mean(per_class.values()),
+        },
+        "vehicle_iou": acc.extra["vehicle"][0] / acc.extra["vehicle"][1] if acc.extra["vehicle"][1] else None,
+        "object_iou": acc.extra["object"][0] / acc.extra["object"][1] if acc.extra["object"][1] else None,
+        "boxes": {
+            "criteria": {"iou": iou_thr, "distance_m": dist_thr, "max_distance_m": max_distance, "min_points": min_points},
+            **{key: {f"iou>={iou_thr}": acc.boxes[key]["iou"].to_dict(),
+                     f"distance<={dist_thr}m": acc.boxes[key]["distance"].to_dict()} for key in ("vehicle", "object")},
+        },
+        "statistics": {
+            "gt": dict(sorted(acc.gt_count.items())),
+            "pseudo": dict(sorted(acc.pred_count.items())),
+            "ratio": {k: (acc.pred_count.get(k, 0) / acc.gt_count[k] if acc.gt_count.get(k) else None) for k in ratio_keys},
+        },
+    }
+
+
+def report_markdown(report: dict, title: str = "ovrecon evaluation") -> str:
+    """Return a Markdown rendering of an evaluation report."""
+    fmt = lambda v: "-" if v is None else f"{100 * v:.1f}"  # noqa: E731
+    lines = [f"# {title}", "", f"{report['samples']} sample(s), mode **{report['mode']}**, "
+             f"min_visibility {report['min_visibility']}, threshold {report['threshold']}.", ""]
+    if report["mode"] == "labeled":
+        lines += ["## BEV IoU (%)", "", "| class | split | IoU |", "|---|---|---|"]
+        for c, v in report["iou"]["per_class"].items():
+            group = "base" if c in report["split"].get("base", []) else "novel"
+            lines.append(f"| {c} | {group} | {fmt(v)} |")
+        lines += ["", f"mean base **{fmt(report['iou']['base'])}**, novel **{fmt(report['iou']['novel'])}**, "
+                      f"all **{fmt(report['iou']['all'])}**", ""]
+    lines += [f"Class-agnostic vehicle IoU: **{fmt(report['vehicle_iou'])}**; object IoU: {fmt(report['object_iou'])}", "",
+              "## Box-level (%)", "", "| objects | criterion | recall | precision | TP | FP | GT |", "|---|---|---|---|---|---|---|"]
+    for key in ("vehicle", "object"):
+        for crit, c in report["boxes"][key].items():
+            lines.append(f"| {key} | {crit} | {fmt(c['recall'])} | {fmt(c['precision'])} | {c['tp']} | {c['fp']} | {c['gt']} |")
+    crit = report["boxes"]["criteria"]
+    lines += ["", f"Objects within {crit['max_distance_m']} m with >= {crit['min_points']} LiDAR points.", "",
+              "## Instance counts", "", "| class | GT | pseudo | ratio |", "|---|---|---|---|"]
+    st = report["statistics"]
+    for k, r in st["ratio"].items():
+        lines.append(f"| {k} | {st['gt'].get(k, 0)} | {st['pseudo'].get(k, 0)} | {'-' if r is None else f'{r:.2f}'} |")
+    return "\n".join(lines) + "\n"
+
+
+# Run-level ---------------------------------------------------------------------------------------
+def evaluate_run(run, scene=None, dataroot=None, split=None, min_visibility: int = 2, grid: BEVGrid | None = None) -> dict:
+    """Return the report of a run directory against GT, and write RUN/report.json and RUN/report.md.
+
+    The GT scene is `scene` when given, else ``manifest["scene"]`` opened from `dataroot`
+    (default ``manifest["dataroot"]``). Labeled boxes (``boxes/``) are evaluated when present,
+    else the proposals (class-agnostic).
+    """
+    from ovrecon.atomic import write_json, write_text
+    from ovrecon.errors import RunDirectoryError
+    from ovrecon.labels import read_labeled_boxes
+    from ovrecon.proposals.model import read_proposals
+
+    manifest = run.read_manifest()
+    if scene is None:
+        from ovrecon.dataset import open_dataset
+
+        name = manifest.get("scene")
+        root = dataroot or manifest.get("dataroot")
+        if not name or not root:
+            raise RunDirectoryError(f"{run.root}: manifest names no scene/dataroot; pass --gt DATAROOT")
+        scene = open_dataset(root).scene(name)
+    labeled_tokens = set(run.samples_done("boxes"))
+    proposal_tokens = set(run.samples_done("proposals"))
+    mode = "boxes" if labeled_tokens else "proposals"
+    tokens = labeled_tokens or proposal_tokens
+    if not tokens:
+        raise RunDirectoryError(f"{run.root}: no proposals/ or boxes/ to evaluate")
+    samples = []
+    for sample in scene.samples:
+        if sample.token not in tokens:
+            continue
+        if not sample.has_annotations:
+            raise InvalidValueError(f"sample {sample.token}: the dataset has no GT annotations to evaluate against")
+        gt = [EvalBox(a.box, a.detection_class, 1.0, a.visibility, a.num_lidar_pts) for a in sample.annotations]
+        if mode == "boxes":
+            _, boxes = read_labeled_boxes(run.boxes_path(sample.token))
+            preds = [EvalBox(b.box, b.label, b.score, b.visibility) for b in boxes]
+        else:
+            ps = read_proposals(run.proposal_path(sample.token))
+            preds = [EvalBox(p.box, None, p.score, 0, p.num_points) for p in ps.proposals]
+        samples.append(SampleEval(sample.token, gt, preds))
+    unknown = tokens - {s.token for s in scene.samples}
+    if unknown:
+        log.warning("%s: %d sample file(s) not in scene %s ignored", run.root, len(unknown), scene.name)
+    if not samples:
+        raise RunDirectoryError(f"{run.root}: none of its samples belong to scene {scene.name}")
+    report = evaluate_samples(samples, split, min_visibility, grid)
+    report["scene"] = scene.name
+    report["run"] = str(run.root)
+    write_json(run.report_json, report)
+    write_text(run.report_md, report_markdown(report, f"ovrecon evaluation: {scene.name}"))
+    return report
