@@ -1,0 +1,91 @@
+"""``ovrecon label``: the whole PBL pipeline over the keyframes of a scene."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from ovrecon.cli.options import dataroot_option
+
+
+def _parse_options(ctx, param, values):
+    """KEY=VALUE pairs -> dict (numbers and booleans parsed)."""
+    import yaml
+
+    out = {}
+    for item in values:
+        if "=" not in item:
+            raise click.BadParameter(f"expected KEY=VALUE, got '{item}'", ctx=ctx, param=param)
+        key, value = item.split("=", 1)
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def _parse_classes(ctx, param, value):
+    if not value:
+        return ()
+    names = tuple(v.strip() for v in value.split(",") if v.strip())
+    if not names:
+        raise click.BadParameter("no class names given", ctx=ctx, param=param)
+    return names
+
+
+@click.command()
+@click.argument("scene", required=False)
+@dataroot_option
+@click.option("--out", type=click.Path(path_type=Path), default=None, help="Run directory (default: runs/<scene>).")
+@click.option("--boxes", type=click.Path(exists=True, path_type=Path), default=None,
+              help="Import class-agnostic boxes (mmdet3d .pkl, nuScenes results JSON, ovrecon proposals) "
+                   "instead of clustering the LiDAR.")
+@click.option("--segmenter", type=click.Choice(["grabcut", "sam", "box"]), default="grabcut", show_default=True)
+@click.option("--sam-model", default=None, help="SAM weights: a local directory or a model id in the HF cache.")
+@click.option("--classifier", type=click.Choice(["size-prior", "clip", "clip+size-prior"]), default="size-prior",
+              show_default=True)
+@click.option("--clip-model", default=None, help="CLIP weights: a local directory or a model id in the HF cache.")
+@click.option("--vocab", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="Vocabulary YAML (default: the ten nuScenes classes, the paper's base/novel split).")
+@click.option("--classes", callback=_parse_classes, default=None, help="Extra classes, e.g. stroller,wheelchair.")
+@click.option("--sweeps", type=click.IntRange(1, 20), default=1, show_default=True,
+              help="LiDAR sweeps aggregated for clustering, occlusion and point prompts.")
+@click.option("--every", type=click.IntRange(1), default=1, show_default=True, help="Label every N-th keyframe.")
+@click.option("--samples", default=None, help="Keyframes to label: tokens, indices or ranges (0,3-5).")
+@click.option("--batch-size", type=click.IntRange(1), default=16, show_default=True, help="Crops per classifier batch.")
+@click.option("--jobs", type=click.IntRange(1), default=1, show_default=True, help="Worker processes.")
+@click.option("--segmenter-option", "segmenter_options", multiple=True, callback=_parse_options,
+              help="KEY=VALUE option of the segmenter (repeatable), e.g. iterations=3.")
+@click.option("--force", is_flag=True, help="Redo keyframes already labeled.")
+def label(scene, dataroot, out, boxes, segmenter, sam_model, classifier, clip_model, vocab, classes, sweeps, every,
+          samples, batch_size, jobs, segmenter_options, force):
+    """Label SCENE: proposals -> masks -> pruning -> open-vocabulary names -> BEV rasters.
+
+    Without SCENE, the dataset's only scene (the bundled data_samples/ scene by default).
+    Re-running skips finished keyframes; --force redoes them.
+    """
+    import sys
+
+    from ovrecon.dataset import open_dataset
+    from ovrecon.pipeline.config import LabelConfig
+    from ovrecon.pipeline.scene import label_scene
+    from ovrecon.proposals.config import ClusterConfig
+
+    dataset = open_dataset(dataroot)
+    scene = scene or dataset.default_scene()
+    if segmenter == "sam" and not sam_model:
+        raise click.UsageError("--segmenter sam needs --sam-model PATH|ID (weights are never downloaded)")
+    if "clip" in classifier and not clip_model:
+        raise click.UsageError(f"--classifier {classifier} needs --clip-model PATH|ID (weights are never downloaded)")
+    seg_options = dict(segmenter_options)
+    if sam_model:
+        seg_options["model"] = sam_model
+    config = LabelConfig(segmenter=segmenter, segmenter_options=seg_options, classifier=classifier,
+                         classifier_options={"model": clip_model} if clip_model else {}, batch_size=batch_size,
+                         nsweeps=sweeps)
+    out = out or Path("runs") / scene
+    summary = label_scene(dataset, scene, out, config, boxes=boxes, cluster_config=ClusterConfig(nsweeps=sweeps),
+                          vocab_path=vocab, extra_classes=classes or (), every=every, samples=samples, jobs=jobs,
+                          force=force, command=" ".join(["ovrecon", *sys.argv[1:]]))
+    per = summary.report["labeling"]["seconds_per_keyframe"].get("total", 0.0)
+    click.echo(f"{scene}: {summary.labeled} keyframe(s) labeled, {summary.skipped} already done, "
+               f"{summary.boxes} boxes ({per:.2f} s per keyframe) -> {summary.run}", err=True)
+    click.echo(str(summary.run))

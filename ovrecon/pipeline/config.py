@@ -1,0 +1,77 @@
+"""The labeling pipeline's configuration: one dataclass, saved resolved in the run manifest."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+
+from ovrecon.errors import ConfigError
+from ovrecon.pipeline.views import ViewConfig
+
+
+@dataclass(frozen=True)
+class PruneConfig:
+    """Mask-box agreement bounds (OVBEVSeg's pruning), as mask area / visible projected hull area.
+
+    Attributes:
+        min_area_ratio: below it the mask is too small for its box: an over-sized box, or no
+            object (a false proposal on a wall or a bush), so the instance is dropped.
+        max_area_ratio: above it the mask spills far beyond the box: an under-sized box, or a
+            mask leaking into the background; dropped too.
+        min_mask_score: masks the segmenter itself rates lower are dropped.
+    """
+
+    min_area_ratio: float = 0.15
+    max_area_ratio: float = 1.5
+    min_mask_score: float = 0.0
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    """Everything `label_sample` and `label_scene` need besides the data.
+
+    Attributes:
+        segmenter: "grabcut" (default, no weights), "sam" or "box".
+        segmenter_options: keyword options of the segmenter (e.g. {"model": PATH} for sam).
+        classifier: "size-prior" (default, no weights), "clip" or "clip+size-prior".
+        classifier_options: keyword options of the classifier (e.g. {"model": PATH}).
+        batch_size: crops per classifier batch (the SAM -> CLIP producer/consumer queue).
+        nsweeps: LiDAR sweeps aggregated for occlusion tests and point prompts.
+        views: visibility test parameters.
+        prune: mask-box agreement bounds.
+        min_visibility_points: a view's box needs this many of its own LiDAR points in the camera
+            to give foreground point prompts (fewer: the hull alone initialises the segmenter).
+    """
+
+    segmenter: str = "grabcut"
+    segmenter_options: dict = field(default_factory=dict)
+    classifier: str = "size-prior"
+    classifier_options: dict = field(default_factory=dict)
+    batch_size: int = 16
+    nsweeps: int = 1
+    views: ViewConfig = field(default_factory=ViewConfig)
+    prune: PruneConfig = field(default_factory=PruneConfig)
+    min_visibility_points: int = 3
+
+    def __post_init__(self):
+        if self.batch_size < 1:
+            raise ConfigError(f"batch_size must be >= 1, got {self.batch_size}")
+        if self.nsweeps < 1:
+            raise ConfigError(f"nsweeps must be >= 1, got {self.nsweeps}")
+        if not 0 <= self.prune.min_area_ratio < self.prune.max_area_ratio:
+            raise ConfigError(f"prune: need 0 <= min_area_ratio < max_area_ratio, got {self.prune}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "LabelConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"label config: unknown key(s) {', '.join(unknown)}")
+        data = dict(data)
+        if "views" in data:
+            data["views"] = ViewConfig(**data["views"])
+        if "prune" in data:
+            data["prune"] = PruneConfig(**data["prune"])
+        return cls(**data)

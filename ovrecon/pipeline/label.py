@@ -1,0 +1,183 @@
+"""Label one keyframe: proposals -> views -> masks -> pruning -> names -> labeled boxes."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ovrecon.bev.visibility import lidar_depth_maps, visibility_token, visible_fraction
+from ovrecon.errors import MissingFileError
+from ovrecon.labels import LabeledBox
+from ovrecon.pipeline.config import LabelConfig
+from ovrecon.pipeline.views import BoxView, best_views, box_views
+
+log = logging.getLogger(__name__)
+
+PRUNE_REASONS = ("not-visible", "mask-too-small", "mask-too-large", "low-mask-score")
+
+
+@dataclass(eq=False)
+class SampleLabels:
+    """What labeling one keyframe gives.
+
+    Attributes:
+        sample_token: the keyframe.
+        boxes: the kept, labeled boxes (ego frame), in proposal order.
+        proposal_index: for each kept box, the index of its proposal.
+        views: the kept view of each kept box (same order as `boxes`).
+        masks: {channel: uint16 [H, W] instance ids}, id k + 1 = boxes[k]; every camera present.
+        counts: proposals, kept, and one count per pruning reason.
+        seconds: wall time per step (views, segment, classify, total).
+    """
+
+    sample_token: str
+    boxes: list[LabeledBox]
+    proposal_index: list[int]
+    views: list[BoxView]
+    masks: dict[str, np.ndarray]
+    counts: dict[str, int]
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def report(self) -> dict:
+        return {
+            "sample_token": self.sample_token, "counts": dict(self.counts),
+            "labels": dict(Counter(b.label for b in self.boxes)), "seconds": dict(self.seconds),
+        }
+
+
+def load_image(path) -> np.ndarray:
+    """Return an image file as RGB uint8 [H, W, 3]."""
+    from PIL import Image
+
+    from ovrecon.errors import CorruptFileError
+
+    if not path.is_file():
+        raise MissingFileError(path, "camera image not found")
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"))
+    except OSError as exc:
+        raise CorruptFileError(path, f"unreadable image: {exc}") from None
+
+
+def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelConfig = LabelConfig()) -> SampleLabels:
+    """Return the labeled boxes and instance masks of one keyframe.
+
+    Args:
+        sample: the keyframe (`ovrecon.dataset.Sample`).
+        proposals: class-agnostic `Proposal` values in the sample's ego frame.
+        segmenter: an `ovrecon.segment.Segmenter`.
+        classifier: an `ovrecon.classify.Classifier`.
+        vocab: the `ovrecon.vocab.Vocabulary` to name boxes with.
+        config: the pipeline's parameters.
+    """
+    from ovrecon.classify import CropItem, make_masked_crop, run_pipelined
+    from ovrecon.segment import BoxPrompt
+
+    t_start = time.perf_counter()
+    counts = Counter({"proposals": len(proposals), **{r: 0 for r in PRUNE_REASONS}})
+    channels = list(sample.cameras)
+    cameras = [sample.camera(c) for c in channels]
+    points = sample.load_lidar(config.nsweeps).xyz
+    boxes = [p.box for p in proposals]
+
+    # 1. Views with occlusion; keep each box's largest view (one 2D instance per 3D box).
+    depth_maps = lidar_depth_maps(cameras, points, config.views.cell_px)
+    all_views = [v for dm in depth_maps for v in box_views(boxes, dm, config.views)]
+    best = best_views(all_views)
+    counts["not-visible"] = len(boxes) - len(best)
+    inside = np.zeros((len(boxes), len(points)), bool)
+    for i, box in enumerate(boxes):
+        inside[i] = box.contains(points)
+    background = ~inside.any(axis=0)
+    t_views = time.perf_counter()
+
+    # 2. Producer: per camera, segment the boxes it holds and make their crops; the consumer
+    #    batches crops through the classifier while the next camera is segmented.
+    kept: dict[int, tuple[BoxView, np.ndarray, float]] = {}
+    produced: list[int] = []  # box index of each produced item, in production order
+    seconds = Counter()
+    wants_crops = getattr(classifier, "uses_crops", True)
+
+    def produce():
+        for channel, camera in zip(channels, cameras):
+            views = [v for v in best.values() if v.channel == channel]
+            if not views:
+                continue
+            t0 = time.perf_counter()
+            image = load_image(sample.cameras[channel].path)
+            if image.shape[:2] != (camera.height, camera.width):
+                camera_scaled = camera.scaled(image.shape[1], image.shape[0])
+            else:
+                camera_scaled = camera
+            proj = camera_scaled.project(points)
+            sx, sy = image.shape[1] / camera.width, image.shape[0] / camera.height
+            prompts = []
+            for v in views:
+                bbox = (v.bbox[0] * sx, v.bbox[1] * sy, v.bbox[2] * sx, v.bbox[3] * sy)
+                own = proj.valid & inside[v.box_index]
+                fg = proj.uv[own] if own.sum() >= config.min_visibility_points else None
+                u0, v0, u1, v1 = bbox
+                near_bg = proj.valid & background & (proj.uv[:, 0] >= u0) & (proj.uv[:, 0] < u1) \
+                    & (proj.uv[:, 1] >= v0) & (proj.uv[:, 1] < v1)
+                prompts.append(BoxPrompt(bbox, hull=v.hull * [sx, sy], fg_points=fg,
+                                         bg_points=proj.uv[near_bg] if near_bg.any() else None))
+            results = segmenter.segment(image, prompts)
+            seconds["segment"] += time.perf_counter() - t0
+            for v, result in zip(views, results):
+                hull_area = v.hull_area * sx * sy
+                ratio = result.area / max(hull_area, 1.0)
+                if result.score < config.prune.min_mask_score:
+                    counts["low-mask-score"] += 1
+                    continue
+                if ratio < config.prune.min_area_ratio:
+                    counts["mask-too-small"] += 1
+                    continue
+                if ratio > config.prune.max_area_ratio:
+                    counts["mask-too-large"] += 1
+                    continue
+                kept[v.box_index] = (v, result.mask, ratio)
+                crop = make_masked_crop(image, result.mask, bbox) if wants_crops else None
+                produced.append(v.box_index)
+                yield CropItem(boxes[v.box_index], crop=crop, points=points[inside[v.box_index]], key=v.box_index)
+
+    def consume(batch):
+        t0 = time.perf_counter()
+        scores = classifier.classify(batch, vocab)
+        seconds["classify"] += time.perf_counter() - t0
+        return scores
+
+    score_of = dict(zip(produced, run_pipelined(produce(), consume, config.batch_size)))
+    names = vocab.names
+
+    # 3. Labeled boxes in proposal order, visibility tokens, instance masks near-over-far.
+    order = sorted(kept)
+    labeled, views = [], []
+    for i in order:
+        scores = np.asarray(score_of[i], float)
+        c = int(np.argmax(scores))
+        fraction = visible_fraction(boxes[i], depth_maps, config.views.occlusion_margin)
+        labeled.append(LabeledBox(
+            boxes[i], names[c], score=float(proposals[i].score * scores[c]),
+            scores={n: round(float(s), 6) for n, s in zip(names, scores)},
+            visibility=visibility_token(fraction), source=proposals[i].source,
+        ))
+        views.append(kept[i][0])
+    masks = {ch: np.zeros((cam.height, cam.width), np.uint16) for ch, cam in zip(channels, cameras)}
+    for k in sorted(range(len(order)), key=lambda k: -views[k].min_depth):
+        mask = kept[order[k]][1]
+        target = masks[views[k].channel]
+        if mask.shape != target.shape:
+            from PIL import Image
+
+            mask = np.asarray(Image.fromarray(mask.astype(np.uint8) * 255).resize(target.shape[::-1], Image.NEAREST)) > 0
+        target[mask] = k + 1
+    counts["kept"] = len(labeled)
+    seconds["views"] = t_views - t_start
+    seconds["total"] = time.perf_counter() - t_start
+    return SampleLabels(sample.token, labeled, order, views, masks, dict(counts),
+                        {k: round(v, 4) for k, v in seconds.items()})

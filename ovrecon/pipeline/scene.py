@@ -1,0 +1,201 @@
+"""Label a whole scene into a run directory: resumable, atomic, optionally in worker processes.
+
+Per keyframe the files are written in a fixed order, each atomically: ``masks/<sample>/*.png``,
+``bev/<sample>.npz`` and ``.png``, ``export/cvt/``, ``export/gaussianlss/``, ``stats/<sample>.json``
+and last ``boxes/<sample>.json``, which marks the keyframe done. A run killed at any moment
+leaves whole files only; the re-run redoes the keyframes without ``boxes/`` and, since every
+step is deterministic, gives the same bytes as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from collections import Counter
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from ovrecon.atomic import write_json, write_png
+from ovrecon.errors import RunDirectoryError, SceneNotFoundError
+from ovrecon.pipeline.config import LabelConfig
+from ovrecon.run import RunDirectory
+
+log = logging.getLogger(__name__)
+STAGE = "label"
+
+
+@dataclass(frozen=True)
+class LabelSummary:
+    """What `label_scene` did."""
+
+    run: Path
+    labeled: int
+    skipped: int
+    boxes: int
+    seconds: float
+    report: dict
+
+
+def select_samples(scene, every: int = 1, samples: str | None = None):
+    """Return the keyframes of `scene` to label: those named in `samples` (default all), every `every`-th.
+
+    `samples` is a comma-separated list of tokens, indices and index ranges (``0,3-5,abc...``).
+    """
+    chosen = list(scene.samples)
+    if samples:
+        picked = []
+        for part in (p.strip() for p in samples.split(",") if p.strip()):
+            if part.isdigit():
+                picked.append(int(part))
+            elif "-" in part and all(x.isdigit() for x in part.split("-", 1)):
+                a, b = (int(x) for x in part.split("-", 1))
+                picked.extend(range(a, b + 1))
+            else:
+                picked.append(scene.sample(part).index)
+        bad = [i for i in picked if not 0 <= i < len(scene.samples)]
+        if bad:
+            raise SceneNotFoundError(f"scene {scene.name} has {len(scene.samples)} keyframes; no index {bad[0]}")
+        chosen = [scene.samples[i] for i in sorted(set(picked))]
+    return chosen[:: max(1, int(every))]
+
+
+def build_models(config: LabelConfig, vocab_path=None, extra_classes=()):
+    """Return (segmenter, classifier, vocabulary) for `config`."""
+    from ovrecon.classify import get_classifier
+    from ovrecon.segment import get_segmenter
+    from ovrecon.vocab import Vocabulary
+
+    vocab = Vocabulary.load(vocab_path, extra_classes=tuple(extra_classes))
+    return (get_segmenter(config.segmenter, **config.segmenter_options),
+            get_classifier(config.classifier, **config.classifier_options), vocab)
+
+
+# Worker state: models are built once per process.
+_WORKER: dict = {}
+
+
+def _init_worker(config_dict, vocab_path, extra_classes, run_root):
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    config = LabelConfig.from_dict(config_dict)
+    _WORKER.update(config=config, models=build_models(config, vocab_path, extra_classes), run=RunDirectory(run_root))
+
+
+def _label_one(sample):
+    return label_and_write(sample, _WORKER["run"], _WORKER["models"], _WORKER["config"])
+
+
+def label_and_write(sample, run: RunDirectory, models, config: LabelConfig) -> dict:
+    """Label one keyframe from its proposals in `run` and write all its outputs; return its stats."""
+    from ovrecon.bev.export import write_bev_npz, write_bev_preview, write_cvt_labels, write_gaussianlss_boxes
+    from ovrecon.bev.rasterize import rasterize_labeled_boxes
+    from ovrecon.labels import write_labeled_boxes
+    from ovrecon.pipeline.label import label_sample
+    from ovrecon.proposals.model import read_proposals
+
+    segmenter, classifier, vocab = models
+    proposals = list(read_proposals(run.proposal_path(sample.token)).proposals)
+    result = label_sample(sample, proposals, segmenter, classifier, vocab, config)
+    for channel, mask in result.masks.items():
+        write_png(run.masks_dir / sample.token / f"{channel}.png", mask)
+    raster = rasterize_labeled_boxes(result.boxes, vocab.names)
+    write_bev_npz(run.bev_path(sample.token), raster)
+    write_bev_preview(run.bev_dir / f"{sample.token}.png", raster)
+    write_cvt_labels(run.export_dir / "cvt", sample.token, raster)
+    write_gaussianlss_boxes(run.export_dir / "gaussianlss", sample.token, result.boxes, sample.T_global_ego)
+    stats = result.report()
+    write_json(run.root / "stats" / f"{sample.token}.json", stats)
+    write_labeled_boxes(run.boxes_path(sample.token), sample.token, result.boxes)  # last: marks the keyframe done
+    return stats
+
+
+def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelConfig(), boxes=None,
+                cluster_config=None, vocab_path=None, extra_classes=(), every: int = 1, samples: str | None = None,
+                jobs: int = 1, force: bool = False, command: str | None = None) -> LabelSummary:
+    """Label the keyframes of a scene into the run directory `run_root`; return a summary.
+
+    Proposals come from `boxes` (imported) or LiDAR clustering with `cluster_config`; they are
+    written to ``proposals/`` first (reused on re-runs). Keyframes already labeled are skipped
+    unless `force`. A run directory of another scene is refused.
+    """
+    from ovrecon.bev.export import write_nuscenes_results
+    from ovrecon.labels import read_labeled_boxes
+    from ovrecon.progress import progress
+    from ovrecon.proposals.scene import propose_scene
+
+    scene = dataset.scene(scene_name)
+    run = RunDirectory(run_root)
+    manifest = run.read_manifest()
+    if manifest.get("scene") not in (None, scene.name):
+        raise RunDirectoryError(f"{run.root}: run directory holds scene '{manifest['scene']}', not '{scene.name}'")
+    previous = run.stage_config(STAGE)
+    stage_config = {"pipeline": config.to_dict(), "vocab": os.fspath(vocab_path) if vocab_path else None,
+                    "classes": list(extra_classes)}
+    if previous is not None and previous != stage_config and run.samples_done("boxes") and not force:
+        raise RunDirectoryError(f"{run.root}: labeled before with another configuration; use --force or another --out")
+    chosen = select_samples(scene, every, samples)
+    subset = replace(scene, samples=tuple(chosen))
+    propose_scene(subset, run, cluster_config, boxes=boxes, dataroot=dataset.dataroot, force=force, command=command)
+
+    models = build_models(config, vocab_path, extra_classes)
+    run.update_manifest(stage=STAGE, config={**stage_config, "vocabulary": models[2].to_dict(),
+                                             "segmenter_resolved": models[0].config(),
+                                             "classifier_resolved": models[1].config()},
+                        stage_info={"status": "running", "total": len(chosen)})
+    todo = [s for s in chosen if force or not run.is_done(s.token, "boxes")]
+    start = time.perf_counter()
+    bar = progress(total=len(todo), desc=f"label {scene.name}", unit="keyframe")
+    if jobs > 1 and len(todo) > 1:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(min(jobs, len(todo)), initializer=_init_worker,
+                      initargs=(config.to_dict(), vocab_path, tuple(extra_classes), os.fspath(run.root))) as pool:
+            for _ in pool.imap_unordered(_label_one, todo):
+                bar.update()
+    else:
+        for sample in todo:
+            label_and_write(sample, run, models, config)
+            bar.update()
+    bar.close()
+    seconds = time.perf_counter() - start
+
+    boxes_by_sample = {s.token: (read_labeled_boxes(run.boxes_path(s.token))[1], s.T_global_ego) for s in chosen}
+    write_nuscenes_results(run.export_dir / "nuscenes_results.json", boxes_by_sample,
+                           meta={"use_camera": True, "use_lidar": True, "use_radar": False, "use_map": False,
+                                 "use_external": False})
+    report = scene_report(run, chosen, seconds, len(todo))
+    run.update_manifest(stage=STAGE, stage_info={"status": "done", "total": len(chosen), "labeled": len(todo),
+                                                 "skipped": len(chosen) - len(todo), "seconds": round(seconds, 3)})
+    n_boxes = sum(len(b) for b, _ in boxes_by_sample.values())
+    return LabelSummary(run.root, len(todo), len(chosen) - len(todo), n_boxes, seconds, report)
+
+
+def scene_report(run: RunDirectory, samples, seconds: float, labeled: int) -> dict:
+    """Aggregate the per-keyframe stats into ``report.json`` and ``report.md``; return the report."""
+    from ovrecon.atomic import write_text
+
+    counts, labels, timing = Counter(), Counter(), Counter()
+    for s in samples:
+        stats = json.loads((run.root / "stats" / f"{s.token}.json").read_text())
+        counts.update(stats["counts"])
+        labels.update(stats["labels"])
+        timing.update(stats["seconds"])
+    n = max(1, len(samples))
+    report = {
+        "keyframes": len(samples), "labeled_this_run": labeled, "wall_seconds": round(seconds, 3),
+        "counts": dict(counts), "labels": dict(sorted(labels.items())),
+        "seconds_per_keyframe": {k: round(v / n, 4) for k, v in timing.items()},
+    }
+    previous = json.loads(run.report_json.read_text()) if run.report_json.is_file() else {}
+    report = {**previous, "labeling": report}
+    write_json(run.report_json, report)
+    lines = ["# Labeling report", "", f"Keyframes: {len(samples)} (labeled in this run: {labeled})", "",
+             "| step | count |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in counts.items()]
+    lines += ["", "| label | boxes |", "|---|---|"] + [f"| {k} | {v} |" for k, v in sorted(labels.items())]
+    lines += ["", "| seconds per keyframe | |", "|---|---|"]
+    lines += [f"| {k} | {v / n:.3f} |" for k, v in timing.items()]
+    write_text(run.root / "report_label.md", "\n".join(lines) + "\n")
+    return report
