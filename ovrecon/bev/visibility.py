@@ -6,7 +6,7 @@ Convention:
     a face whose outward normal points towards c's centre, projects inside c's image, and is
     not behind the LiDAR depth at that pixel by more than ``margin`` (no LiDAR return in the
     pixel's cell counts as free space). LiDAR depth per camera is the minimum depth of the
-    projected points in cells of ``cell`` x ``cell`` pixels, spread by a 3 x 3 minimum filter.
+    projected points in cells of ``cell`` x ``cell`` pixels; empty cells take the minimum of their 3 x 3 neighbourhood.
     Fractions bin as nuScenes does: [0, 0.4) -> 1, [0.4, 0.6) -> 2, [0.6, 0.8) -> 3, [0.8, 1] -> 4.
 """
 
@@ -49,7 +49,11 @@ def lidar_depth_maps(cameras: Sequence[Camera], points_ego: np.ndarray, cell: in
         uv = proj.uv[proj.valid]
         idx = (uv[:, 1] // cell).astype(np.int64) * wc + (uv[:, 0] // cell).astype(np.int64)
         np.minimum.at(depth, idx, proj.depth[proj.valid])
-        maps.append(DepthMap(camera, minimum_filter(depth.reshape(hc, wc), size=3, mode="nearest"), cell))
+        depth = depth.reshape(hc, wc)
+        # Only empty cells (gaps between LiDAR rings) take their neighbourhood's minimum: spreading
+        # into cells that have returns would hide the receding side faces of unoccluded boxes.
+        depth = np.where(np.isinf(depth), minimum_filter(depth, size=3, mode="nearest"), depth)
+        maps.append(DepthMap(camera, depth, cell))
     return maps
 
 
