@@ -1,0 +1,137 @@
+import logging
+
+import numpy as np
+import pytest
+
+from ovrecon.errors import ConfigError, ShapeError
+from ovrecon.geometry import Box3D
+from ovrecon.proposals import ClusterConfig, propose_from_points, propose_sample
+from ovrecon.proposals.cluster import (
+    closeness_scores, cluster_dbscan, estimate_ground, fit_box_closeness, fit_plane_ransac, voxel_downsample,
+)
+from synthetic_lidar import CARS, box_surface_points, ground_points, make_scene, scene_points
+
+
+def _yaw_error(a, b):
+    d = (a - b) % (np.pi / 2)
+    return min(d, np.pi / 2 - d)
+
+
+def test_fit_box_closeness_recovers_an_l_shaped_view():
+    rng = np.random.default_rng(1)
+    box = Box3D.from_yaw([12.0, 5.0, 0.8], [1.8, 4.6, 1.6], 0.5, "ego")
+    pts = box_surface_points(box, rng)
+    fit = fit_box_closeness(pts[:, :2])
+    assert _yaw_error(fit.yaw, 0.5) < np.radians(2)
+    assert fit.length == pytest.approx(4.6, abs=0.1) and fit.width == pytest.approx(1.8, abs=0.1)
+    assert np.allclose(fit.center, [12.0, 5.0], atol=0.1)
+    assert -np.pi / 2 < fit.yaw <= np.pi / 2
+
+
+def test_closeness_prefers_the_true_yaw_over_pca():
+    # An L-shaped view where PCA's principal axis is the diagonal: closeness picks the true yaw.
+    side = np.stack([np.linspace(0, 4, 80), np.zeros(80)], 1)
+    front = np.stack([np.zeros(40), np.linspace(0, 1.8, 40)], 1)
+    pts = np.concatenate([side, front])
+    yaws = np.radians(np.arange(0, 90, 1.0))
+    assert np.argmax(closeness_scores(pts - pts.mean(0), yaws)) == 0
+    evecs = np.linalg.eigh(np.cov((pts - pts.mean(0)).T))[1]
+    assert abs(np.degrees(np.arctan2(evecs[1, -1], evecs[0, -1]))) % 90 > 3  # PCA is off
+
+
+def test_fit_box_closeness_rejects_no_points():
+    with pytest.raises(ValueError, match="fit_box_closeness: no points"):
+        fit_box_closeness(np.zeros((0, 2)))
+
+
+def test_ransac_plane_and_sector_fallback():
+    rng = np.random.default_rng(0)
+    pts = ground_points(rng)
+    pts[:, 2] += 0.02 * pts[:, 0] - 0.3  # tilted ground 0.3 m below the origin
+    plane, count = fit_plane_ransac(pts, 0.1, 100, rng)
+    assert count > 0.95 * min(len(pts), 4000)
+    assert plane[2] > 0.99 and plane[0] == pytest.approx(-0.02 * plane[2], abs=2e-3)
+    ground = estimate_ground(pts, ClusterConfig())
+    assert ground.global_found and not ground.fallback.any()
+    assert np.abs(ground.height(pts)).max() < 0.1
+    # Too few points in every sector: all sectors fall back to the global plane.
+    sparse = estimate_ground(pts[:1000], ClusterConfig())
+    assert sparse.fallback.all()
+    np.testing.assert_allclose(sparse.sector_planes, np.tile(sparse.global_plane, (8, 1)))
+
+
+def test_no_ground_assumes_flat_and_logs(caplog):
+    with caplog.at_level(logging.WARNING):
+        ground = estimate_ground(np.array([[0.0, 0, 5], [1, 0, 5]]), ClusterConfig())
+    assert not ground.global_found and "assuming the ego frame's z = 0" in caplog.text
+    np.testing.assert_array_equal(ground.global_plane, [0, 0, 1, 0])
+
+
+def test_voxel_downsample_maps_points_to_centroids():
+    pts = np.array([[0.01, 0.01, 0.01], [0.02, 0.02, 0.02], [1.0, 1.0, 1.0]])
+    centroids, inverse = voxel_downsample(pts, 0.5)
+    assert len(centroids) == 2 and inverse[0] == inverse[1] != inverse[2]
+    np.testing.assert_allclose(centroids[inverse[0]], [0.015] * 3)
+
+
+@pytest.mark.parametrize("backend", ["open3d", "sklearn"])
+def test_dbscan_backends_agree(backend):
+    rng = np.random.default_rng(0)
+    pts = np.concatenate([rng.normal(0, 0.1, (50, 3)), rng.normal(5, 0.1, (50, 3)), [[20.0, 20, 20]]])
+    labels = cluster_dbscan(pts, 0.5, 3, backend)
+    assert labels[-1] == -1 and len(set(labels[:50])) == 1 and len(set(labels[50:100])) == 1
+    assert labels[0] != labels[50]
+
+
+def test_propose_from_points_finds_the_boxes():
+    proposals = propose_from_points(scene_points(CARS), ClusterConfig())
+    assert len(proposals) == len(CARS)
+    for car in CARS:
+        p = min(proposals, key=lambda p: np.linalg.norm(p.box.center[:2] - car.center[:2]))
+        assert np.linalg.norm(p.box.center[:2] - car.center[:2]) < 0.3
+        assert _yaw_error(p.box.yaw, car.yaw) < np.radians(3)
+        assert p.box.wlh[1] == pytest.approx(car.wlh[1], abs=0.25)
+        # Bottom extended to the ground (z = 0).
+        assert p.box.center[2] - p.box.wlh[2] / 2 == pytest.approx(0.0, abs=0.05)
+        assert p.source == "cluster" and p.num_points >= 10 and 0 < p.score <= 1
+    assert [p.score for p in proposals] == sorted((p.score for p in proposals), reverse=True)
+
+
+def test_filters_drop_walls_and_ego_points():
+    rng = np.random.default_rng(0)
+    wall = Box3D.from_yaw([0.0, 20.0, 1.5], [0.3, 30.0, 3.0], 0.0, "ego")  # 30 m long: over max_length
+    ego = Box3D.from_yaw([1.5, 0.0, 0.8], [1.8, 4.0, 1.6], 0.0, "ego")  # the ego car's own returns
+    pts = np.concatenate([ground_points(rng), box_surface_points(wall, rng), box_surface_points(ego, rng, visible_from=np.array([1.5, 0.0]) + 9)])
+    assert propose_from_points(pts, ClusterConfig()) == []
+
+
+def test_empty_cloud_is_a_logged_skip(caplog):
+    with caplog.at_level(logging.WARNING):
+        assert propose_from_points(np.zeros((0, 3))) == []
+    assert "empty point cloud" in caplog.text
+
+
+def test_nan_points_are_an_error():
+    with pytest.raises(ValueError, match="points_ego: 1 non-finite value"):
+        propose_from_points(np.array([[0.0, 0, np.nan]]))
+    with pytest.raises(ShapeError, match=r"points_ego: expected shape \(N, 3\), got \(4,\)"):
+        propose_from_points(np.zeros(4))
+
+
+def test_propose_sample_reads_lidar_and_passes_imports(tmp_path):
+    scene = make_scene(tmp_path, CARS, n_samples=1)
+    proposals = propose_sample(scene.samples[0], ClusterConfig())
+    assert len(proposals) == 3
+    imported = propose_sample(scene.samples[0], imported=[proposals[2], proposals[0]])
+    assert [p.score for p in imported] == sorted((p.score for p in imported), reverse=True)
+
+
+def test_config_round_trip_and_errors():
+    config = ClusterConfig(nsweeps=10, dbscan_eps=0.6)
+    assert ClusterConfig.from_dict(config.to_dict()) == config
+    with pytest.raises(ConfigError, match="ClusterConfig: unknown key\\(s\\) eps"):
+        ClusterConfig.from_dict({"eps": 1})
+    with pytest.raises(ConfigError, match="ClusterConfig.nsweeps: must be an integer >= 1, got 0"):
+        ClusterConfig(nsweeps=0)
+    with pytest.raises(ConfigError, match="ClusterConfig.backend: must be 'auto', 'open3d' or 'sklearn'"):
+        ClusterConfig(backend="cuml")
