@@ -132,7 +132,8 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     previous = run.stage_config(STAGE)
     stage_config = {"pipeline": config.to_dict(), "vocab": os.fspath(vocab_path) if vocab_path else None,
                     "classes": list(extra_classes)}
-    if previous is not None and previous != stage_config and run.samples_done("boxes") and not force:
+    changed = previous is not None and {k: previous.get(k) for k in stage_config} != stage_config
+    if changed and run.samples_done("boxes") and not force:
         raise RunDirectoryError(f"{run.root}: labeled before with another configuration; use --force or another --out")
     chosen = select_samples(scene, every, samples)
     subset = replace(scene, samples=tuple(chosen))
