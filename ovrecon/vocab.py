@@ -2,7 +2,7 @@
 
     vocab = Vocabulary.load()                                   # the ten nuScenes classes
     vocab = Vocabulary.load("my_vocab.yaml", extra_classes=["stroller", "wheelchair"])
-    vocab.names, vocab.base, vocab.novel, vocab.prompts("car")  # -> ["This is a photo of a car.", ...]
+    vocab.names, vocab.base, vocab.novel, vocab.prompts("car")  # -> ["There is a car in the scene.", ...]
 
 Convention:
     Size priors are (w, l, h) in metres as nuScenes `wlh`: width across the heading, length
@@ -25,8 +25,8 @@ SPLITS = ("base", "novel", "other")
 
 # ViLD's hand-crafted templates (Gu et al., "Open-vocabulary Object Detection via Vision and
 # Language Knowledge Distillation", ICLR 2022; tensorflow/tpu models/official/detection/projects/vild),
-# used with its "This is ..." prefix for templates that start with "a" or "the".
-VILD_TEMPLATES = (
+# with its "This is ..." prefix on the templates that start with "a", "an" or "the" (VILD_TEMPLATES).
+_VILD_RAW = (
     "There is {article} {} in the scene.", "There is the {} in the scene.",
     "a photo of {article} {} in the scene.", "a photo of the {} in the scene.", "a photo of one {} in the scene.",
     "itap of {article} {}.", "itap of my {}.", "itap of the {}.",
@@ -50,6 +50,7 @@ VILD_TEMPLATES = (
     "a cartoon {}.", "the cartoon {}.", "an embroidered {}.", "the embroidered {}.",
     "a painting of the {}.", "a painting of a {}.",
 )
+VILD_TEMPLATES = tuple("This is " + t if t.startswith(("a ", "an ", "the ")) else t for t in _VILD_RAW)
 TEMPLATE_SETS = {"vild": VILD_TEMPLATES, "single": ("a photo of {article} {}.",)}
 
 
@@ -58,11 +59,8 @@ def _article(name: str) -> str:
 
 
 def format_prompt(template: str, name: str) -> str:
-    """Return `template` filled with `name` (and its article), with ViLD's "This is" prefix."""
-    text = template.replace("{article}", _article(name)).replace("{}", name)
-    if text.startswith(("a ", "an ", "the ")):
-        text = "This is " + text
-    return text
+    """Return `template` with "{}" replaced by `name` and "{article}" by "a" or "an"."""
+    return template.replace("{article}", _article(name)).replace("{}", name)
 
 
 @dataclass(frozen=True, eq=False)

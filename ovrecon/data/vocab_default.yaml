@@ -16,7 +16,7 @@
 # estimates (spread of the sub-types each class merges, e.g. pick-ups to semi-tractors for truck,
 # bicycles with and without rider), checked against the 69 boxes of the real keyframe in
 # ../shared/fixtures (scene-0061): car std (0.12, 0.32, 0.21), pedestrian (0.10, 0.10, 0.10),
-# barrier (0.07, 0.05, 0.08), all inside the stds used here.
+# barrier (0.07, 0.05, 0.08) but a mean thickness of 0.69 (hence barrier l std 0.25), all inside the stds used here.
 #
 # templates: "vild" = ViLD's 63 hand-crafted templates with its "This is ..." prefix
 # (tensorflow/tpu models/official/detection/projects/vild), or an explicit list of strings with one
@@ -63,7 +63,7 @@ classes:
   - name: barrier
     split: other
     prompts: [barrier, road barrier, concrete barrier, water-filled barrier, jersey barrier]
-    size_prior: {mean: [2.49, 0.49, 0.98], std: [0.60, 0.15, 0.15]}
+    size_prior: {mean: [2.49, 0.49, 0.98], std: [0.60, 0.25, 0.15]}
 
 # Classes users can add by name (`--classes stroller,wheelchair`); they join as novel classes.
 # nuScenes categories outside the ten detection classes; no published size statistics were found,
