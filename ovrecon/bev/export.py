@@ -71,9 +71,12 @@ def read_bev_npz(path: str | os.PathLike) -> BEVRaster:
         raise MissingFileError(path, "BEV npz not found")
     try:
         with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in ("labels", "instance", "visibility", "classes", "grid") if k not in data.files]
+            if missing:
+                raise CorruptFileError(path, f"BEV npz lacks key(s) {', '.join(missing)}")
             arrays = {k: data[k] for k in ("labels", "instance", "visibility", "classes", "grid")}
-    except KeyError as exc:
-        raise CorruptFileError(path, f"BEV npz lacks key {exc}") from None
+    except CorruptFileError:
+        raise
     except (OSError, ValueError) as exc:
         raise CorruptFileError(path, f"not a readable npz: {exc}") from None
     grid = json.loads(str(arrays["grid"]))

@@ -1,0 +1,87 @@
+import numpy as np
+import pytest
+
+from ovrecon.errors import InvalidValueError
+from ovrecon.evaluate import EvalBox, SampleEval, bev_box_iou, evaluate_samples, match_greedy, parse_split
+from ovrecon.geometry import Box3D
+
+CAR = Box3D.from_yaw([10, 0, 0.8], [2, 4, 1.6], 0.0, "ego")
+TRUCK = Box3D.from_yaw([-10, 5, 1.5], [2.5, 8, 3], 0.5, "ego")
+PED = Box3D.from_yaw([5, -5, 0.9], [0.8, 0.8, 1.8], 0.0, "ego")
+
+
+def _gt():
+    return [EvalBox(CAR, "car", 1, 4, 100), EvalBox(TRUCK, "truck", 1, 4, 100), EvalBox(PED, "pedestrian", 1, 4, 50)]
+
+
+def test_bev_box_iou_values():
+    assert bev_box_iou(CAR, CAR) == pytest.approx(1.0)
+    shifted = Box3D.from_yaw([11, 0, 0.8], [2, 4, 1.6], 0.0, "ego")
+    assert bev_box_iou(CAR, shifted) == pytest.approx(6 / 10)
+    rotated = Box3D.from_yaw([10, 0, 0.8], [2, 2, 1], np.pi / 4, "ego")
+    square = Box3D.from_yaw([10, 0, 0.8], [2, 2, 1], 0.0, "ego")
+    inter = 4 - 4 * (0.5 * (2 - np.sqrt(2)) ** 2)  # an octagon: the square minus four corner triangles
+    assert bev_box_iou(rotated, square) == pytest.approx(inter / (8 - inter))
+
+
+def test_perfect_labels_score_one():
+    report = evaluate_samples([SampleEval("t", _gt(), _gt())])
+    assert report["mode"] == "labeled"
+    assert report["iou"]["per_class"]["car"] == 1.0 and report["iou"]["per_class"]["truck"] == 1.0
+    assert report["iou"]["per_class"]["bus"] is None and report["iou"]["novel"] == 1.0
+    assert report["vehicle_iou"] == 1.0
+    veh = report["boxes"]["vehicle"]["iou>=0.3"]
+    assert (veh["recall"], veh["precision"], veh["gt"]) == (1.0, 1.0, 2)
+    assert report["statistics"]["ratio"]["car"] == 1.0
+
+
+def test_wrong_class_costs_iou_and_vehicle_precision():
+    preds = [EvalBox(CAR, "truck"), EvalBox(TRUCK, "truck"), EvalBox(PED, "car")]
+    report = evaluate_samples([SampleEval("t", _gt(), preds)])
+    assert report["iou"]["per_class"]["car"] == 0.0
+    truck_cells = 2.5 * 8 / 0.25
+    assert report["iou"]["per_class"]["truck"] == pytest.approx(truck_cells / (truck_cells + 32), rel=0.05)
+    veh = report["boxes"]["vehicle"]["iou>=0.3"]
+    assert veh["tp"] == 2 and veh["fp"] == 1  # the "car" on the pedestrian
+
+
+def test_proposal_only_ignores_non_vehicle_matches_and_far_objects():
+    far = EvalBox(Box3D.from_yaw([70, 0, 0.8], [2, 4, 1.6], 0.0, "ego"), "car", 1, 4, 100)
+    sparse = EvalBox(Box3D.from_yaw([0, 20, 0.8], [2, 4, 1.6], 0.0, "ego"), "car", 1, 4, 3)
+    gt = _gt() + [far, sparse]
+    preds = [EvalBox(b.box, None, 0.9) for b in gt] + [EvalBox(Box3D.from_yaw([30, 30, 1], [1, 1, 1], 0, "ego"), None, 0.1)]
+    report = evaluate_samples([SampleEval("t", gt, preds)])
+    assert report["mode"] == "proposals" and report["iou"]["all"] is None
+    veh = report["boxes"]["vehicle"]["distance<=2.0m"]
+    assert (veh["tp"], veh["fp"], veh["gt"]) == (2, 1, 2)  # ped and sparse car ignored, far car out of range
+    obj = report["boxes"]["object"]["iou>=0.3"]
+    assert (obj["tp"], obj["gt"]) == (3, 3)
+    assert report["statistics"]["pseudo"] == {"object": 6}
+    assert 0 < report["vehicle_iou"] < 1
+
+
+def test_low_visibility_cells_are_ignored():
+    gt = [EvalBox(CAR, "car", 1, 1, 100)]  # visibility token 1 < 2: its cells do not count
+    report = evaluate_samples([SampleEval("t", gt, [])])
+    assert report["iou"]["per_class"]["car"] is None or report["iou"]["per_class"]["car"] == 0.0
+    assert report["vehicle_iou"] is None
+    report1 = evaluate_samples([SampleEval("t", gt, [])], min_visibility=1)
+    assert report1["vehicle_iou"] == 0.0
+
+
+def test_match_greedy_prefers_high_scores():
+    preds = [EvalBox(CAR, None, 0.1), EvalBox(CAR, None, 0.9)]
+    assert match_greedy(preds, _gt(), "iou", 0.3) == [-1, 0]
+    with pytest.raises(InvalidValueError, match="criterion: expected 'iou' or 'distance'"):
+        match_greedy(preds, _gt(), "giou", 0.3)
+
+
+def test_parse_split():
+    assert parse_split("base=car,bus;novel=truck") == {"base": ("car", "bus"), "novel": ("truck",)}
+    assert parse_split(None)["novel"] == ("truck", "bus", "motorcycle")
+    with pytest.raises(InvalidValueError, match="--split: unknown group 'rare'"):
+        parse_split("rare=car")
+    with pytest.raises(InvalidValueError, match=r"--split: class\(es\) \['car'\] in both base and novel"):
+        parse_split("base=car;novel=car")
+    with pytest.raises(InvalidValueError, match="min_visibility: must be 1..4, got 5"):
+        evaluate_samples([], min_visibility=5)
