@@ -138,10 +138,12 @@ def footprint_cells(fp: np.ndarray, grid: BEVGrid) -> tuple[np.ndarray, np.ndarr
     rows = r0[box] + local // width
     cols = c0[box] + local % width
     x, y = grid.cell_to_xy(rows, cols)
-    a = fp[box]  # [K, 4, 2]
-    edge = np.roll(a, -1, axis=1) - a
-    cross = edge[..., 0] * (y[:, None] - a[..., 1]) - edge[..., 1] * (x[:, None] - a[..., 0])
-    inside = (cross >= 0).all(axis=1)
+    # Half-plane k of box b: ex * (y - ay) - ey * (x - ax) >= 0, i.e. ex * y - ey * x >= ex * ay - ey * ax.
+    edge = np.roll(fp, -1, axis=1) - fp  # [B, 4, 2]
+    bound = edge[..., 0] * fp[..., 1] - edge[..., 1] * fp[..., 0]  # [B, 4]
+    inside = np.ones(K, bool)
+    for k in range(4):
+        inside &= edge[box, k, 0] * y - edge[box, k, 1] * x >= bound[box, k]
     return box[inside], rows[inside], cols[inside]
 
 
