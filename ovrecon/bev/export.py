@@ -250,3 +250,33 @@ def write_nuscenes_results(path: str | os.PathLike, boxes_by_sample: Mapping[str
                            meta: dict | None = None) -> None:
     """Atomically write `nuscenes_results` as JSON."""
     write_json(path, nuscenes_results(boxes_by_sample, meta))
+
+
+# One sample / one run -------------------------------------------------------------------------
+def export_sample(run, sample, boxes, classes: Sequence[str], grid: BEVGrid | None = None) -> BEVRaster:
+    """Rasterize a sample's `LabeledBox` values and write every per-sample output; return the raster.
+
+    Writes ``bev/<token>.npz`` and ``.png``, ``export/cvt/<scene>/`` and
+    ``export/gaussianlss/<scene>/`` files into the `ovrecon.run.RunDirectory` `run`.
+    """
+    from ovrecon.bev.rasterize import rasterize_labeled_boxes
+
+    raster = rasterize_labeled_boxes(boxes, classes, grid)
+    write_bev_npz(run.bev_path(sample.token), raster)
+    write_bev_preview(run.bev_path(sample.token).with_suffix(".png"), raster)
+    write_cvt_labels(run.export_dir / "cvt" / sample.scene_name, sample.token, raster)
+    write_gaussianlss_boxes(run.export_dir / "gaussianlss" / sample.scene_name, sample.token, boxes, sample.T_global_ego)
+    return raster
+
+
+def export_results(run, scene) -> Path:
+    """Write ``export/nuscenes_results.json`` of the run's ``boxes/`` for the samples of `scene`; return its path."""
+    from ovrecon.labels import read_labeled_boxes
+
+    by_sample = {s.token: (read_labeled_boxes(run.boxes_path(s.token))[1], s.T_global_ego)
+                 for s in scene.samples if run.is_done(s.token, "boxes")}
+    if not by_sample:
+        raise InvalidValueError(f"{run.root}: no boxes/ for scene {scene.name} to export")
+    path = run.export_dir / "nuscenes_results.json"
+    write_nuscenes_results(path, by_sample)
+    return path

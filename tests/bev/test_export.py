@@ -92,3 +92,24 @@ def test_labeled_boxes_round_trip(tmp_path):
         np.testing.assert_allclose(db.pop("wxyz"), da.pop("wxyz"), atol=1e-12)  # re-normalised on read
         assert da == db
     assert set(back[0].to_dict()) == {"center", "wlh", "wxyz", "label", "scores", "visibility", "source", "score"}
+
+
+def test_export_sample_and_results_round_trip(tmp_path):
+    from proposals.synthetic_lidar import CARS, make_scene
+
+    from ovrecon.bev.export import export_results, export_sample
+    from ovrecon.proposals.importers import load_imported_proposals
+    from ovrecon.run import RunDirectory
+
+    scene = make_scene(tmp_path, CARS, n_samples=1)
+    sample = scene.samples[0]
+    run = RunDirectory(tmp_path / "run")
+    boxes = [LabeledBox(b, "car", 0.8, {}, 4, "test") for b in CARS]
+    write_labeled_boxes(run.boxes_path(sample.token), sample.token, boxes)
+    raster = export_sample(run, sample, boxes, CLASSES)
+    np.testing.assert_array_equal(read_bev_npz(run.bev_path(sample.token)).labels, raster.labels)
+    assert (run.export_dir / "cvt" / scene.name / f"bev_{sample.token}.png").is_file()
+    assert read_gaussianlss_boxes(run.export_dir / "gaussianlss" / scene.name / f"gt_box_{sample.token}.npz").shape == (3, 9)
+    imported = load_imported_proposals(export_results(run, scene), scene.samples)[sample.token]
+    for a, p in zip(CARS, imported):
+        np.testing.assert_allclose(p.box.center, a.center, atol=1e-9)

@@ -9,7 +9,7 @@ from ovrecon.proposals import ClusterConfig, propose_from_points, propose_sample
 from ovrecon.proposals.cluster import (
     closeness_scores, cluster_dbscan, estimate_ground, fit_box_closeness, fit_plane_ransac, voxel_downsample,
 )
-from synthetic_lidar import CARS, box_surface_points, ground_points, make_scene, scene_points
+from proposals.synthetic_lidar import CARS, box_surface_points, ground_points, make_scene, scene_points
 
 
 def _yaw_error(a, b):

@@ -10,7 +10,7 @@ from ovrecon.geometry import Box3D
 from ovrecon.labels import LabeledBox
 from ovrecon.proposals import Proposal, ProposalSet, read_proposals, write_proposals
 from ovrecon.proposals.importers import import_mmdet3d_pkl, load_imported_proposals
-from synthetic_lidar import CARS, make_scene
+from proposals.synthetic_lidar import CARS, make_scene
 
 
 def test_proposal_file_round_trip(tmp_path):
