@@ -145,21 +145,24 @@ def _write_scene(out: Path, writer: TableWriter, config: SynthConfig, index: int
     annotations: dict[int, list[dict]] = {}  # object index -> its annotation rows in keyframe order
     keyframe_truth = {}
     cam_sd = {cam.channel: [tok("sample_data", cam.channel, k) for k in range(K)] for cam in CAMERA_RIG}
+    theta = _street_angle(world)
     for n, (k, j) in enumerate(lidar_readings):
         ts = sample_ts[k] - j * SWEEP_INTERVAL_US
         t = (ts - t0_us) / 1e6
-        T_street_ego = world.ego.T_street_ego(t)
-        T_global_ego = _global(world, T_street_ego)
+        ego_translation, ego_rotation = _ego_global(world, theta, t)
         is_key = j == 0
         folder = "samples" if is_key else "sweeps"
         filename = f"{folder}/{LIDAR_CHANNEL}/{logfile}__{LIDAR_CHANNEL}__{ts}.pcd.bin"
-        ego_rows.append(_ego_pose_row(lidar_sd[n], ts, T_global_ego))
+        ego_rows.append({"token": lidar_sd[n], "timestamp": ts, "rotation": ego_rotation,
+                         "translation": ego_translation})
         sd_rows.append({"token": lidar_sd[n], "sample_token": sample_tokens[k], "ego_pose_token": lidar_sd[n],
                         "calibrated_sensor_token": calib_token[LIDAR_CHANNEL], "timestamp": ts, "fileformat": "pcd",
                         "is_key_frame": is_key, "height": 0, "width": 0, "filename": filename,
                         "prev": lidar_sd[n - 1] if n else "", "next": lidar_sd[n + 1] if n + 1 < len(lidar_sd) else ""})
-        snapshot = SnapshotScene(world, t, config.box_margin, config.threads) if config.sensors else None
-        if snapshot is not None:
+        snapshot = None
+        if config.sensors:
+            T_street_ego = world.ego.T_street_ego(t)
+            snapshot = SnapshotScene(world, t, config.box_margin, config.threads)
             sweep_rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, index, 1, n])))
             sweep = simulate_lidar(snapshot, T_street_ego @ T_ego_lidar, lidar_spec, sweep_rng)
             write_bytes(out / filename, sweep.points.astype("<f4").tobytes())
@@ -169,7 +172,8 @@ def _write_scene(out: Path, writer: TableWriter, config: SynthConfig, index: int
         for cam in CAMERA_RIG:
             sd_token = cam_sd[cam.channel][k]
             cam_file = f"samples/{cam.channel}/{logfile}__{cam.channel}__{ts}.jpg"
-            ego_rows.append(_ego_pose_row(sd_token, ts, T_global_ego))
+            ego_rows.append({"token": sd_token, "timestamp": ts, "rotation": ego_rotation,
+                             "translation": ego_translation})
             sd_rows.append({"token": sd_token, "sample_token": sample_tokens[k], "ego_pose_token": sd_token,
                             "calibrated_sensor_token": calib_token[cam.channel], "timestamp": ts, "fileformat": "jpg",
                             "is_key_frame": True, "height": height, "width": width, "filename": cam_file,
@@ -180,7 +184,7 @@ def _write_scene(out: Path, writer: TableWriter, config: SynthConfig, index: int
                 write_bytes(out / cam_file, _jpeg(render.rgb, config.jpeg_quality))
                 renders[cam.channel] = render
         keyframe_truth[k] = (sweep if snapshot is not None else None, renders)
-        _annotate(world, config, k, t, T_street_ego, T_global_ego, T_ego_lidar, sample_tokens[k],
+        _annotate(world, config, k, t, theta, (ego_translation, ego_rotation), T_ego_lidar, sample_tokens[k],
                   keyframe_truth[k], annotations, tok)
     writer.write("ego_pose", ego_rows)
     writer.write("sample_data", sd_rows)
@@ -216,42 +220,58 @@ def _write_scene(out: Path, writer: TableWriter, config: SynthConfig, index: int
     return log_token
 
 
-def _global(world: World, T_street_x: RigidTransform) -> RigidTransform:
-    M = world.T_global_street.matrix @ T_street_x.matrix
-    return RigidTransform(M, "global", T_street_x.from_frame)
+def _street_angle(world: World) -> float:
+    R = world.T_global_street.rotation
+    return float(np.arctan2(R[1, 0], R[0, 0]))
 
 
-def _ego_pose_row(token: str, ts: int, T_global_ego: RigidTransform) -> dict:
-    return {"token": token, "timestamp": ts, "rotation": _quat_list(T_global_ego.rotation),
-            "translation": T_global_ego.translation.tolist()}
+def _yaw_quats(yaw: np.ndarray) -> np.ndarray:
+    """Return wxyz quaternions [N, 4] of rotations about +z, scalar part >= 0 (as `matrix_to_quat`)."""
+    yaw = np.mod(np.asarray(yaw, float) + np.pi, 2 * np.pi) - np.pi  # (-pi, pi]: cos(yaw / 2) >= 0
+    q = np.zeros(yaw.shape + (4,))
+    q[..., 0], q[..., 3] = np.cos(yaw / 2), np.sin(yaw / 2)
+    return q
 
 
-def _annotate(world, config, k, t, T_street_ego, T_global_ego, T_ego_lidar, sample_token, truth, annotations, tok):
+def _ego_global(world: World, theta: float, t: float) -> tuple[list[float], list[float]]:
+    """Return the ego pose at t as the ego_pose table holds it: translation [3] and wxyz rotation [4]."""
+    xy = np.array([world.ego.s(t), world.ego.d(t), 0.0])
+    translation = world.T_global_street.apply(xy[None])[0]
+    return translation.tolist(), _yaw_quats(theta + world.ego.yaw(t)).tolist()
+
+
+def _annotate(world, config, k, t, theta, ego_pose, T_ego_lidar, sample_token, truth, annotations, tok):
     """Append the annotation rows of keyframe k (objects within range) to `annotations`."""
     sweep, renders = truth
-    ego_xy = T_street_ego.translation[:2]
-    # Boxes as the tables will hold them, and the keyframe points in the ego frame, for num_lidar_pts.
-    T_ego_global = RigidTransform.from_quat(np.asarray(_quat_list(T_global_ego.rotation)),
-                                            np.asarray(T_global_ego.translation.tolist()), "global", "ego").inverse()
-    points_ego = T_ego_lidar.apply(sweep.points[:, :3].astype(np.float64)) if sweep is not None else None
-    visible = sum(r.visible_pixels for r in renders.values()) if renders else None
-    silhouette = sum(r.silhouette_pixels for r in renders.values()) if renders else None
-    for obj in world.objects:
-        center_street = obj.center(t)
-        if np.hypot(*(center_street[:2] - ego_xy)) > config.annotation_range:
-            continue
-        center = world.T_global_street.apply(center_street[None])[0]
-        rotation = _quat_list(world.T_global_street.rotation @ obj.rotation())
+    objects = world.objects
+    if not objects:
+        return
+    s0 = np.array([o.s0 for o in objects])
+    vel = np.array([o.velocity for o in objects])
+    centers = np.column_stack([s0 + vel * t, [o.d for o in objects],
+                               [o.z_bottom + o.wlh[2] / 2 for o in objects]])
+    ego_xy = np.array([world.ego.s(t), world.ego.d(t)])
+    near = np.flatnonzero(np.hypot(*(centers[:, :2] - ego_xy).T) <= config.annotation_range)
+    translations = world.T_global_street.apply(centers[near]).tolist()
+    rotations = _yaw_quats(theta + np.array([objects[i].yaw for i in near])).tolist()
+    if sweep is not None:
+        # Boxes and points in the ego frame exactly as a reader rebuilds them from the tables.
+        T_ego_global = RigidTransform.from_quat(np.asarray(ego_pose[1]), np.asarray(ego_pose[0]),
+                                                "global", "ego").inverse()
+        points_ego = T_ego_lidar.apply(sweep.points[:, :3].astype(np.float64))
+        visible = sum(r.visible_pixels for r in renders.values())
+        silhouette = sum(r.silhouette_pixels for r in renders.values())
+    for i, translation, rotation in zip(near, translations, rotations):
+        obj = objects[i]
         row = {"token": tok("sample_annotation", obj.index, k), "sample_token": sample_token,
                "instance_token": tok("instance", obj.index), "visibility_token": "",
                "attribute_tokens": [make_token(config.seed, "attribute", a) for a in obj.attributes],
-               "translation": center.tolist(), "size": [float(v) for v in obj.wlh], "rotation": rotation,
+               "translation": translation, "size": [float(v) for v in obj.wlh], "rotation": rotation,
                "prev": "", "next": "", "num_lidar_pts": -1, "num_radar_pts": 0, "_k": k, "_obj": obj.index}
-        if points_ego is not None:
-            box_ego = Box3D(np.asarray(row["translation"]), np.asarray(row["size"]), np.asarray(rotation),
+        if sweep is not None:
+            box_ego = Box3D(np.asarray(translation), np.asarray(row["size"]), np.asarray(rotation),
                             "global").transform(T_ego_global)
             row["num_lidar_pts"] = int(box_ego.contains(points_ego).sum())
-        if visible is not None:
             total = int(silhouette[obj.index])
             row["visibility_token"] = _visibility_token(visible[obj.index] / total if total else 0.0)
         annotations.setdefault(obj.index, []).append(row)

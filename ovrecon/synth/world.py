@@ -90,9 +90,13 @@ class EgoTrajectory:
         w = 2 * np.pi / self.sway_period
         return self.sway * w * np.cos(w * t + self.sway_phase)
 
+    def yaw(self, t):
+        """Return the heading (street frame) at time t: along the velocity."""
+        return np.arctan2(self.dd(t), self.ds(t)) if self.speed > 0 else 0.0 * np.asarray(t, float)
+
     def T_street_ego(self, t: float) -> RigidTransform:
         """Return the ego pose at time t (rear axle on the ground, x along the direction of travel)."""
-        yaw = float(np.arctan2(self.dd(t), self.ds(t))) if self.speed > 0 else 0.0
+        yaw = float(self.yaw(t))
         c, s = np.cos(yaw), np.sin(yaw)
         R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         return RigidTransform.from_rt(R, np.array([self.s(t), self.d(t), 0.0]), "street", "ego")
@@ -248,32 +252,30 @@ def facade_appearance(points: np.ndarray, normals: np.ndarray, base: np.ndarray)
 # Generation
 
 
-@dataclass
 class _Occupancy:
-    """Footprints over time, to keep objects (and the ego) from overlapping during the scene."""
+    """Footprints over time (s interval per sampled time, d band), to keep objects and the ego apart."""
 
-    times: np.ndarray  # [n]
-    s_lo: list = field(default_factory=list)  # each [n]
-    s_hi: list = field(default_factory=list)
-    d_lo: list = field(default_factory=list)
-    d_hi: list = field(default_factory=list)
+    def __init__(self, times: np.ndarray):
+        self.times = times  # [n]
+        self.count = 0
+        self.s = np.empty((256, 2, len(times)))  # rows: [s_lo(t), s_hi(t)]
+        self.d = np.empty((256, 2))
 
     def add(self, s_lo, s_hi, d_lo, d_hi):
-        self.s_lo.append(np.broadcast_to(s_lo, self.times.shape))
-        self.s_hi.append(np.broadcast_to(s_hi, self.times.shape))
-        self.d_lo.append(d_lo)
-        self.d_hi.append(d_hi)
+        if self.count == len(self.d):
+            self.s = np.concatenate([self.s, np.empty_like(self.s)])
+            self.d = np.concatenate([self.d, np.empty_like(self.d)])
+        self.s[self.count, 0], self.s[self.count, 1] = s_lo, s_hi
+        self.d[self.count] = d_lo, d_hi
+        self.count += 1
 
     def free(self, s_lo, s_hi, d_lo, d_hi, gap) -> bool:
-        if not self.d_lo:
+        d = self.d[: self.count]
+        band = np.flatnonzero((d_lo < d[:, 1] + gap) & (d[:, 0] < d_hi + gap))
+        if len(band) == 0:
             return True
-        dl, dh = np.array(self.d_lo), np.array(self.d_hi)
-        band = (d_lo < dh + gap) & (dl < d_hi + gap)
-        if not band.any():
-            return True
-        sl, sh = np.array(self.s_lo)[band], np.array(self.s_hi)[band]
-        overlap = (np.broadcast_to(s_lo, self.times.shape) < sh + gap) & (sl < np.broadcast_to(s_hi, self.times.shape) + gap)
-        return not overlap.any()
+        s = self.s[band]
+        return not ((s_lo < s[:, 1] + gap) & (s[:, 0] < s_hi + gap)).any()
 
 
 def _footprint_half(wlh, yaw) -> tuple[float, float]:
