@@ -166,16 +166,22 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     write_nuscenes_results(run.export_dir / "nuscenes_results.json", boxes_by_sample,
                            meta={"use_camera": True, "use_lidar": True, "use_radar": False, "use_map": False,
                                  "use_external": False})
-    report = scene_report(run, chosen, seconds, len(todo))
+    evaluation = None
+    if all(s.has_annotations for s in chosen):
+        from ovrecon.evaluate import evaluate_run
+
+        evaluation = evaluate_run(run, scene=subset)
+    report = scene_report(run, chosen, seconds, len(todo), evaluation)
     run.update_manifest(stage=STAGE, stage_info={"status": "done", "total": len(chosen), "labeled": len(todo),
                                                  "skipped": len(chosen) - len(todo), "seconds": round(seconds, 3)})
     n_boxes = sum(len(b) for b, _ in boxes_by_sample.values())
     return LabelSummary(run.root, len(todo), len(chosen) - len(todo), n_boxes, seconds, report)
 
 
-def scene_report(run: RunDirectory, samples, seconds: float, labeled: int) -> dict:
-    """Aggregate the per-keyframe stats into ``report.json`` and ``report.md``; return the report."""
+def scene_report(run: RunDirectory, samples, seconds: float, labeled: int, evaluation: dict | None = None) -> dict:
+    """Write ``report.json`` and ``report.md``: labeling counts, pruning, timings, evaluation; return the report."""
     from ovrecon.atomic import write_text
+    from ovrecon.evaluate import report_markdown
 
     counts, labels, timing = Counter(), Counter(), Counter()
     for s in samples:
@@ -184,19 +190,20 @@ def scene_report(run: RunDirectory, samples, seconds: float, labeled: int) -> di
         labels.update(stats["labels"])
         timing.update(stats["seconds"])
     n = max(1, len(samples))
-    report = {
+    labeling = {
         "keyframes": len(samples), "labeled_this_run": labeled, "wall_seconds": round(seconds, 3),
         "counts": dict(counts), "labels": dict(sorted(labels.items())),
         "seconds_per_keyframe": {k: round(v / n, 4) for k, v in timing.items()},
     }
-    previous = json.loads(run.report_json.read_text()) if run.report_json.is_file() else {}
-    report = {**previous, "labeling": report}
+    report = {**(evaluation or {}), "labeling": labeling}
     write_json(run.report_json, report)
     lines = ["# Labeling report", "", f"Keyframes: {len(samples)} (labeled in this run: {labeled})", "",
-             "| step | count |", "|---|---|"]
+             "| proposals and pruning | count |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in counts.items()]
     lines += ["", "| label | boxes |", "|---|---|"] + [f"| {k} | {v} |" for k, v in sorted(labels.items())]
-    lines += ["", "| seconds per keyframe | |", "|---|---|"]
+    lines += ["", "| step | seconds per keyframe |", "|---|---|"]
     lines += [f"| {k} | {v / n:.3f} |" for k, v in timing.items()]
-    write_text(run.root / "report_label.md", "\n".join(lines) + "\n")
+    if evaluation:
+        lines += ["", report_markdown(evaluation, "Evaluation against ground truth")]
+    write_text(run.report_md, "\n".join(lines) + "\n")
     return report

@@ -29,7 +29,7 @@ def box_run(dataset, tmp_path_factory):
 
 def files_of(run):
     return {p.relative_to(run).as_posix(): p.read_bytes() for p in sorted(run.rglob("*")) if p.is_file()
-            and p.name not in ("manifest.json", "report.json", "report_label.md")
+            and p.name not in ("manifest.json", "report.json", "report.md")
             and not p.relative_to(run).as_posix().startswith("stats/")}
 
 
