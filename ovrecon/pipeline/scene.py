@@ -1,7 +1,7 @@
 """Label a whole scene into a run directory: resumable, atomic, optionally in worker processes.
 
 Per keyframe the files are written in a fixed order, each atomically: ``masks/<sample>/*.png``,
-``bev/<sample>.npz`` and ``.png``, ``export/cvt/``, ``export/gaussianlss/``, ``stats/<sample>.json``
+``bev/<sample>.npz`` and ``.png``, ``export/cvt/<scene>/``, ``export/gaussianlss/<scene>/``, ``stats/<sample>.json``
 and last ``boxes/<sample>.json``, which marks the keyframe done. A run killed at any moment
 leaves whole files only; the re-run redoes the keyframes without ``boxes/`` and, since every
 step is deterministic, gives the same bytes as an uninterrupted run.
@@ -88,8 +88,7 @@ def _label_one(sample):
 
 def label_and_write(sample, run: RunDirectory, models, config: LabelConfig) -> dict:
     """Label one keyframe from its proposals in `run` and write all its outputs; return its stats."""
-    from ovrecon.bev.export import write_bev_npz, write_bev_preview, write_cvt_labels, write_gaussianlss_boxes
-    from ovrecon.bev.rasterize import rasterize_labeled_boxes
+    from ovrecon.bev.export import export_sample
     from ovrecon.labels import write_labeled_boxes
     from ovrecon.pipeline.label import label_sample
     from ovrecon.proposals.model import read_proposals
@@ -99,11 +98,7 @@ def label_and_write(sample, run: RunDirectory, models, config: LabelConfig) -> d
     result = label_sample(sample, proposals, segmenter, classifier, vocab, config)
     for channel, mask in result.masks.items():
         write_png(run.masks_dir / sample.token / f"{channel}.png", mask)
-    raster = rasterize_labeled_boxes(result.boxes, vocab.names)
-    write_bev_npz(run.bev_path(sample.token), raster)
-    write_bev_preview(run.bev_dir / f"{sample.token}.png", raster)
-    write_cvt_labels(run.export_dir / "cvt", sample.token, raster)
-    write_gaussianlss_boxes(run.export_dir / "gaussianlss", sample.token, result.boxes, sample.T_global_ego)
+    export_sample(run, sample, result.boxes, vocab.names)
     stats = result.report()
     write_json(run.root / "stats" / f"{sample.token}.json", stats)
     write_labeled_boxes(run.boxes_path(sample.token), sample.token, result.boxes)  # last: marks the keyframe done
@@ -119,7 +114,7 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     written to ``proposals/`` first (reused on re-runs). Keyframes already labeled are skipped
     unless `force`. A run directory of another scene is refused.
     """
-    from ovrecon.bev.export import write_nuscenes_results
+    from ovrecon.bev.export import export_results
     from ovrecon.labels import read_labeled_boxes
     from ovrecon.progress import progress
     from ovrecon.proposals.scene import propose_scene
@@ -162,10 +157,7 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     bar.close()
     seconds = time.perf_counter() - start
 
-    boxes_by_sample = {s.token: (read_labeled_boxes(run.boxes_path(s.token))[1], s.T_global_ego) for s in chosen}
-    write_nuscenes_results(run.export_dir / "nuscenes_results.json", boxes_by_sample,
-                           meta={"use_camera": True, "use_lidar": True, "use_radar": False, "use_map": False,
-                                 "use_external": False})
+    export_results(run, subset)
     evaluation = None
     if all(s.has_annotations for s in chosen):
         from ovrecon.evaluate import evaluate_run
@@ -174,7 +166,7 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     report = scene_report(run, chosen, seconds, len(todo), evaluation)
     run.update_manifest(stage=STAGE, stage_info={"status": "done", "total": len(chosen), "labeled": len(todo),
                                                  "skipped": len(chosen) - len(todo), "seconds": round(seconds, 3)})
-    n_boxes = sum(len(b) for b, _ in boxes_by_sample.values())
+    n_boxes = sum(len(read_labeled_boxes(run.boxes_path(s.token))[1]) for s in chosen)
     return LabelSummary(run.root, len(todo), len(chosen) - len(todo), n_boxes, seconds, report)
 
 

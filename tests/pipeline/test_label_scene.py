@@ -38,7 +38,8 @@ def test_run_directory_layout(box_run):
     token = "ca9a282c9e77460f8360f564131a8af5"
     assert summary.labeled == 1 and summary.boxes > 5
     for rel in (f"proposals/{token}.json", f"boxes/{token}.json", f"bev/{token}.npz", f"bev/{token}.png",
-                f"export/cvt/bev_{token}.png", f"export/gaussianlss/gt_box_{token}.npz",
+                f"export/cvt/n015-2018-07-24-11-22-45+0800/bev_{token}.png",
+                f"export/gaussianlss/n015-2018-07-24-11-22-45+0800/gt_box_{token}.npz",
                 "export/nuscenes_results.json", "manifest.json", "report.json"):
         assert (run / rel).is_file(), rel
     assert sorted(p.stem for p in (run / "masks" / token).glob("*.png")) == sorted(
