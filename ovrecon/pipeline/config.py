@@ -18,11 +18,16 @@ class PruneConfig:
         max_area_ratio: above it the mask spills far beyond the box: an under-sized box, or a
             mask leaking into the background; dropped too.
         min_mask_score: masks the segmenter itself rates lower are dropped.
+        max_size_sigma: a box is dropped before segmentation when its (w, l, h) lies more than
+            this many standard deviations (any dimension, w/l in either order) from the size
+            prior of every vocabulary class: walls, hedges and bus shelters that the clustering
+            proposes but no class fits. None keeps every box.
     """
 
     min_area_ratio: float = 0.15
     max_area_ratio: float = 1.5
     min_mask_score: float = 0.0
+    max_size_sigma: float | None = 3.0
 
 
 @dataclass(frozen=True)

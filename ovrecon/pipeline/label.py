@@ -17,7 +17,18 @@ from ovrecon.pipeline.views import BoxView, best_views, box_views
 
 log = logging.getLogger(__name__)
 
-PRUNE_REASONS = ("not-visible", "mask-too-small", "mask-too-large", "low-mask-score")
+PRUNE_REASONS = ("implausible-size", "not-visible", "mask-too-small", "mask-too-large", "low-mask-score")
+
+
+def plausible_sizes(wlh: np.ndarray, mean: np.ndarray, std: np.ndarray, max_sigma: float) -> np.ndarray:
+    """Return a bool [N]: whether each size [N, 3] is within `max_sigma` of some class prior [C, 3].
+
+    Width and length are tried in both orders (fitted boxes often swap them).
+    """
+    z = np.abs(wlh[:, None, :] - mean[None]) / std[None]  # [N, C, 3]
+    z_swapped = np.abs(wlh[:, None, [1, 0, 2]] - mean[None]) / std[None]
+    fits = (z.max(-1) <= max_sigma) | (z_swapped.max(-1) <= max_sigma)  # [N, C]
+    return fits.any(axis=1)
 
 
 @dataclass(eq=False)
@@ -84,12 +95,17 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
     cameras = [sample.camera(c) for c in channels]
     points = sample.load_lidar(config.nsweeps).xyz
     boxes = [p.box for p in proposals]
+    candidates = np.ones(len(boxes), bool)
+    if config.prune.max_size_sigma is not None and boxes:
+        mean, std = vocab.size_priors()
+        candidates = plausible_sizes(np.stack([b.wlh for b in boxes]), mean, std, config.prune.max_size_sigma)
+    counts["implausible-size"] = int((~candidates).sum())
 
     # 1. Views with occlusion; keep each box's largest view (one 2D instance per 3D box).
     depth_maps = lidar_depth_maps(cameras, points, config.views.cell_px)
-    all_views = [v for dm in depth_maps for v in box_views(boxes, dm, config.views)]
+    all_views = [v for dm in depth_maps for v in box_views(boxes, dm, config.views) if candidates[v.box_index]]
     best = best_views(all_views)
-    counts["not-visible"] = len(boxes) - len(best)
+    counts["not-visible"] = int(candidates.sum()) - len(best)
     inside = np.zeros((len(boxes), len(points)), bool)
     for i, box in enumerate(boxes):
         inside[i] = box.contains(points)

@@ -127,8 +127,9 @@ def test_grabcut_labels_the_real_keyframe(dataset, tmp_path):
     summary = label_scene(dataset, dataset.default_scene(), tmp_path, LabelConfig())
     counts = summary.report["labeling"]["counts"]
     assert counts["proposals"] > 10 and counts["kept"] >= 0.5 * counts["proposals"]
-    assert counts["kept"] + sum(counts[r] for r in ("not-visible", "mask-too-small", "mask-too-large",
-                                                    "low-mask-score")) == counts["proposals"]
+    from ovrecon.pipeline.label import PRUNE_REASONS
+
+    assert counts["kept"] + sum(counts[r] for r in PRUNE_REASONS) == counts["proposals"]
 
 
 def test_select_samples(dataset):
