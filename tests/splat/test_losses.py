@@ -13,7 +13,7 @@ def test_photometric_loss_is_masked_l1_plus_dssim():
     target = torch.rand(16, 16, 3, generator=torch.Generator().manual_seed(0))
     render = target.clone()
     mask = torch.zeros(16, 16, dtype=torch.bool)
-    mask[:8] = True
+    mask[:3] = True  # SSIM windows (radius 5) of these rows do not reach row 8
     render[8:] += 0.5  # error only outside the mask
     assert float(photometric_loss(render, target, mask)) == pytest.approx(0.0, abs=1e-3)
     render2 = target + 0.1
