@@ -30,7 +30,8 @@ class GrabCutSegmenter(Segmenter):
 
     Args:
         iterations: GrabCut iterations (DESIGN.md: ~0.12 s for 1, ~0.23 s for 5 at 400x225).
-        max_side: long side of the working crop, pixels.
+        max_side: long side of the working crop, pixels (256: the real keyframe's 85 GT instances take
+            ~2.5 s of CPU, 400: ~3.4 s; mask IoU on the synthetic benchmark 0.984 vs 0.988).
         context: background margin around the box, as a fraction of the box's size.
         box_margin: dilation of the box before "outside = sure background", working pixels.
         point_radius: radius of the disks drawn around point prompts, working pixels.
@@ -39,7 +40,7 @@ class GrabCutSegmenter(Segmenter):
 
     name = "grabcut"
 
-    def __init__(self, iterations: int = 2, max_side: int = 400, context: float = 0.25, box_margin: int = 2,
+    def __init__(self, iterations: int = 2, max_side: int = 256, context: float = 0.25, box_margin: int = 2,
                  point_radius: int = 2, min_side: int = 6):
         if int(iterations) < 1:
             raise InvalidValueError(f"grabcut: iterations must be >= 1, got {iterations}")
@@ -72,16 +73,25 @@ class GrabCutSegmenter(Segmenter):
         import cv2
 
         height, width = image.shape[:2]
-        prior = prior_mask(prompt, box, width, height)
         u0, v0, u1, v1 = box
-        if min(u1 - u0, v1 - v0) < self.min_side or not prior.any():
-            return MaskResult(prior, 1.0)
-
-        # Crop (integer pixel window) = box + context, clipped to the image.
+        # Crop (integer pixel window) = box + context, clipped to the image. Everything below
+        # works in this window; only the returned mask is full-size.
         pad_u, pad_v = self.context * (u1 - u0), self.context * (v1 - v0)
         c0, c1 = pixel_range(max(u0 - pad_u, 0.0), min(u1 + pad_u, float(width)))
         r0, r1 = pixel_range(max(v0 - pad_v, 0.0), min(v1 + pad_v, float(height)))
         crop_w, crop_h = c1 - c0, r1 - r0
+        box_crop = (u0 - c0, v0 - r0, u1 - c0, v1 - r0)
+        hull_crop = None if prompt.hull is None else prompt.hull - [c0, r0]
+        prior = prior_mask(BoxPrompt(box_crop, hull_crop), box_crop, crop_w, crop_h)
+
+        def full_size(mask_crop: np.ndarray) -> np.ndarray:
+            mask = np.zeros((height, width), dtype=bool)
+            mask[r0:r1, c0:c1] = mask_crop
+            return mask
+
+        if min(u1 - u0, v1 - v0) < self.min_side or not prior.any():
+            return MaskResult(full_size(prior), 1.0)
+
         scale = min(1.0, self.max_side / max(crop_w, crop_h))
         work_w, work_h = max(1, int(round(crop_w * scale))), max(1, int(round(crop_h * scale)))
         sx, sy = work_w / crop_w, work_h / crop_h
@@ -120,12 +130,10 @@ class GrabCutSegmenter(Segmenter):
 
         fg_crop = fg_work if (work_w, work_h) == (crop_w, crop_h) else cv2.resize(
             fg_work, (crop_w, crop_h), interpolation=cv2.INTER_LINEAR)
-        mask = np.zeros((height, width), dtype=bool)
-        mask[r0:r1, c0:c1] = fg_crop >= 128
-        mask &= box_mask(box, width, height)
-        union = np.count_nonzero(mask | prior)
-        score = np.count_nonzero(mask & prior) / union if union else 0.0
-        return MaskResult(mask, float(score))
+        mask_crop = (fg_crop >= 128) & box_mask(box_crop, crop_w, crop_h)
+        union = np.count_nonzero(mask_crop | prior)
+        score = np.count_nonzero(mask_crop & prior) / union if union else 0.0
+        return MaskResult(full_size(mask_crop), float(score))
 
     def _draw_points(self, labels: np.ndarray, points: np.ndarray | None, to_work, value: int) -> None:
         import cv2

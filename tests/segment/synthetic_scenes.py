@@ -47,7 +47,8 @@ def loose_hull(centre, axes, grow: float = 1.15) -> np.ndarray:
 def lidar_like_points(truth: np.ndarray, box, n_fg: int = 30, n_bg: int = 30, seed: int = 0):
     """Return (fg [P, 2], bg [Q, 2]) pixel points: inside the object, and inside the box but off the object."""
     rng = np.random.default_rng(seed + 2)
-    u0, v0, u1, v1 = box
+    height, width = truth.shape
+    u0, v0, u1, v1 = max(box[0], 0), max(box[1], 0), min(box[2], width - 1e-6), min(box[3], height - 1e-6)
     rows, cols = np.nonzero(truth)
     pick = rng.choice(len(rows), size=min(n_fg, len(rows)), replace=False)
     fg = np.stack([cols[pick] + 0.5, rows[pick] + 0.5], 1)
