@@ -1,0 +1,44 @@
+"""``ovrecon reconstruct SCENE --labels RUN``: BAGS, a BEV-aware 3D Gaussian splatting of one scene."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from ovrecon.cli.options import dataroot_option
+
+
+@click.command("reconstruct")
+@click.argument("scene")
+@click.option("--labels", "labels_dir", type=click.Path(path_type=Path, file_okay=False), required=True,
+              help="An `ovrecon label` run directory of this scene (masks/, boxes/, bev/).")
+@click.option("--iters", type=click.IntRange(min=1), default=300, show_default=True, help="Optimisation steps.")
+@click.option("--ratio", type=click.FloatRange(0, 1, min_open=True), default=0.1, show_default=True,
+              help="Share of the scene's keyframes to use (at least one).")
+@click.option("--no-bev", is_flag=True, help="Drop the BEV occupancy term (vanilla 3DGS + depth + image occupancy).")
+@click.option("--depth-prior", type=click.Choice(["lidar", "mono"]), default="lidar", show_default=True)
+@click.option("--mono-model", default=None, help="Local directory or cached id of a depth model (--depth-prior mono).")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--render-width", type=click.IntRange(min=16), default=160, show_default=True,
+              help="Render and compare images at this width.")
+@click.option("--out", type=click.Path(path_type=Path), default=None, help="Output folder (default: RUN/recon).")
+@dataroot_option
+def reconstruct(scene, labels_dir, iters, ratio, no_bev, depth_prior, mono_model, device, render_width, out, dataroot):
+    """Optimise BAGS Gaussians of SCENE; write gaussians.ply, renders/, metrics.json and checkpoints."""
+    from ovrecon.dataset import open_dataset
+    from ovrecon.errors import ConfigError
+    from ovrecon.splat.reconstruct import ReconstructConfig
+    from ovrecon.splat.reconstruct import reconstruct as run
+
+    if not labels_dir.is_dir():
+        raise click.BadParameter(f"{labels_dir}: no such folder", param_hint="--labels")
+    try:
+        config = ReconstructConfig(iters=iters, ratio=ratio, use_bev=not no_bev, depth_prior=depth_prior,
+                                   mono_model=mono_model, device=device, render_width=render_width)
+    except ConfigError as exc:
+        raise click.UsageError(str(exc)) from None
+    dataset = open_dataset(dataroot)
+    metrics = run(dataset.scene(scene), labels_dir, out or labels_dir / "recon", config)
+    click.echo(json.dumps(metrics))
