@@ -78,6 +78,7 @@ def test_accuracy_on_boxes_sampled_from_priors(vocab):
     assert np.mean(list(accuracy.values())) > 0.75
 
 
+@pytest.mark.fixture_data
 def test_real_keyframe_gt_boxes(real_pkl, vocab):
     """On the real keyframe's GT boxes the distinct-size classes are recognised."""
     from ovrecon.dataset import open_dataset
