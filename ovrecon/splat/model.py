@@ -193,7 +193,8 @@ class GaussianModel:
     @classmethod
     def from_state_dict(cls, state: dict, device="cpu") -> "GaussianModel":
         p = state["params"]
-        model = cls(*(p[k].numpy() for k in PARAM_NAMES), state["is_object"].numpy(), state["scene_scale"], device)
+        model = cls(p["means"].numpy(), p["quats"].numpy(), p["log_scales"].numpy(), p["opacity_logits"].numpy(),
+                    p["sh_dc"].numpy(), state["is_object"].numpy(), state["scene_scale"], device)
         model.optimizer.load_state_dict(state["optimizer"])
         return model
 
