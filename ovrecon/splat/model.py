@@ -46,12 +46,12 @@ class DensifyConfig:
     max_gaussians: int = 200_000
 
     def scaled_to(self, iters: int) -> "DensifyConfig":
-        """Return the schedule compressed to a run of `iters` (the 30k-step 3DGS schedule scaled; refine at most every 10 steps)."""
+        """Return the schedule compressed to a run of `iters` (the 30k-step 3DGS schedule scaled; refine at most every 10 steps, reset at most every 100)."""
         f = iters / 30_000
         return DensifyConfig(**{**asdict(self), "refine_start_iter": max(1, int(self.refine_start_iter * f)),
                                 "refine_stop_iter": max(2, int(self.refine_stop_iter * f)),
                                 "refine_every": max(10, int(self.refine_every * f)),
-                                "reset_every": max(1, int(self.reset_every * f))})
+                                "reset_every": max(100, int(self.reset_every * f))})
 
 
 @dataclass(frozen=True)
