@@ -310,19 +310,25 @@ def _box_from_cluster(points: np.ndarray, height: np.ndarray, search_xy: np.ndar
                       config: ClusterConfig, source: str) -> Proposal | None:
     """Return the proposal of one cluster, or None when UNION's filters reject it."""
     fit = fit_box_closeness(points[:, :2], config.yaw_step, config.closeness_d0, search_xy)
-    length, width = fit.length, fit.width
+    length, width, center = fit.length, fit.width, np.asarray(fit.center, float)
+    heading = np.array([np.cos(fit.yaw), np.sin(fit.yaw)])
+    for axis, extent in ((heading, length), (np.array([-heading[1], heading[0]]), width)):
+        if extent < config.min_extent:  # grow on the unseen side, away from the sensor
+            away = 1.0 if float(center @ axis) >= 0 else -1.0
+            center = center + axis * away * (config.min_extent - extent) / 2
+    length, width = max(length, config.min_extent), max(width, config.min_extent)
     if length > config.max_length or width > config.max_width:
         return None
     if length * width < config.min_area or length > config.max_aspect * max(width, 1e-6):
         return None
     if height.min() > config.max_bottom:
         return None
-    bottom = float(ground.ground_z(fit.center[None])[0])
+    bottom = float(ground.ground_z(center[None])[0])
     top = float(points[:, 2].max())
     box_height = top - bottom
     if box_height < config.min_height:
         return None
-    box = Box3D.from_yaw([fit.center[0], fit.center[1], (top + bottom) / 2], [width, length, box_height], fit.yaw, "ego")
+    box = Box3D.from_yaw([center[0], center[1], (top + bottom) / 2], [width, length, box_height], fit.yaw, "ego")
     return Proposal(box, min(1.0, len(points) / config.score_points), source, len(points))
 
 

@@ -45,6 +45,9 @@ class ClusterConfig:
         max_length, max_width, min_height, max_bottom, max_aspect, min_area: UNION's filters
             (20, 6, 0.25, 0.75, 8, 0.25): length <= 20 m, width <= 6 m, height >= 0.25 m,
             lowest point <= 0.75 m above the ground, length/width <= 8, area >= 0.25 m^2.
+        min_extent: a fitted footprint side shorter than this (m) is widened to it, away from the
+            sensor: a LiDAR sees only an object's near faces, so a pedestrian or pole seen from
+            one side otherwise gets a sliver box that the area filter drops (0 disables).
         score_points: the score is min(1, num_points / score_points).
         seed: random seed of RANSAC and subsampling (results are deterministic).
         backend: "auto" (Open3D when importable, else scikit-learn), "open3d" or "sklearn".
@@ -80,6 +83,7 @@ class ClusterConfig:
     max_bottom: float = 0.75
     max_aspect: float = 8.0
     min_area: float = 0.25
+    min_extent: float = 0.4
     score_points: float = 100.0
     seed: int = 0
     backend: str = "auto"
