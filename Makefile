@@ -32,6 +32,8 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/ovrecon info
+	$(BIN)/ovrecon label --out runs/demo
+	@echo "labels, masks, BEV rasters and the report are in runs/demo/ (report.md, bev/*.png)"
 
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest
