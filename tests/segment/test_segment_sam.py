@@ -9,37 +9,14 @@ pytest.importorskip("transformers")
 
 from ovrecon.errors import ConfigError  # noqa: E402
 from ovrecon.segment import BoxPrompt, box_mask, get_segmenter  # noqa: E402
+from support.tiny_models import SAM_SIZE, build_tiny_sam  # noqa: E402
 
-SIZE = 64  # the tiny model's input side (the real SAM uses 1024)
+SIZE = SAM_SIZE
 
 
 @pytest.fixture(scope="module")
 def tiny_sam(tmp_path_factory):
-    """Return the folder of a tiny random SAM (model + processor) written with save_pretrained."""
-    import torch
-    from transformers import SamConfig, SamModel, SamProcessor
-    from transformers.models.sam.configuration_sam import SamMaskDecoderConfig, SamPromptEncoderConfig, SamVisionConfig
-
-    try:
-        from transformers import SamImageProcessorPil as ImageProcessor  # transformers >= 5 without torchvision
-    except ImportError:
-        from transformers import SamImageProcessor as ImageProcessor
-
-    torch.manual_seed(0)
-    vision = SamVisionConfig(hidden_size=32, output_channels=16, num_hidden_layers=2, num_attention_heads=2,
-                             image_size=SIZE, patch_size=8, window_size=4, global_attn_indexes=[1], mlp_dim=64,
-                             num_pos_feats=8)
-    prompt = SamPromptEncoderConfig(hidden_size=16, image_size=SIZE, patch_size=8, mask_input_channels=4)
-    decoder = SamMaskDecoderConfig(hidden_size=16, mlp_dim=32, num_hidden_layers=1, num_attention_heads=2,
-                                   iou_head_hidden_dim=16)
-    model = SamModel(SamConfig(vision_config=vision, prompt_encoder_config=prompt, mask_decoder_config=decoder))
-    processor = SamProcessor(image_processor=ImageProcessor(
-        size={"longest_edge": SIZE}, pad_size={"height": SIZE, "width": SIZE},
-        mask_size={"longest_edge": SIZE // 4}, mask_pad_size={"height": SIZE // 4, "width": SIZE // 4}))
-    path = tmp_path_factory.mktemp("tiny-sam")
-    model.save_pretrained(path)
-    processor.save_pretrained(path)
-    return path
+    return build_tiny_sam(tmp_path_factory.mktemp("tiny-sam"), SIZE)
 
 
 @pytest.fixture(scope="module")

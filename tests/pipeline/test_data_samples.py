@@ -1,0 +1,149 @@
+"""The labeling pipeline against the exact ground truth of the bundled synthetic scene."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from PIL import Image
+
+from ovrecon.cli.main import cli
+from ovrecon.dataset import open_dataset
+from ovrecon.pipeline.config import LabelConfig, PruneConfig
+from ovrecon.pipeline.label import label_sample
+from ovrecon.pipeline.scene import build_models
+from ovrecon.proposals.model import Proposal
+
+
+@pytest.fixture(scope="module")
+def scene(data_samples):
+    return open_dataset(data_samples).scene("synth-0001")
+
+
+def gt_instance_ids(data_samples, sample):
+    meta = json.loads((data_samples / "gt" / sample.token / "instances.json").read_text())
+    return {m["annotation_token"]: m["id"] for m in meta["instances"]}
+
+
+def mask_ious(data_samples, scene, segmenter, keyframes=(0, 5)):
+    """Mask IoU of each GT object (as its own proposal) against the exact GT instance mask."""
+    config = LabelConfig(segmenter=segmenter, prune=PruneConfig(min_area_ratio=0, max_area_ratio=1e9, max_size_sigma=None))
+    models = build_models(config)
+    ious = []
+    for k in keyframes:
+        sample = scene.samples[k]
+        proposals = [Proposal(a.box, 1.0, "gt", a.num_lidar_pts) for a in sample.annotations]
+        result = label_sample(sample, proposals, *models, config)
+        ids = gt_instance_ids(data_samples, sample)
+        for j, (p, view) in enumerate(zip(result.proposal_index, result.views)):
+            gt_png = data_samples / "gt" / sample.token / f"{view.channel}.instances.png"
+            gt = np.asarray(Image.open(gt_png)) == ids[sample.annotations[p].token]
+            if gt.sum() < 50:  # a few pixels: IoU is noise
+                continue
+            pred = result.masks[view.channel] == j + 1
+            ious.append((pred & gt).sum() / (pred | gt).sum())
+    return np.array(ious)
+
+
+def test_grabcut_masks_beat_the_box_baseline(data_samples, scene):
+    grabcut, box = mask_ious(data_samples, scene, "grabcut"), mask_ious(data_samples, scene, "box")
+    assert len(grabcut) == len(box) > 30
+    # measured on keyframes 0 and 5: grabcut mean 0.69, box 0.52 (see the closing note)
+    assert grabcut.mean() > 0.6 and np.median(grabcut) > 0.7
+    assert grabcut.mean() > box.mean() + 0.1
+
+
+def test_size_prior_accuracy_per_class(scene):
+    from ovrecon.classify import CropItem, get_classifier
+    from ovrecon.vocab import Vocabulary
+
+    vocab, classifier = Vocabulary.load(None), get_classifier("size-prior")
+    correct = defaultdict(list)
+    for sample in scene.samples[::2]:
+        points = sample.load_lidar().xyz
+        anns = [a for a in sample.annotations if a.detection_class in vocab.names]
+        items = [CropItem(a.box, points=points[a.box.contains(points)]) for a in anns]
+        for a, c in zip(anns, classifier.classify(items, vocab).argmax(1)):
+            correct[a.detection_class].append(vocab.names[c] == a.detection_class)
+    accuracy = {k: float(np.mean(v)) for k, v in correct.items()}
+    for name in ("car", "pedestrian", "bicycle", "barrier", "traffic_cone", "truck", "bus"):
+        assert accuracy[name] >= 0.9, (name, accuracy)
+    assert accuracy["motorcycle"] >= 0.6, accuracy
+    # Size alone cannot tell a trailer from a bus or a construction vehicle from a truck:
+    # that is the vision-language model's job (clip); no bound is asserted for those two.
+
+
+@pytest.mark.slow
+def test_label_then_evaluate_per_class_bev_iou(data_samples, tmp_path):
+    runner = CliRunner()
+    run = tmp_path / "run"
+    result = runner.invoke(cli, ["label", "--dataroot", str(data_samples), "--out", str(run)])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(cli, ["evaluate", str(run), "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    per_class = report["iou"]["per_class"]
+    # measured: car 50.6, bus 27.0, class-agnostic vehicle 38.8 (default grabcut + size-prior)
+    assert per_class["car"] > 0.4
+    assert per_class["bus"] > 0.1
+    assert report["vehicle_iou"] > 0.3
+    assert report["boxes"]["vehicle"]["iou>=0.3"]["precision"] > 0.6
+
+
+@pytest.mark.slow
+def test_sam_and_clip_end_to_end_with_tiny_models(data_samples, tmp_path):
+    from support.tiny_models import build_tiny_clip, build_tiny_sam
+
+    sam, clip = build_tiny_sam(tmp_path / "sam"), build_tiny_clip(tmp_path / "clip")
+    run = tmp_path / "run"
+    result = CliRunner().invoke(cli, [
+        "label", "--dataroot", str(data_samples), "--out", str(run), "--samples", "0",
+        "--segmenter", "sam", "--sam-model", str(sam), "--classifier", "clip+size-prior", "--clip-model", str(clip),
+        "--classes", "stroller,wheelchair", "--batch-size", "4"])
+    assert result.exit_code == 0, result.output
+    manifest = json.loads((run / "manifest.json").read_text())
+    assert manifest["config"]["label"]["pipeline"]["segmenter_options"]["model"] == str(sam)
+    (boxes_file,) = (run / "boxes").glob("*.json")
+    boxes = json.loads(boxes_file.read_text())["boxes"]
+    assert boxes
+    for box in boxes:
+        assert set(box["scores"]) >= {"car", "stroller", "wheelchair"}
+        assert sum(box["scores"].values()) == pytest.approx(1.0, abs=1e-4)
+        assert box["label"] == max(box["scores"], key=box["scores"].get)
+
+
+@pytest.mark.slow
+def test_killed_run_resumes_to_byte_identical_rasters(data_samples, tmp_path):
+    def command(out):
+        return [sys.executable, "-m", "ovrecon.cli.main", "-q", "label", "--dataroot", str(data_samples),
+                "--out", str(out), "--segmenter", "box"]
+
+    env = dict(os.environ, OVRECON_NO_PROGRESS="1")
+    clean = tmp_path / "clean"
+    subprocess.run(command(clean), check=True, env=env, capture_output=True)
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(command(killed), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((killed / "boxes").glob("*.json"))) < 3:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done_at_kill = len(list((killed / "boxes").glob("*.json")))
+    assert 0 < done_at_kill < 10, done_at_kill
+    subprocess.run(command(killed), check=True, env=env, capture_output=True)
+
+    def rasters(run):
+        return {p.relative_to(run).as_posix(): p.read_bytes()
+                for sub in ("bev", "masks", "boxes", "export") for p in sorted((run / sub).rglob("*")) if p.is_file()}
+
+    assert not list(killed.rglob("*.tmp"))
+    clean_files, resumed = rasters(clean), rasters(killed)
+    assert clean_files.keys() == resumed.keys()
+    assert all(clean_files[k] == resumed[k] for k in clean_files)
