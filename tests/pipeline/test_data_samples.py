@@ -147,3 +147,18 @@ def test_killed_run_resumes_to_byte_identical_rasters(data_samples, tmp_path):
     clean_files, resumed = rasters(clean), rasters(killed)
     assert clean_files.keys() == resumed.keys()
     assert all(clean_files[k] == resumed[k] for k in clean_files)
+
+
+@pytest.mark.slow
+def test_jobs_give_the_same_outputs_as_one_process(data_samples, tmp_path):
+    from ovrecon.pipeline.scene import label_scene
+
+    dataset = open_dataset(data_samples)
+    one, two = tmp_path / "one", tmp_path / "two"
+    label_scene(dataset, "synth-0001", one, LabelConfig(segmenter="box"), samples="0-3")
+    summary = label_scene(dataset, "synth-0001", two, LabelConfig(segmenter="box"), samples="0-3", jobs=2)
+    assert summary.labeled == 4
+    for sub in ("bev", "masks", "boxes"):
+        a = {p.relative_to(one): p.read_bytes() for p in (one / sub).rglob("*") if p.is_file()}
+        b = {p.relative_to(two): p.read_bytes() for p in (two / sub).rglob("*") if p.is_file()}
+        assert a == b and len(a) >= 4
