@@ -30,7 +30,9 @@ def _clouds(dataroot: Path | None):
     if dataroot is None:
         dataroot = REPO / "data_samples" if any((REPO / "data_samples").glob("v1.0-*")) else REAL_PKL
     ds = open_dataset(dataroot)
-    sample = ds.scene(ds.scenes()[0].name).samples[0]
+    samples = ds.scene(ds.scenes()[0].name).samples
+    # the last keyframe has the longest chain of earlier sweeps (data_samples: 2 per keyframe)
+    sample = max(samples, key=lambda s: len(s.sweeps))
     one = sample.load_lidar(1).xyz
     if len(sample.sweeps) >= 9:
         return dataroot, one, sample.load_lidar(10).xyz, "10 real sweeps"
