@@ -14,7 +14,7 @@ from ovrecon.cli.options import dataroot_option
 @click.argument("scene")
 @click.option("--labels", "labels_dir", type=click.Path(path_type=Path, file_okay=False), required=True,
               help="An `ovrecon label` run directory of this scene (masks/, boxes/, bev/).")
-@click.option("--iters", type=click.IntRange(min=1), default=300, show_default=True, help="Optimisation steps.")
+@click.option("--iters", type=click.IntRange(min=1), default=200, show_default=True, help="Optimisation steps.")
 @click.option("--ratio", type=click.FloatRange(0, 1, min_open=True), default=0.1, show_default=True,
               help="Share of the scene's keyframes to use (at least one).")
 @click.option("--no-bev", is_flag=True, help="Drop the BEV occupancy term (vanilla 3DGS + depth + image occupancy).")

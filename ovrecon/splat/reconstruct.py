@@ -51,7 +51,7 @@ class ReconstructConfig:
         seed: torch/numpy seed.
     """
 
-    iters: int = 300
+    iters: int = 200
     ratio: float = 0.1
     use_bev: bool = True
     depth_prior: str = "lidar"
