@@ -11,15 +11,14 @@ Convention:
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ovrecon.atomic import write_json, write_npz, write_png
-from ovrecon.errors import CorruptFileError, MissingFileError, RunDirectoryError
+from ovrecon.atomic import write_json, write_png
+from ovrecon.errors import MissingFileError, RunDirectoryError
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,19 +31,14 @@ class SampleSupervision:
     bev_mask: np.ndarray
 
 
-def read_manifest(labels_dir: Path) -> dict:
-    path = Path(labels_dir) / "manifest.json"
-    if not path.is_file():
-        raise MissingFileError(path, "labels run has no manifest.json")
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise CorruptFileError(path, f"invalid JSON: {exc}") from None
-
-
 def check_labels_scene(labels_dir: Path, scene_name: str) -> dict:
     """Return the labels run's manifest after checking it was made for `scene_name`."""
-    manifest = read_manifest(labels_dir)
+    from ovrecon.run import RunDirectory
+
+    manifest_path = Path(labels_dir) / "manifest.json"
+    if not manifest_path.is_file():
+        raise MissingFileError(manifest_path, "labels run has no manifest.json")
+    manifest = RunDirectory(labels_dir).read_manifest()
     scene = manifest.get("scene")
     if scene != scene_name:
         raise RunDirectoryError(f"{labels_dir}: labels are for scene '{scene}', not '{scene_name}'")
@@ -62,18 +56,13 @@ def read_mask(path: Path) -> np.ndarray:
 
 def load_sample_supervision(labels_dir: Path, sample, channels) -> SampleSupervision:
     """Return the `SampleSupervision` of `sample` from a labels run (masks for `channels`)."""
+    from ovrecon.bev.export import read_bev_npz
     from ovrecon.labels import read_labeled_boxes
 
     labels_dir = Path(labels_dir)
     masks = {ch: read_mask(labels_dir / "masks" / sample.token / f"{ch}.png") for ch in channels}
     _, boxes = read_labeled_boxes(labels_dir / "boxes" / f"{sample.token}.json")
-    bev_path = labels_dir / "bev" / f"{sample.token}.npz"
-    if not bev_path.is_file():
-        raise MissingFileError(bev_path, "BEV raster not found")
-    with np.load(bev_path, allow_pickle=False) as z:
-        if "labels" not in z:
-            raise CorruptFileError(bev_path, "no 'labels' array")
-        bev = z["labels"].any(axis=0)
+    bev = read_bev_npz(labels_dir / "bev" / f"{sample.token}.npz").labels.any(axis=0)
     return SampleSupervision(sample.token, masks, boxes, bev)
 
 
@@ -95,6 +84,7 @@ def build_gt_supervision(scene, out_dir: str | os.PathLike, dataroot: str | os.P
     Boxes become labeled boxes (label = detection class, score 1, source "gt"); masks are the
     box hulls painted far to near; the BEV raster is the boxes' rasterization.
     """
+    from ovrecon.bev.export import write_bev_npz
     from ovrecon.bev.rasterize import rasterize_labeled_boxes
     from ovrecon.dataset.model import DETECTION_CLASSES
     from ovrecon.labels import LabeledBox, write_labeled_boxes
@@ -106,9 +96,7 @@ def build_gt_supervision(scene, out_dir: str | os.PathLike, dataroot: str | os.P
         write_labeled_boxes(out / "boxes" / f"{sample.token}.json", sample.token, boxes)
         for ch, image in sample.cameras.items():
             write_png(out / "masks" / sample.token / f"{ch}.png", paint_box_masks(image.camera, [b.box for b in boxes]))
-        raster = rasterize_labeled_boxes(boxes, DETECTION_CLASSES)
-        write_npz(out / "bev" / f"{sample.token}.npz", labels=raster.labels, instance=raster.instance,
-                  visibility=raster.visibility, classes=np.array(raster.classes))
+        write_bev_npz(out / "bev" / f"{sample.token}.npz", rasterize_labeled_boxes(boxes, DETECTION_CLASSES))
     write_json(out / "manifest.json", {"command": "gt-supervision", "scene": scene.name, "dataroot": str(dataroot),
                                        "stages": {"boxes": {"status": "done"}}})
     return out
