@@ -11,22 +11,15 @@ Options go to every backend whose constructor takes them; an option no backend t
 
 from __future__ import annotations
 
-import inspect
-
 from ovrecon.classify.base import Classifier, CropItem, softmax
 from ovrecon.classify.combine import CombinedClassifier
 from ovrecon.classify.crop import make_masked_crop
 from ovrecon.classify.pipelined import run_pipelined
+from ovrecon.config import constructor_keywords
 from ovrecon.errors import ConfigError
 
 CLASSIFIERS = ("size-prior", "clip", "clip+size-prior")
 DEFAULT_CLASSIFIER = "size-prior"
-
-
-def _keywords(cls) -> set[str]:
-    """Return the keyword options a backend's constructor takes."""
-    params = inspect.signature(cls.__init__).parameters.values()
-    return {p.name for p in params if p.name != "self" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
 
 
 def _backend_class(name: str):
@@ -51,7 +44,7 @@ def get_classifier(name: str = DEFAULT_CLASSIFIER, weights: dict[str, float] | N
     if len(set(parts)) != len(parts) or not all(parts):
         raise ConfigError(f"classifier '{name}': each backend may appear once, joined by '+'")
     classes = [_backend_class(p) for p in parts]
-    accepted = [_keywords(c) for c in classes]
+    accepted = [constructor_keywords(c) for c in classes]
     unknown = sorted(set(options) - set().union(*accepted))
     if unknown:
         takes = ", ".join(sorted(set().union(*accepted))) or "no options"

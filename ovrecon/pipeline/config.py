@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 
+from ovrecon.config import require_known_keys
 from ovrecon.errors import ConfigError
 from ovrecon.pipeline.views import ViewConfig
 
@@ -70,10 +71,7 @@ class LabelConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "LabelConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(f"label config: unknown key(s) {', '.join(unknown)}")
+        require_known_keys(cls, data, "label config")
         data = dict(data)
         if "views" in data:
             data["views"] = ViewConfig(**data["views"])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from ovrecon.config import require_known_keys
 from ovrecon.errors import ConfigError
 
 
@@ -116,10 +117,7 @@ class ClusterConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "ClusterConfig":
         """Return a config from a (partial) dict; unknown keys are a ConfigError."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"ClusterConfig: unknown key(s) {', '.join(unknown)}")
+        require_known_keys(cls, d)
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
         return cls(**values)
 

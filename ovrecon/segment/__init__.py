@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import inspect
 
+from ovrecon.config import constructor_keywords
 from ovrecon.errors import ConfigError
 from ovrecon.segment.base import BoxPrompt, MaskResult, Segmenter, box_mask, polygon_mask
 

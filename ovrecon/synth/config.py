@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 
+from ovrecon.config import require_known_keys
 from ovrecon.errors import ConfigError
 from ovrecon.synth.catalog import SYNTH_CLASSES
 
@@ -83,8 +84,5 @@ class SynthConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "SynthConfig":
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ConfigError(f"SynthConfig: unknown key(s) {', '.join(unknown)}")
+        require_known_keys(cls, d)
         return cls(**d)
