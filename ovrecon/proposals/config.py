@@ -39,6 +39,10 @@ class ClusterConfig:
             voxels splits trucks at 0.5 and recovers them at 0.7 on the real keyframe).
         dbscan_min_points: DBSCAN core-point neighbour count, counted on voxels.
         cluster_2d: cluster on (x, y) only (merges stacked parts of one object) instead of xyz.
+            On by default (measured): a 32-beam scan leaves > 0.7 m between the rows that hit a
+            car's side and its roof, so 3D clustering cut roofs off (a 1.6 m car got a 0.9 m box
+            and was named a barrier). Class-agnostic vehicle recall at BEV IoU >= 0.3 went
+            52.5 -> 59.9 % on data_samples and 33 -> 67 % at 2 m on the real keyframe.
         min_points: clusters with fewer LiDAR points (all sweeps) are dropped.
         yaw_step: the closeness search tries yaw 0..90 deg in these steps (UNION 1).
         closeness_d0: the closeness criterion's minimum distance (Zhang et al. 2017: 0.01).
@@ -73,7 +77,7 @@ class ClusterConfig:
     voxel_size: float = 0.15
     dbscan_eps: float = 0.7
     dbscan_min_points: int = 3
-    cluster_2d: bool = False
+    cluster_2d: bool = True
     min_points: int = 10
     yaw_step: float = 1.0
     closeness_d0: float = 0.01
