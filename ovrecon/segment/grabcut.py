@@ -30,8 +30,9 @@ class GrabCutSegmenter(Segmenter):
 
     Args:
         iterations: GrabCut iterations (DESIGN.md: ~0.12 s for 1, ~0.23 s for 5 at 400x225).
-        max_side: long side of the working crop, pixels (256: the real keyframe's 85 GT instances take
-            ~2.5 s of CPU, 400: ~3.4 s; mask IoU on the synthetic benchmark 0.984 vs 0.988).
+        max_side: long side of the working crop, pixels. 160 (measured on data_samples' exact GT masks,
+            GT boxes as prompts): mean mask IoU 0.678 vs 0.687 at 256, and the real keyframe labels in
+            1.59 s instead of 2.85 s on one core (128: 0.669, 1.30 s).
         context: background margin around the box, as a fraction of the box's size.
         box_margin: dilation of the box before "outside = sure background", working pixels.
         point_radius: radius of the disks drawn around point prompts, working pixels.
@@ -40,7 +41,7 @@ class GrabCutSegmenter(Segmenter):
 
     name = "grabcut"
 
-    def __init__(self, iterations: int = 2, max_side: int = 256, context: float = 0.25, box_margin: int = 2,
+    def __init__(self, iterations: int = 2, max_side: int = 160, context: float = 0.25, box_margin: int = 2,
                  point_radius: int = 2, min_side: int = 6):
         if int(iterations) < 1:
             raise InvalidValueError(f"grabcut: iterations must be >= 1, got {iterations}")
