@@ -52,7 +52,9 @@ class ClusterConfig:
             lowest point <= 0.75 m above the ground, length/width <= 8, area >= 0.25 m^2.
         min_extent: a fitted footprint side shorter than this (m) is widened to it, away from the
             sensor: a LiDAR sees only an object's near faces, so a pedestrian or pole seen from
-            one side otherwise gets a sliver box that the area filter drops (0 disables).
+            one side otherwise gets a sliver box that the area filter drops (0 disables). 0.5
+            (measured): 0.5 x 0.5 m just passes UNION's 0.25 m^2 area filter; pedestrian BEV IoU
+            on data_samples 2.2 % at 0.4 -> 10.8 %, real keyframe 3.6 -> 7.3 %.
         score_points: the score is min(1, num_points / score_points).
         seed: random seed of RANSAC and subsampling (results are deterministic).
         backend: "auto" (Open3D when importable, else scikit-learn), "open3d" or "sklearn".
@@ -88,7 +90,7 @@ class ClusterConfig:
     max_bottom: float = 0.75
     max_aspect: float = 8.0
     min_area: float = 0.25
-    min_extent: float = 0.4
+    min_extent: float = 0.5
     score_points: float = 100.0
     seed: int = 0
     backend: str = "auto"
