@@ -48,7 +48,7 @@ def test_densify_clone_split_prune_and_reset():
     scales = torch.exp(model.params["log_scales"]).max(1).values.detach().numpy()
     np.testing.assert_allclose(sorted(scales)[-2:], [0.5 / 1.6] * 2, rtol=1e-5)
     model.reset_opacity(DensifyConfig())
-    assert float(torch.sigmoid(model.params["opacity_logits"]).max()) == pytest.approx(0.01, rel=1e-4)
+    assert float(torch.sigmoid(model.params["opacity_logits"].detach()).max()) == pytest.approx(0.01, rel=1e-4)
 
 
 def test_scaled_schedule():
