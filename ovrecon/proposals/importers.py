@@ -75,26 +75,13 @@ def import_mmdet3d_pkl(path: str | os.PathLike, samples: Sequence["Sample"]) -> 
     entries = {str(e.get("token")): e for e in data_list if isinstance(e, dict)}
     _check_overlap(path, entries.keys(), by_token)
     source = f"mmdet3d:{path.name}"
-    out, skipped = {}, 0
-    for token, entry in entries.items():
-        sample = by_token.get(token)
-        if sample is None:
-            continue
-        T_ego_lidar = sample.T_ego_lidar
-        proposals = []
-        for j, inst in enumerate(entry.get("instances") or []):
-            try:
-                box = Box3D.from_mmdet3d(np.asarray(inst["bbox_3d"], float), "lidar")
-                box = box.transform(_as_lidar(T_ego_lidar))
-                score = float(inst.get("bbox_score_3d", inst.get("score", 1.0)))
-                proposals.append(Proposal(box, score, source, int(inst.get("num_lidar_pts", -1))))
-            except (OvreconError, KeyError, TypeError, ValueError) as exc:
-                skipped += 1
-                log.debug("%s: sample %s instance %d skipped: %s", path, token, j, exc)
-        out[token] = proposals
-    if skipped:
-        log.warning("%s: skipped %d box(es) with invalid values (zero/negative size, NaN, ...)", path, skipped)
-    return out
+
+    def to_proposal(sample, inst):
+        box = Box3D.from_mmdet3d(np.asarray(inst["bbox_3d"], float), "lidar").transform(_as_lidar(sample.T_ego_lidar))
+        score = float(inst.get("bbox_score_3d", inst.get("score", 1.0)))
+        return Proposal(box, score, source, int(inst.get("num_lidar_pts", -1)))
+
+    return _convert(path, {t: e.get("instances") for t, e in entries.items()}, by_token, to_proposal, "instance")
 
 
 def import_nuscenes_results(path: str | os.PathLike, samples: Sequence["Sample"],
@@ -108,21 +95,29 @@ def import_nuscenes_results(path: str | os.PathLike, samples: Sequence["Sample"]
     by_token = {s.token: s for s in samples}
     _check_overlap(path, results.keys(), by_token)
     source = f"nuscenes-results:{path.name}"
+
+    def to_proposal(sample, rec):
+        box = Box3D(np.asarray(rec["translation"], float), np.asarray(rec["size"], float),
+                    np.asarray(rec["rotation"], float), "global").transform(sample.T_global_ego.inverse())
+        return Proposal(box, float(rec.get("detection_score", 1.0)), source, -1)
+
+    return _convert(path, results, by_token, to_proposal, "result")
+
+
+def _convert(path: Path, records_by_token: dict, by_token: dict, to_proposal, what: str) -> dict[str, list[Proposal]]:
+    """Return {token: proposals} of the records of the scene's samples; invalid records are skipped and counted."""
     out, skipped = {}, 0
-    for token, records in results.items():
+    for token, records in records_by_token.items():
         sample = by_token.get(token)
         if sample is None:
             continue
-        T_ego_global = sample.T_global_ego.inverse()
         proposals = []
-        for j, rec in enumerate(records or []):
+        for j, record in enumerate(records or []):
             try:
-                box = Box3D(np.asarray(rec["translation"], float), np.asarray(rec["size"], float),
-                            np.asarray(rec["rotation"], float), "global").transform(T_ego_global)
-                proposals.append(Proposal(box, float(rec.get("detection_score", 1.0)), source, -1))
+                proposals.append(to_proposal(sample, record))
             except (OvreconError, KeyError, TypeError, ValueError) as exc:
                 skipped += 1
-                log.debug("%s: sample %s result %d skipped: %s", path, token, j, exc)
+                log.debug("%s: sample %s %s %d skipped: %s", path, token, what, j, exc)
         out[token] = proposals
     if skipped:
         log.warning("%s: skipped %d box(es) with invalid values (zero/negative size, NaN, ...)", path, skipped)
