@@ -336,7 +336,8 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
         terms = _losses(out, bev, view, config.weights, config.use_bev)
         if not torch.isfinite(terms["total"]):
             raise NonFiniteLossError(
-                f"step {step}: loss is {float(terms['total'])} (terms {[(k, float(v)) for k, v in terms.items()]}); "
+                f"step {step}: loss is {float(terms['total'].detach())} "
+                f"(terms {[(k, float(torch.as_tensor(v).detach())) for k, v in terms.items()]}); "
                 f"last good checkpoint kept at {ckpt if ckpt.is_file() else 'none yet'}"
             )
         model.optimizer.zero_grad(set_to_none=True)
