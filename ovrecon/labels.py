@@ -25,7 +25,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
 from ovrecon.atomic import write_json
 from ovrecon.errors import CorruptFileError, InvalidValueError, MissingFileError
@@ -67,9 +66,7 @@ class LabeledBox:
     def to_dict(self) -> dict:
         """Return the JSON record of this box (see the module's Convention)."""
         return {
-            "center": self.box.center.tolist(),
-            "wlh": self.box.wlh.tolist(),
-            "wxyz": self.box.wxyz.tolist(),
+            **self.box.to_dict(include_frame=False),
             "label": self.label,
             "scores": dict(self.scores),
             "visibility": self.visibility,
@@ -81,7 +78,7 @@ class LabeledBox:
     def from_dict(cls, d: dict) -> "LabeledBox":
         """Return the box of a JSON record; raises InvalidValueError on missing keys or bad values."""
         try:
-            box = Box3D(np.asarray(d["center"], float), np.asarray(d["wlh"], float), np.asarray(d["wxyz"], float), "ego")
+            box = Box3D.from_dict(d, frame="ego")
             label = d["label"]
         except KeyError as exc:
             raise InvalidValueError(f"box record lacks key {exc}") from None

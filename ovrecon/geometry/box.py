@@ -99,17 +99,18 @@ class Box3D:
         half = self.wlh[[1, 0, 2]] / 2.0 + margin
         return np.all(np.abs(local) <= half, axis=1)
 
-    def to_dict(self) -> dict:
-        return {
-            "center": self.center.tolist(),
-            "wlh": self.wlh.tolist(),
-            "wxyz": self.wxyz.tolist(),
-            "frame": self.frame,
-        }
+    def to_dict(self, include_frame: bool = True) -> dict:
+        """Return the JSON record {center, wlh, wxyz[, frame]}; records whose frame is implied leave it out."""
+        record = {"center": self.center.tolist(), "wlh": self.wlh.tolist(), "wxyz": self.wxyz.tolist()}
+        if include_frame:
+            record["frame"] = self.frame
+        return record
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Box3D":
-        return cls(np.asarray(d["center"], float), np.asarray(d["wlh"], float), np.asarray(d["wxyz"], float), d["frame"])
+    def from_dict(cls, d: dict, frame: str | None = None) -> "Box3D":
+        """Return the box of a record; `frame` is used when the record names none (KeyError if neither)."""
+        return cls(np.asarray(d["center"], float), np.asarray(d["wlh"], float), np.asarray(d["wxyz"], float),
+                   d["frame"] if frame is None else d.get("frame", frame))
 
     def __repr__(self) -> str:
         return (

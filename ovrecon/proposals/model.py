@@ -25,7 +25,6 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
 from ovrecon.atomic import write_json
 from ovrecon.errors import CorruptFileError, InvalidValueError, MissingFileError
@@ -58,9 +57,7 @@ class Proposal:
     def to_dict(self) -> dict:
         """Return the JSON record of this proposal (see the module's Convention)."""
         return {
-            "center": self.box.center.tolist(),
-            "wlh": self.box.wlh.tolist(),
-            "wxyz": self.box.wxyz.tolist(),
+            **self.box.to_dict(include_frame=False),
             "score": self.score,
             "source": self.source,
             "num_points": self.num_points,
@@ -70,7 +67,7 @@ class Proposal:
     def from_dict(cls, d: dict) -> "Proposal":
         """Return the proposal of a JSON record; raises InvalidValueError on bad values."""
         try:
-            box = Box3D(np.asarray(d["center"], float), np.asarray(d["wlh"], float), np.asarray(d["wxyz"], float), "ego")
+            box = Box3D.from_dict(d, frame="ego")
         except KeyError as exc:
             raise InvalidValueError(f"proposal record lacks key {exc}") from None
         return cls(box, float(d.get("score", 1.0)), str(d.get("source", "")), int(d.get("num_points", -1)))
