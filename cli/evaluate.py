@@ -20,6 +20,21 @@ def _split(ctx, param, value):
         raise click.BadParameter(str(exc).removeprefix("--split: "), ctx=ctx, param=param) from None
 
 
+def _check_complete(directory) -> None:
+    """Refuse a run whose label stage wrote fewer ``boxes/`` files than it selected keyframes (deleted or unfinished)."""
+    from ovrecon.errors import RunDirectoryError
+
+    info = directory.read_manifest().get("stages", {}).get("label", {})
+    total = info.get("total") if isinstance(info, dict) else None
+    done = directory.samples_done("boxes")
+    if isinstance(total, int) and done and len(done) < total:
+        missing = sorted(set(directory.samples_done("proposals")) - set(done))
+        named = f" (e.g. {missing[0]})" if missing else ""
+        raise RunDirectoryError(f"{directory.root}: {total - len(done)} of {total} labeled keyframe(s) have no "
+                                f"boxes/ file{named}; the score would silently leave them out. "
+                                "Re-run ovrecon label on this run to finish them")
+
+
 @click.command()
 @click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--gt", "gt", type=click.Path(exists=True, path_type=Path), default=None,
@@ -35,7 +50,9 @@ def evaluate(run, gt, split, min_visibility, as_json):
     from ovrecon.run import RunDirectory
 
     directory = RunDirectory(run)
-    report = evaluate_run(directory, dataroot=gt, split=split, min_visibility=min_visibility)
+    with directory.lock():
+        _check_complete(directory)
+        report = evaluate_run(directory, dataroot=gt, split=split, min_visibility=min_visibility)
     if as_json:
         click.echo(json.dumps(report))
         return

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ovrecon.cli.options import dataroot_option
+from ovrecon.cli.options import dataroot_option, run_directory
 
 
 def _parse_options(ctx, param, values):
@@ -18,7 +18,14 @@ def _parse_options(ctx, param, values):
         if "=" not in item:
             raise click.BadParameter(f"expected KEY=VALUE, got '{item}'", ctx=ctx, param=param)
         key, value = item.split("=", 1)
-        out[key.strip()] = yaml.safe_load(value)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            problem = " ".join(str(exc).split())
+            raise click.BadParameter(f"{key.strip()}: not a plain value ({problem})", ctx=ctx, param=param) from None
+        if not isinstance(out[key.strip()], (str, int, float, bool, type(None))):
+            raise click.BadParameter(f"{key.strip()}: expected a number, boolean or string, got {value!r}",
+                                     ctx=ctx, param=param)
     return out
 
 
@@ -81,7 +88,7 @@ def label(scene, dataroot, out, boxes, segmenter, sam_model, classifier, clip_mo
     config = LabelConfig(segmenter=segmenter, segmenter_options=seg_options, classifier=classifier,
                          classifier_options={"model": clip_model} if clip_model else {}, batch_size=batch_size,
                          nsweeps=sweeps)
-    out = out or Path("runs") / scene
+    out = run_directory(out, scene, dataroot)
     summary = label_scene(dataset, scene, out, config, boxes=boxes, cluster_config=ClusterConfig(nsweeps=sweeps),
                           vocab_path=vocab, extra_classes=classes or (), every=every, samples=samples, jobs=jobs,
                           force=force, command=" ".join(["ovrecon", *sys.argv[1:]]))

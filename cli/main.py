@@ -46,11 +46,32 @@ class EntryPointGroup(click.Group):
 
         try:
             return super().invoke(ctx)
+        except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
+            raise
         except OvreconError as exc:
-            if ctx.obj and ctx.obj.get("verbose", 0) > 0:
+            if _verbose(ctx):
                 raise
-            click.echo(f"Error: {exc}", err=True)
+            click.echo(f"Error: {_one_line(exc)}", err=True)
             ctx.exit(1)
+        except KeyboardInterrupt:
+            if _verbose(ctx):
+                raise
+            click.echo("Error: interrupted", err=True)
+            ctx.exit(130)
+        except (Exception, RecursionError, MemoryError) as exc:  # last resort: a bug or an unforeseen input
+            if _verbose(ctx):
+                raise
+            click.echo(f"Error: {type(exc).__name__}: {_one_line(exc)} (run with -v for the traceback)", err=True)
+            ctx.exit(1)
+
+
+def _verbose(ctx) -> bool:
+    return bool(ctx.obj and ctx.obj.get("verbose", 0) > 0)
+
+
+def _one_line(exc: BaseException, limit: int = 500) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 @click.group(cls=EntryPointGroup, context_settings={"help_option_names": ["-h", "--help"]})

@@ -48,3 +48,15 @@ def out_option(default_name: str = "runs/{scene}"):
 
 def env_flag(name: str) -> bool:
     return os.environ.get(name, "").lower() in ("1", "true", "yes")
+
+
+def run_directory(out: Path | None, scene: str, dataroot: Path | None = None) -> Path:
+    """Return the run directory: `out` (checked: not empty, not a file, not the dataset's folders) or ``runs/<scene>``.
+
+    The scene name may come from the dataset's tables, so it must be a plain folder name.
+    """
+    from ovrecon.paths import check_output_root, inside
+
+    if out is None:
+        return inside("runs", scene, what="scene name")
+    return check_output_root(out, dataroot)

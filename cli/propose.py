@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from ovrecon.cli.options import dataroot_option, json_option, out_option
+from ovrecon.cli.options import dataroot_option, json_option, out_option, run_directory
 
 
 def _load_config(path: Path | None, sweeps: int | None):
@@ -25,8 +25,37 @@ def _load_config(path: Path | None, sweeps: int | None):
         if not isinstance(values, dict):
             raise ConfigError(f"{path}: the config must be a mapping of ClusterConfig fields")
         values = values.get("cluster", values)
-    config = ClusterConfig.from_dict(values)
+    _check_value_types(path, values, ClusterConfig())
+    try:
+        config = ClusterConfig.from_dict(values)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: invalid ClusterConfig value: {exc}") from None
     return config.replace(nsweeps=sweeps) if sweeps is not None else config
+
+
+def _check_value_types(path: Path, values: dict, defaults) -> None:
+    """Refuse a config value whose type differs from its field's default (a string where a number belongs...)."""
+    import numbers
+
+    from ovrecon.errors import ConfigError
+
+    for key, value in values.items():
+        default = getattr(defaults, str(key), None)
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, numbers.Real):
+            ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+        elif isinstance(default, tuple):
+            ok = isinstance(value, (list, tuple)) and len(value) == len(default) and all(
+                isinstance(v, numbers.Real) and not isinstance(v, bool) for v in value)
+        elif isinstance(default, str):
+            ok = isinstance(value, str)
+        else:
+            ok = True
+        if not ok:
+            raise ConfigError(f"{path}: {key}: expected {type(default).__name__} like {default!r}, got {value!r}")
 
 
 @click.command()
@@ -55,9 +84,10 @@ def propose(scene, dataroot, boxes, sweeps, config_path, out, force, as_json):
 
     config = _load_config(config_path, sweeps)
     opened = open_dataset(dataroot).scene(scene)
-    run = RunDirectory(out or Path("runs") / opened.name)
-    summary = propose_scene(opened, run, config, boxes=boxes, dataroot=dataroot.resolve(), force=force,
-                            command=" ".join(click.get_os_args()) if hasattr(click, "get_os_args") else None)
+    run = RunDirectory(run_directory(out, opened.name, dataroot))
+    with run.lock():
+        summary = propose_scene(opened, run, config, boxes=boxes, dataroot=dataroot.resolve(), force=force,
+                                command=" ".join(click.get_os_args()) if hasattr(click, "get_os_args") else None)
     result = {"run": str(run.root), "scene": opened.name, "source": summary.source, "written": summary.written,
               "skipped": summary.skipped, "proposals": summary.proposals, "seconds": round(summary.seconds, 3)}
     if as_json:

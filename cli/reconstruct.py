@@ -23,12 +23,16 @@ from ovrecon.cli.options import dataroot_option
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--render-width", type=click.IntRange(min=16), default=160, show_default=True,
               help="Render and compare images at this width.")
+@click.option("--checkpoint-every", type=click.IntRange(min=1), default=100, show_default=True,
+              help="Steps between checkpoints (checkpoints/last.pt; a re-run resumes from it).")
 @click.option("--out", type=click.Path(path_type=Path), default=None, help="Output folder (default: RUN/recon).")
 @dataroot_option
-def reconstruct(scene, labels_dir, iters, ratio, no_bev, depth_prior, mono_model, device, render_width, out, dataroot):
+def reconstruct(scene, labels_dir, iters, ratio, no_bev, depth_prior, mono_model, device, render_width,
+                checkpoint_every, out, dataroot):
     """Optimise BAGS Gaussians of SCENE; write gaussians.ply, renders/, metrics.json and checkpoints."""
     from ovrecon.dataset import open_dataset
     from ovrecon.errors import ConfigError
+    from ovrecon.paths import check_output_root
     from ovrecon.splat.reconstruct import ReconstructConfig
     from ovrecon.splat.reconstruct import reconstruct as run
 
@@ -36,9 +40,11 @@ def reconstruct(scene, labels_dir, iters, ratio, no_bev, depth_prior, mono_model
         raise click.BadParameter(f"{labels_dir}: no such folder", param_hint="--labels")
     try:
         config = ReconstructConfig(iters=iters, ratio=ratio, use_bev=not no_bev, depth_prior=depth_prior,
-                                   mono_model=mono_model, device=device, render_width=render_width)
+                                   mono_model=mono_model, device=device, render_width=render_width,
+                                   checkpoint_every=checkpoint_every)
     except ConfigError as exc:
         raise click.UsageError(str(exc)) from None
     dataset = open_dataset(dataroot)
-    metrics = run(dataset.scene(scene), labels_dir, out or labels_dir / "recon", config)
+    out = labels_dir / "recon" if out is None else check_output_root(out, dataroot)
+    metrics = run(dataset.scene(scene), labels_dir, out, config)
     click.echo(json.dumps(metrics))

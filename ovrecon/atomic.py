@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from ovrecon.errors import OutputWriteError, OvreconError
+
 # mkstemp creates files readable by the owner only; written files get the mode a plain open()
 # would give them (0o666 less the umask), read once here since os.umask can only be set to read it.
 _UMASK = os.umask(0)
@@ -31,8 +33,11 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[io.IOBase
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_open: mode must be 'w' or 'wb', got {mode!r}")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise _write_error(path, exc) from None
     try:
         with os.fdopen(fd, mode, **({"encoding": "utf-8"} if mode == "w" else {})) as f:
             yield f
@@ -40,10 +45,33 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[io.IOBase
             os.fsync(f.fileno())
         os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and not isinstance(exc, OvreconError):
+            raise _write_error(path, exc) from None
         raise
+
+
+def _write_error(path: Path, exc: OSError) -> OutputWriteError:
+    """One-line error for a failed write (disk full, read-only folder, a file where a folder should be)."""
+    return OutputWriteError(path, exc.strerror or str(exc), exc.errno)
+
+
+def remove_stale_temporaries(root: str | os.PathLike) -> int:
+    """Remove the ``.<name>.<random>.tmp`` files an earlier killed writer left under `root`; return how many.
+
+    Only call it while holding the folder's lock (`ovrecon.lock`), so no live writer's file goes.
+    """
+    removed = 0
+    for folder, _, names in os.walk(root):  # symlinked folders are not entered
+        for name in names:
+            tmp = Path(folder) / name
+            if name.startswith(".") and name.endswith(".tmp") and not tmp.is_symlink():
+                with contextlib.suppress(FileNotFoundError):
+                    tmp.unlink()
+                    removed += 1
+    return removed
 
 
 def write_bytes(path: str | os.PathLike, data: bytes) -> None:

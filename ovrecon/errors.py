@@ -57,3 +57,21 @@ class ConfigError(OvreconError, ValueError):
 
 class RunDirectoryError(OvreconError, OSError):
     """A run directory is inconsistent with the requested work."""
+
+
+class UnsafePathError(OvreconError, ValueError):
+    """A path built from data (scene name, token, channel) would leave its root folder."""
+
+
+class RunLockedError(RunDirectoryError):
+    """Another ovrecon process holds the run directory's lock."""
+
+
+class OutputWriteError(OvreconError, OSError):
+    """An output file could not be written (disk full, read-only folder, a file in the way...)."""
+
+    def __init__(self, path: str | os.PathLike, problem: str, errno: int | None = None):
+        self.path = os.fspath(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: cannot write: {problem}")
+        self.errno = errno

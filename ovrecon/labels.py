@@ -103,14 +103,20 @@ def read_labeled_boxes(path: str | os.PathLike) -> tuple[str, list[LabeledBox]]:
         raise MissingFileError(path, "boxes file not found")
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CorruptFileError(path, f"invalid JSON: {exc}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise CorruptFileError(path, f"invalid JSON: {type(exc).__name__}: {exc}") from None
     if not isinstance(data, dict) or "sample_token" not in data or "boxes" not in data:
         raise CorruptFileError(path, "not an ovrecon boxes file (needs 'sample_token' and 'boxes')")
+    if not isinstance(data["boxes"], list):
+        raise CorruptFileError(path, f"boxes: expected a list, got {type(data['boxes']).__name__}")
     boxes = []
     for i, record in enumerate(data["boxes"]):
+        if not isinstance(record, dict):
+            raise CorruptFileError(path, f"box {i}: expected an object, got {type(record).__name__}")
         try:
             boxes.append(LabeledBox.from_dict(record))
-        except InvalidValueError as exc:
+        except KeyError as exc:
+            raise CorruptFileError(path, f"box {i}: missing field {exc}") from None
+        except (InvalidValueError, TypeError, ValueError, AttributeError) as exc:
             raise CorruptFileError(path, f"box {i}: {exc}") from None
     return str(data["sample_token"]), boxes

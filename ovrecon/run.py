@@ -23,6 +23,7 @@ from pathlib import Path
 
 from ovrecon.atomic import write_json
 from ovrecon.errors import CorruptFileError, RunDirectoryError
+from ovrecon.paths import check_no_symlink, inside, safe_name
 
 # Per-sample output file of each stage, relative to the run root.
 STAGE_FILES = {
@@ -52,6 +53,8 @@ class RunDirectory:
     """A run directory's paths and its manifest (read and updated atomically)."""
 
     def __init__(self, root: str | os.PathLike):
+        if not os.fspath(root).strip():
+            raise RunDirectoryError("run directory: empty path (name a folder)")
         self.root = Path(root)
         if self.root.exists() and not self.root.is_dir():
             raise RunDirectoryError(f"{self.root}: run directory path exists and is not a folder")
@@ -63,23 +66,23 @@ class RunDirectory:
 
     @property
     def proposals_dir(self) -> Path:
-        return self.root / "proposals"
+        return check_no_symlink(self.root, "proposals")
 
     @property
     def boxes_dir(self) -> Path:
-        return self.root / "boxes"
+        return check_no_symlink(self.root, "boxes")
 
     @property
     def bev_dir(self) -> Path:
-        return self.root / "bev"
+        return check_no_symlink(self.root, "bev")
 
     @property
     def masks_dir(self) -> Path:
-        return self.root / "masks"
+        return check_no_symlink(self.root, "masks")
 
     @property
     def export_dir(self) -> Path:
-        return self.root / "export"
+        return check_no_symlink(self.root, "export")
 
     @property
     def report_json(self) -> Path:
@@ -93,9 +96,12 @@ class RunDirectory:
         """Return the per-sample output path of `stage` (one of STAGE_FILES)."""
         if stage not in STAGE_FILES:
             raise RunDirectoryError(f"unknown stage '{stage}' (known: {', '.join(STAGE_FILES)})")
-        if not sample_token or "/" in sample_token or sample_token.startswith("."):
-            raise RunDirectoryError(f"invalid sample token {sample_token!r} for a file name")
-        return self.root / STAGE_FILES[stage].format(sample=sample_token)
+        folder, name = STAGE_FILES[stage].split("/")
+        return inside(self.root, folder, name.format(sample=safe_name(sample_token, "sample token")))
+
+    def sample_folder(self, folder: str, *parts: str) -> Path:
+        """Return ``RUN/folder/parts...``, each part checked to be a plain file name (`ovrecon.paths.inside`)."""
+        return inside(self.root, folder, *parts)
 
     def proposal_path(self, sample_token: str) -> Path:
         return self.stage_path("proposals", sample_token)
@@ -127,8 +133,10 @@ class RunDirectory:
             return {}
         try:
             data = json.loads(self.manifest_path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
             raise CorruptFileError(self.manifest_path, f"invalid JSON: {exc}") from None
+        except OSError as exc:
+            raise CorruptFileError(self.manifest_path, f"cannot read: {exc.strerror or exc}") from None
         if not isinstance(data, dict):
             raise CorruptFileError(self.manifest_path, "manifest is not a JSON object")
         return data
@@ -155,6 +163,12 @@ class RunDirectory:
     def start(self, command: str | None = None, **fields) -> dict:
         """Record the command line (default: sys.argv) and top-level fields; return the manifest."""
         return self.update_manifest(command=command or " ".join(sys.argv), versions=package_versions(), **fields)
+
+    def lock(self):
+        """Return a context manager holding this run directory's exclusive lock (`ovrecon.lock.locked`)."""
+        from ovrecon.lock import locked
+
+        return locked(self.root)
 
     def stage_config(self, stage: str) -> dict | None:
         """Return the config a stage ran with, or None."""

@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from ovrecon.errors import CorruptFileError, RunDirectoryError
+from ovrecon.errors import CorruptFileError, RunDirectoryError, UnsafePathError
 from ovrecon.run import RunDirectory
 
 
@@ -17,7 +17,7 @@ def test_layout_and_is_done(tmp_path):
     assert run.is_done("abc") and run.samples_done("proposals") == ["abc"]
     with pytest.raises(RunDirectoryError, match="unknown stage 'splat'"):
         run.stage_path("splat", "abc")
-    with pytest.raises(RunDirectoryError, match="invalid sample token '../x'"):
+    with pytest.raises(UnsafePathError, match="sample token '../x' is not usable as a file name"):
         run.proposal_path("../x")
 
 

@@ -79,13 +79,15 @@ def read_bev_npz(path: str | os.PathLike) -> BEVRaster:
         raise
     except (OSError, ValueError) as exc:
         raise CorruptFileError(path, f"not a readable npz: {exc}") from None
-    grid = json.loads(str(arrays["grid"]))
-    lo, hi = grid["extent"]
     try:
+        grid = json.loads(str(arrays["grid"]))
+        lo, hi = grid["extent"]
         return BEVRaster(arrays["labels"], arrays["instance"], arrays["visibility"],
                          tuple(str(c) for c in arrays["classes"]), BEVGrid((hi - lo) / 2, grid["resolution"]))
-    except (InvalidValueError, ValueError) as exc:
-        raise CorruptFileError(path, str(exc)) from None
+    except KeyError as exc:
+        raise CorruptFileError(path, f"grid: missing field {exc}") from None
+    except (InvalidValueError, ValueError, TypeError, RecursionError) as exc:
+        raise CorruptFileError(path, f"{type(exc).__name__}: {exc}") from None
 
 
 # PNG preview ---------------------------------------------------------------------------------
@@ -264,8 +266,12 @@ def export_sample(run, sample, boxes, classes: Sequence[str], grid: BEVGrid | No
     raster = rasterize_labeled_boxes(boxes, classes, grid)
     write_bev_npz(run.bev_path(sample.token), raster)
     write_bev_preview(run.bev_path(sample.token).with_suffix(".png"), raster)
-    write_cvt_labels(run.export_dir / "cvt" / sample.scene_name, sample.token, raster)
-    write_gaussianlss_boxes(run.export_dir / "gaussianlss" / sample.scene_name, sample.token, boxes, sample.T_global_ego)
+    from ovrecon.paths import inside, safe_name
+
+    token = safe_name(sample.token, "sample token")
+    write_cvt_labels(inside(run.export_dir, "cvt", sample.scene_name, what="scene name"), token, raster)
+    write_gaussianlss_boxes(inside(run.export_dir, "gaussianlss", sample.scene_name, what="scene name"), token, boxes,
+                            sample.T_global_ego)
     return raster
 
 

@@ -22,6 +22,7 @@ import sqlite3
 import tempfile
 from pathlib import Path
 
+from ovrecon.atomic import _FILE_MODE
 from ovrecon.dataset.jsonstream import iter_json_array
 from ovrecon.errors import CorruptFileError, DatasetError
 
@@ -60,6 +61,16 @@ def _index_dirs(version_dir: Path) -> list[Path]:
 def open_index(version_dir: Path) -> sqlite3.Connection:
     """Return a read-only connection to the index of `version_dir`, building it if needed."""
     version_dir = Path(version_dir)
+    try:
+        return _open_index(version_dir)
+    except OSError as exc:
+        if isinstance(exc, DatasetError):
+            raise
+        raise DatasetError(exc.filename or version_dir, f"cannot open the tables or the scene index: "
+                                                        f"{exc.strerror or exc}") from None
+
+
+def _open_index(version_dir: Path) -> sqlite3.Connection:
     missing = [t for t in REQUIRED_TABLES if not (version_dir / f"{t}.json").is_file()]
     if missing:
         raise DatasetError(version_dir / f"{missing[0]}.json", f"missing nuScenes table ({', '.join(missing)} absent)")
@@ -67,8 +78,9 @@ def open_index(version_dir: Path) -> sqlite3.Connection:
     name = f"{version_dir.name}-{key}.sqlite"
     for folder in _index_dirs(version_dir):
         path = folder / name
-        if path.is_file():
-            return _connect(path)
+        with contextlib.suppress(PermissionError):  # an unreadable cache folder is skipped
+            if path.is_file():
+                return _connect(path)
     for folder in _index_dirs(version_dir):
         try:
             folder.mkdir(parents=True, exist_ok=True)
@@ -87,7 +99,11 @@ def open_index(version_dir: Path) -> sqlite3.Connection:
 
 
 def _connect(path: Path) -> sqlite3.Connection:
-    con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, check_same_thread=False)
+    try:
+        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, check_same_thread=False)
+        con.execute("SELECT COUNT(*) FROM meta").fetchone()  # fails here, not at the first lookup
+    except sqlite3.Error as exc:
+        raise DatasetError(path, f"cannot read the scene index ({exc}); delete it to rebuild") from None
     con.row_factory = sqlite3.Row
     return con
 
@@ -99,6 +115,7 @@ def build_index(version_dir: Path, path: Path) -> None:
     log.info("indexing nuScenes tables in %s (once; reused while the tables are unchanged)", version_dir)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    con = None
     try:
         con = sqlite3.connect(tmp)
         con.execute("PRAGMA journal_mode = OFF")
@@ -110,10 +127,16 @@ def build_index(version_dir: Path, path: Path) -> None:
         con.execute("INSERT INTO meta VALUES ('key', ?), ('version', ?)", (table_key(version_dir), version_dir.name))
         con.commit()
         con.close()
+        os.chmod(tmp, _FILE_MODE)  # mkstemp made it 0600: other users of a shared dataset must read it
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
+        if con is not None:
+            with contextlib.suppress(sqlite3.Error):
+                con.close()
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, (sqlite3.Error, OSError)) and not isinstance(exc, DatasetError):
+            raise DatasetError(path, f"cannot build the scene index: {' '.join(str(exc).split())}") from None
         raise
 
 

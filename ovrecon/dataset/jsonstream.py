@@ -18,8 +18,23 @@ _WHITESPACE = " \t\r\n"
 
 
 def iter_json_array(path: str | os.PathLike, chunk_size: int = _CHUNK) -> Iterator[dict]:
-    """Yield the elements of the JSON array stored in `path`, one at a time."""
+    """Yield the elements of the JSON array stored in `path`, one at a time.
+
+    Any malformed content (not UTF-8, nesting too deep to decode, invalid JSON) raises
+    `CorruptFileError` naming the file.
+    """
     path = Path(path)
+    try:
+        yield from _iter_json_array(path, chunk_size)
+    except UnicodeDecodeError as exc:
+        raise CorruptFileError(path, f"not UTF-8 text (byte {exc.start}: {exc.reason}); nuScenes tables are UTF-8 JSON") from None
+    except RecursionError:
+        raise CorruptFileError(path, "invalid JSON: values nested too deeply to decode") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        raise CorruptFileError(path, f"invalid JSON: {' '.join(str(exc).split())[:200]}") from None
+
+
+def _iter_json_array(path: Path, chunk_size: int) -> Iterator[dict]:
     decoder = json.JSONDecoder()
     with open(path, encoding="utf-8") as f:
         buffer, pos, eof = "", 0, False

@@ -35,7 +35,14 @@ _ALLOWED_GLOBALS = {
     ("builtins", "bytearray"), ("builtins", "range"),
     ("collections", "OrderedDict"),
 }
+# (numpy arrays allocate from their pickled bytes, or lazily for an uninitialised shape: not counted)
+_COUNTED = {("builtins", "bytearray"), ("builtins", "set"), ("builtins", "frozenset")}
 SCENE_GAP_S = 2.0  # keyframes are 0.5 s apart; a larger gap starts a new scene when no scene token is given
+
+
+# A 30-byte pickle can ask for bytearray(1.5e9) or set(range(1e10)): constructors that allocate
+# from a count are capped before they run. 1 GiB is far above any info file's single array.
+MAX_PICKLE_ALLOCATION = 1 << 30
 
 
 class _RestrictedUnpickler(pickle.Unpickler):
@@ -43,10 +50,37 @@ class _RestrictedUnpickler(pickle.Unpickler):
         super().__init__(file)
         self._path = path
 
+    def _capped(self, constructor):
+        path = self._path
+
+        def build(*args, **kwargs):
+            size = _requested_size(constructor, args)
+            if size > MAX_PICKLE_ALLOCATION:
+                raise CorruptFileError(path, f"pickle asks {constructor.__name__} for {size:.3g} bytes/items "
+                                             f"(at most {MAX_PICKLE_ALLOCATION:.3g})")
+            return constructor(*args, **kwargs)
+
+        return build
+
     def find_class(self, module: str, name: str):
         if (module, name) in _ALLOWED_GLOBALS:
-            return super().find_class(module, name)
+            found = super().find_class(module, name)
+            if (module, name) in _COUNTED:
+                return self._capped(found)
+            return found
         raise ForbiddenPickleError(self._path, f"pickle refers to forbidden class {module}.{name} (only numpy arrays and builtins are allowed)")
+
+
+def _requested_size(constructor, args) -> float:
+    """Return how much a capped constructor would allocate for `args` (bytes or items; 0 when unknown)."""
+    if not args:
+        return 0
+    first = args[0]
+    if isinstance(first, (int, np.integer)) and not isinstance(first, bool):
+        return float(first)
+    if isinstance(first, range):
+        return float(len(first))
+    return 0
 
 
 def load_info_pickle(path: str | Path) -> dict:
@@ -74,9 +108,26 @@ class MMDet3DInfos:
         if not isinstance(content, dict) or "data_list" not in content:
             raise CorruptFileError(self.path, "not an mmdet3d v1.x info file (no 'data_list'; v0.x infos are not supported)")
         self.metainfo = content.get("metainfo", {})
+        if not isinstance(self.metainfo, dict):
+            raise CorruptFileError(self.path, f"metainfo: expected a dict, got {type(self.metainfo).__name__}")
         categories = self.metainfo.get("categories", {})
-        self.class_names = {int(v): k for k, v in categories.items()}
+        try:
+            self.class_names = {int(v): str(k) for k, v in dict(categories).items()}
+        except (TypeError, ValueError) as exc:
+            raise CorruptFileError(self.path, f"metainfo.categories: expected {{name: integer label}} ({exc})") from None
         self.data_list = content["data_list"]
+        if not isinstance(self.data_list, list):
+            raise CorruptFileError(self.path, f"data_list: expected a list, got {type(self.data_list).__name__}")
+        for i, info in enumerate(self.data_list):
+            if not isinstance(info, dict):
+                raise CorruptFileError(self.path, f"data_list[{i}]: expected a dict, got {type(info).__name__}")
+            if "timestamp" not in info:
+                raise CorruptFileError(self.path, f"data_list[{i}]: missing 'timestamp'")
+            try:
+                _seconds(info["timestamp"])
+            except (TypeError, ValueError, OverflowError):
+                raise CorruptFileError(self.path, f"data_list[{i}]: timestamp: expected a number, "
+                                                  f"got {info['timestamp']!r:.40}") from None
         self._groups = self._group_scenes()
 
     def _group_scenes(self) -> dict[str, list[int]]:
@@ -113,7 +164,19 @@ class MMDet3DInfos:
     def scene(self, name: str) -> Scene:
         if name not in self._groups:
             raise SceneNotFoundError(f"{self.path}: no scene named '{name}'")
-        return Scene(name, name, tuple(self._sample(self.data_list[i], name, k) for k, i in enumerate(self._groups[name])))
+        return Scene(name, name, tuple(self._checked_sample(i, name, k) for k, i in enumerate(self._groups[name])))
+
+    def _checked_sample(self, i: int, scene_name: str, index: int) -> Sample:
+        """`_sample`, with any malformed value (missing key, wrong type) turned into an error naming the entry."""
+        try:
+            return self._sample(self.data_list[i], scene_name, index)
+        except KeyError as exc:
+            raise CorruptFileError(self.path, f"data_list[{i}]: missing key {exc}") from None
+        except (TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
+            if isinstance(exc, InvalidValueError):
+                raise CorruptFileError(self.path, f"data_list[{i}]: {exc}") from None
+            raise CorruptFileError(self.path, f"data_list[{i}]: malformed value ({type(exc).__name__}: "
+                                              f"{' '.join(str(exc).split())[:200]})") from None
 
     # -- one info -> Sample ---------------------------------------------------------------------
     def _matrix(self, info_token: str, key: str, value, to_frame: str, from_frame: str) -> RigidTransform:
@@ -203,8 +266,7 @@ def _image_size(path: Path, img: dict) -> tuple[int, int]:
     if "width" in img and "height" in img:
         return int(img["width"]), int(img["height"])
     if path.is_file():
-        from PIL import Image
+        from ovrecon.images import image_size
 
-        with Image.open(path) as im:
-            return im.size
+        return image_size(path, "camera image")
     return 1600, 900  # nuScenes' camera size, used only to describe a sample whose image is missing

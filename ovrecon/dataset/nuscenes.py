@@ -15,6 +15,17 @@ from ovrecon.errors import CorruptFileError, InvalidValueError, SceneNotFoundErr
 from ovrecon.geometry import Box3D, Camera, RigidTransform
 
 LIDAR_CHANNEL = "LIDAR_TOP"
+_REQUIRED = object()
+
+
+def _short(value, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _bad(version_dir: Path, table: str, row, message: str) -> CorruptFileError:
+    token = row.get("token") if isinstance(row, dict) else None
+    return CorruptFileError(version_dir / f"{table}.json", f"row {token}: {message}" if token else message)
 
 
 class NuScenesTables:
@@ -27,22 +38,59 @@ class NuScenesTables:
         self.max_sweeps = max_sweeps
         self.index = TableIndex(self.version_dir)
 
+    # -- typed field access: every malformed value names its table, row and field ---------------
+    def _field(self, table: str, row, key: str, kind, default=_REQUIRED):
+        """Return ``row[key]`` checked to be of `kind` (int, float, str, bool, list, dict); `default` when absent."""
+        if not isinstance(row, dict):
+            raise _bad(self.version_dir, table, row, f"expected a JSON object, got {type(row).__name__}")
+        if key not in row or (row[key] is None and default is not _REQUIRED):
+            if default is _REQUIRED:
+                raise _bad(self.version_dir, table, row, f"missing field '{key}'")
+            return default
+        value = row[key]
+        if kind is int and isinstance(value, float) and value.is_integer() and abs(value) < 2**63:
+            value = int(value)
+        if kind is int:
+            ok = isinstance(value, int) and not isinstance(value, bool) and abs(value) < 2**63
+        else:
+            kinds = kind if isinstance(kind, tuple) else (kind,)
+            ok = isinstance(value, kinds) and not (isinstance(value, bool) and bool not in kinds)
+        if not ok:
+            names = "/".join(k.__name__ for k in kind) if isinstance(kind, tuple) else kind.__name__
+            raise _bad(self.version_dir, table, row, f"field '{key}': expected {names}, got {_short(value)}")
+        return value
+
+    def _lookup(self, mapping: dict, token, table: str, row, key: str):
+        """Return ``mapping[token]``, or an error naming the row whose `key` holds the dangling token."""
+        try:
+            return mapping[token]
+        except (KeyError, TypeError):
+            target = key.removesuffix("_token").removesuffix("_tokens")
+            raise _bad(self.version_dir, table, row, f"field '{key}': token {_short(token)} not found in {target}.json") from None
+
     # -- small tables, loaded whole -------------------------------------------------------------
+    def _small_table(self, table: str, value_key: str | None) -> dict:
+        out = {}
+        for r in self.index.all(table):
+            token = self._field(table, r, "token", str)
+            out[token] = r if value_key is None else self._field(table, r, value_key, str)
+        return out
+
     @functools.cached_property
     def _sensor_channel(self) -> dict[str, str]:
-        return {r["token"]: r["channel"] for r in self.index.all("sensor")}
+        return self._small_table("sensor", "channel")
 
     @functools.cached_property
     def _category_name(self) -> dict[str, str]:
-        return {r["token"]: r["name"] for r in self.index.all("category")}
+        return self._small_table("category", "name")
 
     @functools.cached_property
     def _attribute_name(self) -> dict[str, str]:
-        return {r["token"]: r["name"] for r in self.index.all("attribute")}
+        return self._small_table("attribute", "name")
 
     @functools.cached_property
     def _calibration(self) -> dict[str, dict]:
-        return {r["token"]: r for r in self.index.all("calibrated_sensor")}
+        return self._small_table("calibrated_sensor", None)
 
     @functools.cached_property
     def has_annotations(self) -> bool:
@@ -52,13 +100,23 @@ class NuScenesTables:
     def scenes(self) -> list[SceneSummary]:
         out = []
         for row in self.index.all("scene"):
-            first = self.index.get("sample", row["first_sample_token"])
-            last = self.index.get("sample", row["last_sample_token"])
-            out.append(
-                SceneSummary(row["name"], row["token"], int(row["nbr_samples"]),
-                             (last["timestamp"] - first["timestamp"]) / 1e6, row.get("description", ""))
-            )
+            first = self.index.get("sample", self._field("scene", row, "first_sample_token", str))
+            last = self.index.get("sample", self._field("scene", row, "last_sample_token", str))
+            duration = (self._field("sample", last, "timestamp", int) - self._field("sample", first, "timestamp", int)) / 1e6
+            out.append(SceneSummary(self._field("scene", row, "name", str), self._field("scene", row, "token", str),
+                                    self._field("scene", row, "nbr_samples", int), duration,
+                                    self._field("scene", row, "description", str, "")))
+        self._check_sample_scenes()
         return sorted(out, key=lambda s: s.name)
+
+    def _check_sample_scenes(self) -> None:
+        """Refuse samples whose scene_token names no scene: they would silently vanish from every scene."""
+        orphan = self.index.con.execute(
+            "SELECT token, scene_token FROM sample WHERE scene_token IS NULL OR scene_token NOT IN "
+            "(SELECT token FROM scene) LIMIT 1").fetchone()
+        if orphan is not None:
+            raise CorruptFileError(self.version_dir / "sample.json", f"row {orphan[0]}: field 'scene_token': token "
+                                   f"{_short(orphan[1])} not found in scene.json (the sample belongs to no scene)")
 
     def has_scene(self, name: str) -> bool:
         return bool(self.index.where("scene", "name", name))
@@ -67,12 +125,20 @@ class NuScenesTables:
         rows = self.index.where("scene", "name", name)
         if not rows:
             raise SceneNotFoundError(f"{self.version_dir}: no scene named '{name}'")
+        if len(rows) > 1:
+            raise _bad(self.version_dir, "scene", rows[1], f"field 'name': {name!r} names {len(rows)} scenes")
         row = rows[0]
-        samples = sorted(self.index.where("sample", "scene_token", row["token"]), key=lambda r: r["timestamp"])
+        token = self._field("scene", row, "token", str)
+        self._check_sample_scenes()
+        samples = self.index.where("sample", "scene_token", token)
+        samples = sorted(samples, key=lambda r: self._field("sample", r, "timestamp", int))
+        if len(samples) != self._field("scene", row, "nbr_samples", int, len(samples)):
+            raise _bad(self.version_dir, "scene", row, f"field 'nbr_samples': {row['nbr_samples']} but "
+                                                       f"sample.json holds {len(samples)} samples of this scene")
         return Scene(
-            row["name"], row["token"],
-            tuple(self._sample(s, row["name"], i) for i, s in enumerate(samples)),
-            row.get("description", ""),
+            name, token,
+            tuple(self._sample(s, name, i) for i, s in enumerate(samples)),
+            self._field("scene", row, "description", str, ""),
         )
 
     # -- rows -> model --------------------------------------------------------------------------
@@ -88,67 +154,98 @@ class NuScenesTables:
             raise CorruptFileError(self.version_dir / f"{table}.json", f"row {row.get('token')}: {exc}") from None
 
     def _sensor_file(self, row: dict) -> Path:
-        return self.dataroot / row["filename"]
+        """Return the data file of a sample_data row; its filename must stay inside the dataroot."""
+        name = self._field("sample_data", row, "filename", str)
+        parts = Path(name).parts
+        if not name or Path(name).is_absolute() or ".." in parts:
+            raise _bad(self.version_dir, "sample_data", row, f"field 'filename': {_short(name)} leaves the dataroot")
+        return self.dataroot / name
+
+    def _calib_of(self, sd: dict) -> dict:
+        token = self._field("sample_data", sd, "calibrated_sensor_token", str)
+        return self._lookup(self._calibration, token, "sample_data", sd, "calibrated_sensor_token")
 
     def _channel(self, sd: dict) -> str:
-        return self._sensor_channel[self._calibration[sd["calibrated_sensor_token"]]["sensor_token"]]
+        calib = self._calib_of(sd)
+        sensor = self._field("calibrated_sensor", calib, "sensor_token", str)
+        return self._lookup(self._sensor_channel, sensor, "calibrated_sensor", calib, "sensor_token")
 
     def _sweep(self, sd: dict) -> LidarSweep:
-        calib = self._calibration[sd["calibrated_sensor_token"]]
+        calib = self._calib_of(sd)
         return LidarSweep(
-            self._sensor_file(sd), int(sd["timestamp"]), self._pose(sd["ego_pose_token"]),
+            self._sensor_file(sd), self._field("sample_data", sd, "timestamp", int),
+            self._pose(self._field("sample_data", sd, "ego_pose_token", str)),
             self._transform("calibrated_sensor", calib, "ego", "lidar"),
         )
 
     def _sample(self, row: dict, scene_name: str, index: int) -> Sample:
+        token = self._field("sample", row, "token", str)
         keyframes = {}
-        for sd in self.index.where("sample_data", "sample_token", row["token"]):
-            if sd["is_key_frame"]:
+        for sd in self.index.where("sample_data", "sample_token", token):
+            if self._field("sample_data", sd, "is_key_frame", bool):
                 keyframes[self._channel(sd)] = sd
         if LIDAR_CHANNEL not in keyframes:
-            raise CorruptFileError(self.version_dir / "sample_data.json", f"sample {row['token']} has no {LIDAR_CHANNEL} keyframe")
+            raise CorruptFileError(self.version_dir / "sample_data.json", f"sample {token} has no {LIDAR_CHANNEL} keyframe")
         lidar_sd = keyframes[LIDAR_CHANNEL]
         lidar = self._sweep(lidar_sd)
         T_global_ego = lidar.T_global_ego
         T_ego_global = T_global_ego.inverse()
 
-        sweeps, prev = [], lidar_sd["prev"]
+        sweeps, prev, seen = [], self._field("sample_data", lidar_sd, "prev", str, ""), {lidar_sd["token"]}
         while prev and len(sweeps) < self.max_sweeps - 1:
+            if prev in seen:
+                raise CorruptFileError(self.version_dir / "sample_data.json",
+                                       f"row {prev}: field 'prev': the sweep chain of sample {token} loops back to it")
+            seen.add(prev)
             sd = self.index.get("sample_data", prev)
             sweeps.append(self._sweep(sd))
-            prev = sd["prev"]
+            prev = self._field("sample_data", sd, "prev", str, "")
 
         cameras = {}
         for channel, sd in keyframes.items():
-            calib = self._calibration[sd["calibrated_sensor_token"]]
-            if not calib.get("camera_intrinsic"):
+            calib = self._calib_of(sd)
+            intrinsic = self._field("calibrated_sensor", calib, "camera_intrinsic", list, [])
+            if not intrinsic:
                 continue
-            T_global_egocam = self._pose(sd["ego_pose_token"], "global", "ego_cam")
+            T_global_egocam = self._pose(self._field("sample_data", sd, "ego_pose_token", str), "global", "ego_cam")
             T_egocam_cam = self._transform("calibrated_sensor", calib, "ego_cam", f"cam:{channel}")
             T_ego_cam = T_ego_global @ T_global_egocam @ T_egocam_cam
-            camera = Camera(channel, np.asarray(calib["camera_intrinsic"], float), int(sd["width"]), int(sd["height"]), T_ego_cam)
-            cameras[channel] = CameraImage(channel, self._sensor_file(sd), int(sd["timestamp"]), camera,
-                                           T_global_egocam, T_egocam_cam, sd["token"])
+            try:
+                camera = Camera(channel, np.asarray(intrinsic, float), self._field("sample_data", sd, "width", int),
+                                self._field("sample_data", sd, "height", int), T_ego_cam)
+            except (InvalidValueError, TypeError, ValueError) as exc:
+                raise _bad(self.version_dir, "calibrated_sensor", calib, f"field 'camera_intrinsic': {exc}") from None
+            cameras[channel] = CameraImage(channel, self._sensor_file(sd), self._field("sample_data", sd, "timestamp", int),
+                                           camera, T_global_egocam, T_egocam_cam, sd["token"])
 
         annotations = []
-        for ann in self.index.where("sample_annotation", "sample_token", row["token"]):
+        for ann in self.index.where("sample_annotation", "sample_token", token):
             try:
                 box_global = Box3D(np.asarray(ann["translation"], float), np.asarray(ann["size"], float),
                                    np.asarray(ann["rotation"], float), "global")
-            except (InvalidValueError, KeyError) as exc:
-                raise CorruptFileError(self.version_dir / "sample_annotation.json", f"row {ann.get('token')}: {exc}") from None
-            instance = self.index.get("instance", ann["instance_token"])
+            except KeyError as exc:
+                raise _bad(self.version_dir, "sample_annotation", ann, f"missing field {exc}") from None
+            except (InvalidValueError, TypeError, ValueError) as exc:
+                raise _bad(self.version_dir, "sample_annotation", ann, f"box: {exc}") from None
+            instance = self.index.get("instance", self._field("sample_annotation", ann, "instance_token", str))
+            category_token = self._field("instance", instance, "category_token", str)
+            visibility = self._field("sample_annotation", ann, "visibility_token", (str, int), "4") or "4"
+            if str(visibility) not in {"1", "2", "3", "4"}:
+                raise _bad(self.version_dir, "sample_annotation", ann,
+                           f"field 'visibility_token': expected 1..4, got {_short(visibility)}")
+            attributes = self._field("sample_annotation", ann, "attribute_tokens", list, [])
             annotations.append(Annotation(
                 token=ann["token"],
                 box=box_global.transform(T_ego_global),
-                category=self._category_name[instance["category_token"]],
+                category=self._lookup(self._category_name, category_token, "instance", instance, "category_token"),
                 instance_token=ann["instance_token"],
-                attributes=tuple(self._attribute_name[a] for a in ann.get("attribute_tokens", [])),
-                visibility=int(ann["visibility_token"]) if ann.get("visibility_token") else 4,
-                num_lidar_pts=int(ann.get("num_lidar_pts", -1)),
+                attributes=tuple(self._lookup(self._attribute_name, a, "sample_annotation", ann, "attribute_tokens")
+                                 for a in attributes),
+                visibility=int(visibility),
+                num_lidar_pts=self._field("sample_annotation", ann, "num_lidar_pts", int, -1),
             ))
         return Sample(
-            token=row["token"], scene_name=scene_name, index=index, timestamp=int(row["timestamp"]),
+            token=token, scene_name=scene_name, index=index, timestamp=self._field("sample", row, "timestamp", int),
             T_global_ego=T_global_ego, lidar=lidar, sweeps=tuple(sweeps), cameras=cameras,
             annotations=tuple(annotations), has_annotations=self.has_annotations,
         )

@@ -23,6 +23,10 @@ from ovrecon.geometry.transform import RigidTransform
 NEAR_PLANE = 0.1  # metres; points closer than this to the camera plane are not projected
 
 
+MIN_FOCAL_PX = 1e-3
+MAX_FOCAL_PX = 1e7
+
+
 @dataclass(frozen=True, eq=False)
 class Camera:
     """A pinhole camera: intrinsics K [3, 3], image size, and pose ``T_ego_cam``."""
@@ -39,6 +43,12 @@ class Camera:
             raise InvalidValueError(f"{self.name}: K must have positive focal lengths and last row [0, 0, 1]")
         if self.width <= 0 or self.height <= 0:
             raise InvalidValueError(f"{self.name}: image size must be positive, got {self.width}x{self.height}")
+        # Focal lengths far outside any real lens (1e-300, 1e300) overflow or underflow the projection.
+        if not (MIN_FOCAL_PX <= K[0, 0] <= MAX_FOCAL_PX and MIN_FOCAL_PX <= K[1, 1] <= MAX_FOCAL_PX):
+            raise InvalidValueError(f"{self.name}: focal lengths must lie in [{MIN_FOCAL_PX:g}, {MAX_FOCAL_PX:g}] px, "
+                                    f"got fx={K[0, 0]:g}, fy={K[1, 1]:g}")
+        if np.abs(K[:2, 1:]).max() > MAX_FOCAL_PX:
+            raise InvalidValueError(f"{self.name}: principal point or skew beyond {MAX_FOCAL_PX:g} px")
         object.__setattr__(self, "K", K)
 
     @property

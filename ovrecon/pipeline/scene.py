@@ -18,8 +18,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ovrecon.atomic import write_json, write_png
-from ovrecon.errors import RunDirectoryError, SceneNotFoundError
+from ovrecon.errors import InvalidValueError, RunDirectoryError, SceneNotFoundError
 from ovrecon.pipeline.config import LabelConfig
+from ovrecon.lock import holding_lock
+from ovrecon.paths import safe_name
 from ovrecon.run import RunDirectory
 
 log = logging.getLogger(__name__)
@@ -42,23 +44,31 @@ def select_samples(scene, every: int = 1, samples: str | None = None):
     """Return the keyframes of `scene` to label: those named in `samples` (default all), every `every`-th.
 
     `samples` is a comma-separated list of tokens, indices and index ranges (``0,3-5,abc...``).
+    Indices are checked against the scene's keyframe count before any range is expanded, so a
+    typo such as ``0-3000000000`` is refused at once; a selection of no keyframe is an error.
     """
     chosen = list(scene.samples)
+    n = len(scene.samples)
     if samples:
-        picked = []
+        picked = set()
         for part in (p.strip() for p in samples.split(",") if p.strip()):
             if part.isdigit():
-                picked.append(int(part))
+                a = b = int(part)
             elif "-" in part and all(x.isdigit() for x in part.split("-", 1)):
                 a, b = (int(x) for x in part.split("-", 1))
-                picked.extend(range(a, b + 1))
+                if a > b:
+                    raise InvalidValueError(f"--samples: range {part} is empty (start after end)")
             else:
-                picked.append(scene.sample(part).index)
-        bad = [i for i in picked if not 0 <= i < len(scene.samples)]
-        if bad:
-            raise SceneNotFoundError(f"scene {scene.name} has {len(scene.samples)} keyframes; no index {bad[0]}")
-        chosen = [scene.samples[i] for i in sorted(set(picked))]
-    return chosen[:: max(1, int(every))]
+                picked.add(scene.sample(part).index)
+                continue
+            if b >= n:
+                raise SceneNotFoundError(f"scene {scene.name} has {n} keyframes; no index {a if a >= n else b}")
+            picked.update(range(a, b + 1))
+        chosen = [scene.samples[i] for i in sorted(picked)]
+    chosen = chosen[:: max(1, int(every))]
+    if not chosen:
+        raise InvalidValueError(f"scene {scene.name}: no keyframe selected (it has {n})")
+    return chosen
 
 
 def build_models(config: LabelConfig, vocab_path=None, extra_classes=()):
@@ -76,7 +86,11 @@ def build_models(config: LabelConfig, vocab_path=None, extra_classes=()):
 _WORKER: dict = {}
 
 
-def _init_worker(config_dict, vocab_path, extra_classes, run_root):
+def _init_worker(config_dict, vocab_path, extra_classes, run_root, parent_pid=None):
+    from ovrecon.workers import exit_with_parent
+
+    if parent_pid is not None:
+        exit_with_parent(parent_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     config = LabelConfig.from_dict(config_dict)
     _WORKER.update(config=config, models=build_models(config, vocab_path, extra_classes), run=RunDirectory(run_root))
@@ -97,14 +111,15 @@ def label_and_write(sample, run: RunDirectory, models, config: LabelConfig) -> d
     proposals = list(read_proposals(run.proposal_path(sample.token)).proposals)
     result = label_sample(sample, proposals, segmenter, classifier, vocab, config)
     for channel, mask in result.masks.items():
-        write_png(run.masks_dir / sample.token / f"{channel}.png", mask)
+        write_png(run.sample_folder("masks", sample.token, f"{safe_name(channel, 'camera channel')}.png"), mask)
     export_sample(run, sample, result.boxes, vocab.names)
     stats = result.report()
-    write_json(run.root / "stats" / f"{sample.token}.json", stats)
+    write_json(run.sample_folder("stats", f"{safe_name(sample.token, 'sample token')}.json"), stats)
     write_labeled_boxes(run.boxes_path(sample.token), sample.token, result.boxes)  # last: marks the keyframe done
     return stats
 
 
+@holding_lock("run_root")
 def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelConfig(), boxes=None,
                 cluster_config=None, vocab_path=None, extra_classes=(), every: int = 1, samples: str | None = None,
                 jobs: int = 1, force: bool = False, command: str | None = None) -> LabelSummary:
@@ -132,9 +147,9 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
         raise RunDirectoryError(f"{run.root}: labeled before with another configuration; use --force or another --out")
     chosen = select_samples(scene, every, samples)
     subset = replace(scene, samples=tuple(chosen))
+    models = build_models(config, vocab_path, extra_classes)  # bad options fail before the first write
     propose_scene(subset, run, cluster_config, boxes=boxes, dataroot=dataset.dataroot, force=force, command=command)
 
-    models = build_models(config, vocab_path, extra_classes)
     run.update_manifest(stage=STAGE, config={**stage_config, "vocabulary": models[2].to_dict(),
                                              "segmenter_resolved": models[0].config(),
                                              "classifier_resolved": models[1].config()},
@@ -147,7 +162,8 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
 
         ctx = mp.get_context("spawn")
         with ctx.Pool(min(jobs, len(todo)), initializer=_init_worker,
-                      initargs=(config.to_dict(), vocab_path, tuple(extra_classes), os.fspath(run.root))) as pool:
+                      initargs=(config.to_dict(), vocab_path, tuple(extra_classes), os.fspath(run.root),
+                                os.getpid())) as pool:
             for _ in pool.imap_unordered(_label_one, todo):
                 bar.update()
     else:

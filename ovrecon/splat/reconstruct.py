@@ -20,8 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from ovrecon.atomic import write_bytes, write_json, write_png
-from ovrecon.errors import ConfigError, InvalidValueError, OvreconError
+from ovrecon.errors import ConfigError, CorruptFileError, InvalidValueError, OvreconError
 from ovrecon.geometry import RigidTransform
+from ovrecon.lock import holding_lock
+from ovrecon.paths import safe_name
 from ovrecon.splat.depth_prior import DEPTH_PRIORS
 from ovrecon.splat.losses import LossWeights
 from ovrecon.splat.model import DensifyConfig, InitConfig
@@ -78,6 +80,8 @@ class ReconstructConfig:
             raise ConfigError(f"device: expected 'cpu' or 'cuda', got {self.device!r}")
         if self.render_width < 16:
             raise ConfigError(f"render_width: must be >= 16, got {self.render_width}")
+        if self.checkpoint_every < 1:
+            raise ConfigError(f"checkpoint_every: must be >= 1, got {self.checkpoint_every}")
 
     @property
     def density(self) -> DensifyConfig:
@@ -117,8 +121,10 @@ class _View:
 def _load_image(path, width: int, height: int) -> np.ndarray:
     from PIL import Image
 
-    with Image.open(path) as im:
-        return np.asarray(im.convert("RGB").resize((width, height), Image.BILINEAR), np.float32) / 255.0
+    from ovrecon.images import read_image
+
+    image = Image.fromarray(read_image(path, "RGB", what="camera image"))
+    return np.asarray(image.resize((width, height), Image.BILINEAR), np.float32) / 255.0
 
 
 def _resize_mask(mask: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -231,14 +237,67 @@ def _losses(out, bev, view: _View, weights: LossWeights, use_bev: bool) -> dict:
     return terms
 
 
-def _save_checkpoint(path: Path, model, step: int, config: ReconstructConfig) -> None:
+def _save_checkpoint(path: Path, model, step: int, config: ReconstructConfig, losses: dict) -> None:
+    """Write the resumable state: tensors, numbers and strings only, so `_load_checkpoint` needs no pickle code."""
     import io
 
     import torch
 
     buffer = io.BytesIO()
-    torch.save({"step": step, "model": model.state_dict(), "config": config.to_dict()}, buffer)
+    torch.save({"step": step, "model": model.state_dict(), "config": config.to_dict(), "losses": dict(losses),
+                "grad2d": model.grad2d.detach().cpu(), "count": model.count.detach().cpu(),
+                "rng": torch.get_rng_state()}, buffer)
     write_bytes(path, buffer.getvalue())
+
+
+def _load_checkpoint(path: Path, device: str) -> dict:
+    """Return a checkpoint's state, loaded with ``weights_only=True``; anything but plain data is refused.
+
+    A checkpoint comes from a run directory, which may come from someone else: unpickling
+    arbitrary objects would run their code.
+    """
+    import pickle
+
+    import torch
+
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if "weights only" in str(exc).lower() or "weights_only" in str(exc).lower():
+            raise CorruptFileError(path, "refused: the checkpoint holds objects other than tensors, numbers and "
+                                         "strings (loaded with weights_only=True); delete it to start over") from None
+        raise CorruptFileError(path, f"unreadable checkpoint ({' '.join(str(exc).split())[:200]}); "
+                                     "delete it to start over") from None
+    except (RuntimeError, EOFError, ValueError, OSError, KeyError, AttributeError) as exc:
+        raise CorruptFileError(path, f"unreadable checkpoint, truncated or not a torch file "
+                                     f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]}); "
+                                     "delete it to start over") from None
+    if not isinstance(state, dict) or not isinstance(state.get("step"), int) or not isinstance(state.get("config"), dict) \
+            or not isinstance(state.get("model"), dict):
+        raise CorruptFileError(path, "not an ovrecon reconstruct checkpoint (expected step, config and model)")
+    return state
+
+
+def _resume(state: dict, path: Path, config: ReconstructConfig):
+    """Return (model, step, last losses) of a checkpoint whose config matched, refusing inconsistent contents."""
+    import torch
+
+    from ovrecon.splat.model import GaussianModel
+
+    step = state["step"]
+    if not 0 <= step <= config.iters:
+        raise CorruptFileError(path, f"step {step} outside [0, {config.iters}]")
+    try:
+        model = GaussianModel.from_state_dict(state["model"], config.device)
+        if isinstance(state.get("grad2d"), torch.Tensor) and state["grad2d"].shape == model.grad2d.shape:
+            model.grad2d = state["grad2d"].to(config.device)
+            model.count = state["count"].to(config.device)
+        if isinstance(state.get("rng"), torch.Tensor):
+            torch.set_rng_state(state["rng"])
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, IndexError) as exc:
+        raise CorruptFileError(path, f"inconsistent checkpoint ({type(exc).__name__}: {exc}); delete it to start over") from None
+    losses = state.get("losses") if isinstance(state.get("losses"), dict) else {}
+    return model, step, losses
 
 
 def _colourise(values: np.ndarray, vmax: float) -> np.ndarray:
@@ -268,7 +327,7 @@ def evaluate(model, views, raster_config, out_dir: Path | None = None) -> dict:
                 if bool(valid.any()):
                     mae.append(float((out.depth[i] / out.alpha[i].clamp(min=1e-6) - lidar).abs()[valid].mean()))
                 if out_dir is not None:
-                    stem = f"{view.token}_{cam.name}"
+                    stem = safe_name(f"{view.token}_{cam.name}", "render name")
                     d = (out.depth[i] / out.alpha[i].clamp(min=1e-6)).cpu().numpy()
                     write_png(out_dir / "renders" / f"{stem}_colour.png", (colour.cpu().numpy() * 255).astype(np.uint8))
                     write_png(out_dir / "renders" / f"{stem}_depth.png", _colourise(d * (out.alpha[i].cpu().numpy() > 0.5), 60.0))
@@ -284,13 +343,21 @@ def evaluate(model, views, raster_config, out_dir: Path | None = None) -> dict:
                 if out_dir is not None:
                     img = np.stack([(occ.cpu().numpy() * 255).astype(np.uint8)] * 3, -1)
                     img[..., 1] = np.maximum(img[..., 1], target.cpu().numpy().astype(np.uint8) * 90)
-                    write_png(out_dir / "renders" / f"{view.token}_bev_occupancy.png", img)
+                    write_png(out_dir / "renders" / f"{safe_name(view.token, 'sample token')}_bev_occupancy.png", img)
     mean = lambda xs: float(np.mean(xs)) if xs else None  # noqa: E731
     return {"psnr": mean(ps), "psnr_masked": mean(ps_masked), "depth_mae_m": mean(mae), "bev_iou": mean(ious),
             "bev_mass_in_boxes": mean(shares), "gaussians": len(model),
             "object_gaussians": int(model.is_object.sum())}
 
 
+def _same_config(saved: dict, config: ReconstructConfig) -> bool:
+    """Return whether a checkpoint's config is `config` (the checkpoint interval may differ: it changes no result)."""
+    current = config.to_dict()
+    ignore = {"checkpoint_every"}
+    return {k: v for k, v in saved.items() if k not in ignore} == {k: v for k, v in current.items() if k not in ignore}
+
+
+@holding_lock("out_dir")
 def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: ReconstructConfig = ReconstructConfig()) -> dict:
     """Optimise the BAGS Gaussians of `scene` against the labels run; write outputs to `out_dir`; return metrics."""
     import torch
@@ -315,11 +382,11 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
     ckpt = out_dir / "checkpoints" / "last.pt"
     start = 0
     boxes = [b for v in views for b in v.boxes_ref]
+    last_terms = {}
     if ckpt.is_file():
-        state = torch.load(ckpt, map_location=config.device, weights_only=False)
-        if state["config"] == config.to_dict():
-            model = GaussianModel.from_state_dict(state["model"], config.device)
-            start = int(state["step"])
+        state = _load_checkpoint(ckpt, config.device)
+        if _same_config(state["config"], config):
+            model, start, last_terms = _resume(state, ckpt, config)
             log.info("resuming from %s at step %d", ckpt, start)
         else:
             log.warning("%s was made with another config; starting over", ckpt)
@@ -329,7 +396,6 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
     write_json(out_dir / "config.json", config.to_dict())
     dens = config.density
     bar = progress(range(start, config.iters), desc="reconstruct", total=config.iters - start)
-    last_terms = {}
     for step in bar:
         view = views[step % len(views)]
         out, bev = _render_step(model, view, config, raster_config, config.use_bev)
@@ -356,7 +422,7 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
         last_terms = {k: round(float(v.detach() if hasattr(v, 'detach') else v), 4) for k, v in terms.items()}
         bar.set_postfix(**last_terms, n=len(model))
         if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.iters:
-            _save_checkpoint(ckpt, model, step + 1, config)
+            _save_checkpoint(ckpt, model, step + 1, config, last_terms)
     metrics = evaluate(model, views, raster_config, out_dir)
     metrics.update({"iters": config.iters, "keyframes": [v.token for v in views], "use_bev": config.use_bev,
                     "final_losses": last_terms, "wall_s": round(time.perf_counter() - t0, 1)})

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ovrecon.atomic import write_json, write_png
-from ovrecon.errors import MissingFileError, RunDirectoryError
+from ovrecon.errors import CorruptFileError, MissingFileError, RunDirectoryError
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,11 +47,14 @@ def check_labels_scene(labels_dir: Path, scene_name: str) -> dict:
 
 def read_mask(path: Path) -> np.ndarray:
     """Return the uint16 instance mask [H, W] of a PNG."""
-    from PIL import Image
+    from ovrecon.images import read_image
 
     if not path.is_file():
         raise MissingFileError(path, "instance mask not found (was `ovrecon label` run for this sample and camera?)")
-    return np.asarray(Image.open(path)).astype(np.uint16)
+    mask = read_image(path, what="instance mask")
+    if mask.ndim != 2:
+        raise CorruptFileError(path, f"instance mask: expected a one-channel image, got shape {mask.shape}")
+    return mask.astype(np.uint16)
 
 
 def load_sample_supervision(labels_dir: Path, sample, channels) -> SampleSupervision:

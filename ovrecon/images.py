@@ -1,0 +1,54 @@
+"""Reading image files from a dataset or a run directory, with one error type for every bad file.
+
+Pillow raises `OSError`, `SyntaxError`, `ValueError` or `DecompressionBombError` (not an
+OSError) for truncated, corrupt or huge files; here each becomes `CorruptFileError` naming the
+file. Images above `MAX_IMAGE_PIXELS` are refused from their header, before any decoding, so a
+30000 x 30000 PNG of a few kilobytes cannot take gigabytes.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ovrecon.errors import CorruptFileError, MissingFileError
+
+# nuScenes cameras are 1600 x 900 (1.4 Mpx); 64 Mpx leaves room for any automotive camera.
+MAX_IMAGE_PIXELS = 64_000_000
+
+
+def image_size(path: str | os.PathLike, what: str = "image") -> tuple[int, int]:
+    """Return (width, height) of an image file from its header, refusing huge or unreadable files."""
+    with _open(Path(path), what) as im:
+        return im.size
+
+
+def read_image(path: str | os.PathLike, mode: str | None = None, what: str = "image") -> np.ndarray:
+    """Return the pixels of an image file (converted to `mode`, e.g. "RGB", when given)."""
+    path = Path(path)
+    with _open(path, what) as im:
+        try:
+            return np.asarray(im.convert(mode) if mode else im)
+        except (OSError, SyntaxError, ValueError) as exc:
+            raise CorruptFileError(path, f"unreadable {what}: {' '.join(str(exc).split())}") from None
+
+
+def _open(path: Path, what: str):
+    from PIL import Image
+
+    if not path.is_file():
+        raise MissingFileError(path, f"{what} not found")
+    try:
+        im = Image.open(path)
+    except Image.DecompressionBombError as exc:
+        raise CorruptFileError(path, f"{what} too large to decode ({' '.join(str(exc).split())[:120]})") from None
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise CorruptFileError(path, f"unreadable {what}: {' '.join(str(exc).split())}") from None
+    width, height = im.size
+    if width * height > MAX_IMAGE_PIXELS:
+        im.close()
+        raise CorruptFileError(path, f"{what} of {width} x {height} pixels is above the limit of "
+                                     f"{MAX_IMAGE_PIXELS:,} pixels")
+    return im
