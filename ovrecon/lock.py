@@ -104,8 +104,10 @@ def holding_lock(argument: str):
 
         @functools.wraps(function)
         def wrapper(*args, **kwargs):
+            from ovrecon.run import RunDirectory
+
             folder = signature.bind(*args, **kwargs).arguments[argument]
-            with locked(getattr(folder, "root", folder)):
+            with locked(folder.root if isinstance(folder, RunDirectory) else folder):
                 return function(*args, **kwargs)
 
         return wrapper
