@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ovrecon.cli.options import dataroot_option, run_directory
+from ovrecon.cli.options import dataroot_option, out_option, run_directory
 
 
 def _parse_options(ctx, param, values):
@@ -41,7 +41,7 @@ def _parse_classes(ctx, param, value):
 @click.command()
 @click.argument("scene", required=False)
 @dataroot_option
-@click.option("--out", type=click.Path(path_type=Path), default=None, help="Run directory (default: runs/<scene>).")
+@out_option("runs/<scene>")
 @click.option("--boxes", type=click.Path(exists=True, path_type=Path), default=None,
               help="Import class-agnostic boxes (mmdet3d .pkl, nuScenes results JSON, ovrecon proposals) "
                    "instead of clustering the LiDAR.")

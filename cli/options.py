@@ -37,12 +37,22 @@ dataroot_option = click.option(
 json_option = click.option("--json", "as_json", is_flag=True, help="One JSON object per line on stdout.")
 
 
-def out_option(default_name: str = "runs/{scene}"):
+def _out_path(ctx, param, value):
+    """--out as a Path; an empty string is refused here, since Path("") would silently mean the working directory."""
+    if value is None:
+        return None
+    if not value.strip():
+        raise click.BadParameter("empty path (name a run directory)", ctx=ctx, param=param)
+    return Path(value)
+
+
+def out_option(default_name: str = "runs/{scene}", help_text: str | None = None):
     return click.option(
         "--out",
-        type=click.Path(path_type=Path),
+        type=click.Path(),
         default=None,
-        help=f"Run directory (default: {default_name}).",
+        callback=_out_path,
+        help=help_text or f"Run directory (default: {default_name}).",
     )
 
 

@@ -80,11 +80,14 @@ def propose(scene, dataroot, boxes, sweeps, config_path, out, force, as_json):
     """
     from ovrecon.dataset import open_dataset
     from ovrecon.proposals.scene import propose_scene
+    from ovrecon.paths import check_scene_names
     from ovrecon.run import RunDirectory
 
     config = _load_config(config_path, sweeps)
     opened = open_dataset(dataroot).scene(scene)
+    check_scene_names(opened)
     run = RunDirectory(run_directory(out, opened.name, dataroot))
+    run.check_folders()
     with run.lock():
         summary = propose_scene(opened, run, config, boxes=boxes, dataroot=dataroot.resolve(), force=force,
                                 command=" ".join(click.get_os_args()) if hasattr(click, "get_os_args") else None)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from ovrecon.cli.options import dataroot_option
+from ovrecon.cli.options import dataroot_option, out_option
 
 
 @click.command("reconstruct")
@@ -25,7 +25,7 @@ from ovrecon.cli.options import dataroot_option
               help="Render and compare images at this width.")
 @click.option("--checkpoint-every", type=click.IntRange(min=1), default=100, show_default=True,
               help="Steps between checkpoints (checkpoints/last.pt; a re-run resumes from it).")
-@click.option("--out", type=click.Path(path_type=Path), default=None, help="Output folder (default: RUN/recon).")
+@out_option(help_text="Output folder (default: RUN/recon).")
 @dataroot_option
 def reconstruct(scene, labels_dir, iters, ratio, no_bev, depth_prior, mono_model, device, render_width,
                 checkpoint_every, out, dataroot):

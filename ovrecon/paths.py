@@ -77,3 +77,15 @@ def check_output_root(out: str | os.PathLike, dataroot: str | os.PathLike | None
         if path.resolve() in forbidden:
             raise UnsafePathError(f"--out {path}: is the dataset's own folder; choose a separate run directory")
     return path
+
+
+def check_scene_names(scene, samples=None) -> None:
+    """Refuse a scene whose name, sample tokens or camera channels would not be plain file names.
+
+    Called before a command's first write, so a hostile table fails with nothing written.
+    """
+    safe_name(scene.name, "scene name")
+    for sample in scene.samples if samples is None else samples:
+        safe_name(sample.token, "sample token")
+        for channel in sample.cameras:
+            safe_name(channel, "camera channel")

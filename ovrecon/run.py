@@ -164,6 +164,11 @@ class RunDirectory:
         """Record the command line (default: sys.argv) and top-level fields; return the manifest."""
         return self.update_manifest(command=command or " ".join(sys.argv), versions=package_versions(), **fields)
 
+    def check_folders(self) -> None:
+        """Refuse a run directory whose stage folders are symbolic links (writes would land where they point)."""
+        for folder in (*{f.split("/")[0] for f in STAGE_FILES.values()}, "export", "stats", "recon"):
+            check_no_symlink(self.root, folder)
+
     def lock(self):
         """Return a context manager holding this run directory's exclusive lock (`ovrecon.lock.locked`)."""
         from ovrecon.lock import locked

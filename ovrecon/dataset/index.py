@@ -93,7 +93,9 @@ def _open_index(version_dir: Path) -> sqlite3.Connection:
                     with contextlib.suppress(OSError):
                         stale.unlink()
             return _connect(path)
-        except PermissionError:
+        except DatasetError:
+            raise
+        except OSError:  # not writable, or a file where the folder should be: try the next one
             continue
     raise DatasetError(version_dir, "no writable folder for the scene index (tried the dataset and ~/.cache)")
 

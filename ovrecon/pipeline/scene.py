@@ -21,7 +21,7 @@ from ovrecon.atomic import write_json, write_png
 from ovrecon.errors import InvalidValueError, RunDirectoryError, SceneNotFoundError
 from ovrecon.pipeline.config import LabelConfig
 from ovrecon.lock import holding_lock
-from ovrecon.paths import safe_name
+from ovrecon.paths import check_scene_names, safe_name
 from ovrecon.run import RunDirectory
 
 log = logging.getLogger(__name__)
@@ -146,6 +146,8 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     if changed and run.samples_done("boxes") and not force:
         raise RunDirectoryError(f"{run.root}: labeled before with another configuration; use --force or another --out")
     chosen = select_samples(scene, every, samples)
+    check_scene_names(scene, chosen)
+    run.check_folders()
     subset = replace(scene, samples=tuple(chosen))
     models = build_models(config, vocab_path, extra_classes)  # bad options fail before the first write
     propose_scene(subset, run, cluster_config, boxes=boxes, dataroot=dataset.dataroot, force=force, command=command)

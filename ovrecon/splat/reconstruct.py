@@ -23,7 +23,7 @@ from ovrecon.atomic import write_bytes, write_json, write_png
 from ovrecon.errors import ConfigError, CorruptFileError, InvalidValueError, OvreconError
 from ovrecon.geometry import RigidTransform
 from ovrecon.lock import holding_lock
-from ovrecon.paths import safe_name
+from ovrecon.paths import check_scene_names, safe_name
 from ovrecon.splat.depth_prior import DEPTH_PRIORS
 from ovrecon.splat.losses import LossWeights
 from ovrecon.splat.model import DensifyConfig, InitConfig
@@ -371,6 +371,7 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
 
     labels_dir, out_dir = Path(labels_dir), Path(out_dir)
     check_labels_scene(labels_dir, scene.name)
+    check_scene_names(scene)
     if config.device == "cuda" and not torch.cuda.is_available():
         raise ConfigError("device 'cuda' requested but CUDA is not available")
     torch.manual_seed(config.seed)
