@@ -47,14 +47,15 @@ def _parse_classes(ctx, param, value):
                    "instead of clustering the LiDAR.")
 @click.option("--segmenter", type=click.Choice(["grabcut", "sam", "box"]), default="grabcut", show_default=True)
 @click.option("--sam-model", default=None, help="SAM weights: a local directory or a model id in the HF cache.")
-@click.option("--classifier", type=click.Choice(["size-prior", "clip", "clip+size-prior"]), default="size-prior",
-              show_default=True)
+@click.option("--classifier", type=click.Choice(["shape-prior", "size-prior", "clip", "clip+shape-prior",
+                                                "clip+size-prior"]), default="shape-prior", show_default=True)
 @click.option("--clip-model", default=None, help="CLIP weights: a local directory or a model id in the HF cache.")
 @click.option("--vocab", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="Vocabulary YAML (default: the ten nuScenes classes, the paper's base/novel split).")
 @click.option("--classes", callback=_parse_classes, default=None, help="Extra classes, e.g. stroller,wheelchair.")
-@click.option("--sweeps", type=click.IntRange(1, 20), default=1, show_default=True,
-              help="LiDAR sweeps aggregated for clustering, occlusion and point prompts.")
+@click.option("--sweeps", type=click.IntRange(1, 20), default=10, show_default=True,
+              help="LiDAR sweeps aggregated for clustering (fewer where the data has fewer); occlusion "
+                   "tests and point prompts use the keyframe's own sweep.")
 @click.option("--every", type=click.IntRange(1), default=1, show_default=True, help="Label every N-th keyframe.")
 @click.option("--samples", default=None, help="Keyframes to label: tokens, indices or ranges (0,3-5).")
 @click.option("--batch-size", type=click.IntRange(1), default=16, show_default=True, help="Crops per classifier batch.")
@@ -86,8 +87,7 @@ def label(scene, dataroot, out, boxes, segmenter, sam_model, classifier, clip_mo
     if sam_model:
         seg_options["model"] = sam_model
     config = LabelConfig(segmenter=segmenter, segmenter_options=seg_options, classifier=classifier,
-                         classifier_options={"model": clip_model} if clip_model else {}, batch_size=batch_size,
-                         nsweeps=sweeps)
+                         classifier_options={"model": clip_model} if clip_model else {}, batch_size=batch_size)
     out = run_directory(out, scene, dataroot)
     summary = label_scene(dataset, scene, out, config, boxes=boxes, cluster_config=ClusterConfig(nsweeps=sweeps),
                           vocab_path=vocab, extra_classes=classes or (), every=every, samples=samples, jobs=jobs,

@@ -4,8 +4,9 @@
     clf = get_classifier("clip+size-prior", model="/models/clip-vit-base-patch32")
     scores = clf.classify([CropItem(box_ego, crop=make_masked_crop(image, mask, bbox))], vocab)  # [N, C]
 
-Names: "size-prior" (default, no weights), "clip", and combinations joined by "+"
-(weighted geometric mean; weights with ``weights={"clip": 1.0, "size-prior": 0.5}``).
+Names: "shape-prior" (default, no weights: LiDAR shape, visible extents as lower bounds,
+class frequencies), "size-prior" (box size alone), "clip", and combinations joined by "+"
+(weighted geometric mean; weights with ``weights={"clip": 1.0, "shape-prior": 0.5}``).
 Options go to every backend whose constructor takes them; an option no backend takes is an error.
 """
 
@@ -18,11 +19,15 @@ from ovrecon.classify.pipelined import run_pipelined
 from ovrecon.config import constructor_keywords
 from ovrecon.errors import ConfigError
 
-CLASSIFIERS = ("size-prior", "clip", "clip+size-prior")
-DEFAULT_CLASSIFIER = "size-prior"
+CLASSIFIERS = ("shape-prior", "size-prior", "clip", "clip+shape-prior", "clip+size-prior")
+DEFAULT_CLASSIFIER = "shape-prior"
 
 
 def _backend_class(name: str):
+    if name == "shape-prior":
+        from ovrecon.classify.shape_prior import ShapePriorClassifier
+
+        return ShapePriorClassifier
     if name == "size-prior":
         from ovrecon.classify.size_prior import SizePriorClassifier
 

@@ -30,12 +30,14 @@ class CropItem:
         crop: the background-masked, object-centred crop (RGB uint8 [h, w, 3]), or None.
         points: [P, 3] LiDAR points inside the box (same frame as `box`), or None.
         key: any identifier the caller wants carried along (instance id, proposal index).
+        features: the proposal's LiDAR shape features (``Proposal.features``), or None.
     """
 
     box: Box3D
     crop: np.ndarray | None = None
     points: np.ndarray | None = None
     key: Any = None
+    features: dict | None = None
 
     def __post_init__(self):
         if not isinstance(self.box, Box3D):

@@ -19,6 +19,10 @@ class PruneConfig:
         max_area_ratio: above it the mask spills far beyond the box: an under-sized box, or a
             mask leaking into the background; dropped too.
         min_mask_score: masks the segmenter itself rates lower are dropped.
+        min_point_agreement: a mask below `min_area_ratio` is kept when at least this share of the
+            box's own projected LiDAR points lands inside it: thin objects (bicycles, poles of a
+            barrier, a pedestrian's legs) fill little of their hull, and the LiDAR says the mask is
+            on the object. Values above 1 disable the rescue.
         max_size_sigma: a box is dropped before segmentation when its (w, l, h) lies more than
             this many standard deviations (any dimension, w/l in either order) from the size
             prior of every vocabulary class: walls, hedges and bus shelters that the clustering
@@ -28,6 +32,7 @@ class PruneConfig:
     min_area_ratio: float = 0.15
     max_area_ratio: float = 1.5
     min_mask_score: float = 0.0
+    min_point_agreement: float = 0.5
     max_size_sigma: float | None = 3.0
 
 
@@ -38,7 +43,8 @@ class LabelConfig:
     Attributes:
         segmenter: "grabcut" (default, no weights), "sam" or "box".
         segmenter_options: keyword options of the segmenter (e.g. {"model": PATH} for sam).
-        classifier: "size-prior" (default, no weights), "clip" or "clip+size-prior".
+        classifier: "shape-prior" (default, no weights), "size-prior", "clip", "clip+shape-prior"
+            or "clip+size-prior".
         classifier_options: keyword options of the classifier (e.g. {"model": PATH}).
         batch_size: crops per classifier batch (the SAM -> CLIP producer/consumer queue).
         nsweeps: LiDAR sweeps aggregated for occlusion tests and point prompts.
@@ -50,7 +56,7 @@ class LabelConfig:
 
     segmenter: str = "grabcut"
     segmenter_options: dict = field(default_factory=dict)
-    classifier: str = "size-prior"
+    classifier: str = "shape-prior"
     classifier_options: dict = field(default_factory=dict)
     batch_size: int = 16
     nsweeps: int = 1

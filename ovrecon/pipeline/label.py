@@ -31,6 +31,16 @@ def plausible_sizes(wlh: np.ndarray, mean: np.ndarray, std: np.ndarray, max_sigm
     return fits.any(axis=1)
 
 
+def point_agreement(uv: np.ndarray | None, mask: np.ndarray) -> float:
+    """Return the share of a box's projected LiDAR points [P, 2] (pixels) that land inside `mask` (0 without points)."""
+    if uv is None or len(uv) == 0:
+        return 0.0
+    h, w = mask.shape
+    u = np.clip(uv[:, 0].astype(np.int64), 0, w - 1)
+    v = np.clip(uv[:, 1].astype(np.int64), 0, h - 1)
+    return float(mask[v, u].mean())
+
+
 @dataclass(eq=False)
 class SampleLabels:
     """What labeling one keyframe gives.
@@ -90,7 +100,7 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
     from ovrecon.segment import BoxPrompt
 
     t_start = time.perf_counter()
-    counts = Counter({"proposals": len(proposals), **{r: 0 for r in PRUNE_REASONS}})
+    counts = Counter({"proposals": len(proposals), **{r: 0 for r in PRUNE_REASONS}, "small-mask-kept-by-lidar": 0})
     channels = list(sample.cameras)
     cameras = [sample.camera(c) for c in channels]
     points = sample.load_lidar(config.nsweeps).xyz
@@ -102,8 +112,9 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
     counts["implausible-size"] = int((~candidates).sum())
 
     # 1. Views with occlusion; keep each box's largest view (one 2D instance per 3D box).
-    depth_maps = lidar_depth_maps(cameras, points, config.views.cell_px)
-    all_views = [v for dm in depth_maps for v in box_views(boxes, dm, config.views) if candidates[v.box_index]]
+    views_config = config.views.scaled(cameras[0].width) if cameras else config.views
+    depth_maps = lidar_depth_maps(cameras, points, views_config.cell_px)
+    all_views = [v for dm in depth_maps for v in box_views(boxes, dm, views_config) if candidates[v.box_index]]
     best = best_views(all_views)
     counts["not-visible"] = int(candidates.sum()) - len(best)
     inside = np.zeros((len(boxes), len(points)), bool)
@@ -144,22 +155,25 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
                                          bg_points=proj.uv[near_bg] if near_bg.any() else None))
             results = segmenter.segment(image, prompts)
             seconds["segment"] += time.perf_counter() - t0
-            for v, result in zip(views, results):
+            for v, prompt, result in zip(views, prompts, results):
                 hull_area = v.hull_area * sx * sy
                 ratio = result.area / max(hull_area, 1.0)
                 if result.score < config.prune.min_mask_score:
                     counts["low-mask-score"] += 1
                     continue
                 if ratio < config.prune.min_area_ratio:
-                    counts["mask-too-small"] += 1
-                    continue
+                    if point_agreement(prompt.fg_points, result.mask) < config.prune.min_point_agreement:
+                        counts["mask-too-small"] += 1
+                        continue
+                    counts["small-mask-kept-by-lidar"] += 1
                 if ratio > config.prune.max_area_ratio:
                     counts["mask-too-large"] += 1
                     continue
                 kept[v.box_index] = (v, result.mask, ratio)
                 crop = make_masked_crop(image, result.mask, bbox) if wants_crops else None
                 produced.append(v.box_index)
-                yield CropItem(boxes[v.box_index], crop=crop, points=points[inside[v.box_index]], key=v.box_index)
+                yield CropItem(boxes[v.box_index], crop=crop, points=points[inside[v.box_index]], key=v.box_index,
+                               features=proposals[v.box_index].features)
 
     def consume(batch):
         t0 = time.perf_counter()
@@ -176,7 +190,7 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
     for i in order:
         scores = np.asarray(score_of[i], float)
         c = int(np.argmax(scores))
-        fraction = visible_fraction(boxes[i], depth_maps, config.views.occlusion_margin)
+        fraction = visible_fraction(boxes[i], depth_maps, views_config.occlusion_margin)
         labeled.append(LabeledBox(
             boxes[i], names[c], score=float(proposals[i].score * scores[c]),
             scores={n: round(float(s), 6) for n, s in zip(names, scores)},

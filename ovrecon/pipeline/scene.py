@@ -150,7 +150,8 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     run.check_folders()
     subset = replace(scene, samples=tuple(chosen))
     models = build_models(config, vocab_path, extra_classes)  # bad options fail before the first write
-    propose_scene(subset, run, cluster_config, boxes=boxes, dataroot=dataset.dataroot, force=force, command=command)
+    propose_scene(subset, run, cluster_config, boxes=boxes, dataroot=dataset.dataroot, force=force, command=command,
+                  vocab=models[2])
 
     run.update_manifest(stage=STAGE, config={**stage_config, "vocabulary": models[2].to_dict(),
                                              "segmenter_resolved": models[0].config(),

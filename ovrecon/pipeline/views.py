@@ -21,7 +21,10 @@ from ovrecon.geometry import Box3D, convex_hull
 
 @dataclass(frozen=True)
 class ViewConfig:
-    """Parameters of the visibility test (defaults suit 1600x900 nuScenes cameras).
+    """Parameters of the visibility test, in pixels of a ``reference_width``-wide camera (nuScenes' 1600).
+
+    `scaled` gives the thresholds for another image width: cell sizes scale with the width,
+    areas with its square, so 800x450 images keep the same geometry.
 
     Attributes:
         cell_px: size of the LiDAR depth map cells in pixels.
@@ -29,6 +32,7 @@ class ViewConfig:
         occlusion_margin: metres a LiDAR return must lie in front of the box to hide it.
         min_visible_fraction: views whose visible share of the projected surface is lower are dropped.
         min_hull_px: views whose visible hull is smaller (pixels) are dropped.
+        reference_width: image width the pixel thresholds are given for.
     """
 
     cell_px: int = 8
@@ -36,6 +40,15 @@ class ViewConfig:
     occlusion_margin: float = 0.5
     min_visible_fraction: float = 0.1
     min_hull_px: float = 64.0
+    reference_width: int = 1600
+
+    def scaled(self, width: int) -> "ViewConfig":
+        """Return the config with its pixel thresholds scaled to images `width` pixels wide."""
+        import dataclasses
+
+        s = float(width) / self.reference_width
+        return dataclasses.replace(self, cell_px=max(2, int(round(self.cell_px * s))),
+                                   min_hull_px=self.min_hull_px * s * s, reference_width=int(width))
 
 
 @dataclass(frozen=True, eq=False)

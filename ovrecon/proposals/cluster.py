@@ -244,29 +244,139 @@ def fit_box_closeness(xy: np.ndarray, yaw_step_deg: float = 1.0, d0: float = 0.0
     return BoxFit2D(center, float(ext1), float(ext2), yaw)
 
 
-def preprocess_points(points_ego: np.ndarray, config: ClusterConfig) -> tuple[np.ndarray, np.ndarray, GroundModel]:
-    """Return (object points [M, 3], their heights above ground [M], the ground model) of an ego cloud."""
+def preprocess_points(points_ego: np.ndarray, config: ClusterConfig,
+                      time_lag: np.ndarray | None = None) -> "Preprocessed":
+    """Return an ego cloud split into object points (with heights and time lags), high points and ground."""
     x0, x1, y0, y1 = config.ego_box
     own = (points_ego[:, 0] >= x0) & (points_ego[:, 0] <= x1) & (points_ego[:, 1] >= y0) & (points_ego[:, 1] <= y1)
-    points = points_ego[~own & (np.hypot(points_ego[:, 0], points_ego[:, 1]) <= config.max_range)]
+    near = ~own & (np.hypot(points_ego[:, 0], points_ego[:, 1]) <= config.max_range)
+    points = points_ego[near]
+    lag = np.zeros(len(points)) if time_lag is None else np.asarray(time_lag, float)[near]
     ground = estimate_ground(points, config)
     height = ground.height(points)
     keep = (height >= config.ground_threshold) & (height <= config.max_height)
-    return points[keep], height[keep], ground
+    high = height > config.high_point_height
+    return Preprocessed(points[keep], height[keep], lag[keep], points[high, :2], ground)
 
 
-def propose_from_points(points_ego: np.ndarray, config: ClusterConfig | None = None,
-                        source: str = "cluster") -> list[Proposal]:
-    """Return class-agnostic proposals from ego-frame LiDAR points [N, 3], best score first.
+@dataclass(frozen=True, eq=False)
+class Preprocessed:
+    """An ego cloud after ground removal: object points [M, 3], heights [M], time lags [M] (s),
+    xy of the points above ``high_point_height`` [K, 2] (kept for background tests), the ground model."""
 
-    An empty or all-ground cloud gives [] with a logged warning, never an error.
+    points: np.ndarray
+    height: np.ndarray
+    time_lag: np.ndarray
+    high_xy: np.ndarray
+    ground: GroundModel
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    """One cluster of one keyframe: its visible box fit, shape features and estimated velocity.
+
+    Attributes:
+        points: [N, 3] the cluster's points (ego frame), moved to the keyframe's time when the
+            cluster was found moving.
+        height: [N] their heights above ground.
+        fit: the closeness fit of the visible footprint (ego frame).
+        bottom, top: ego z of the ground under the box and of the highest point.
+        features: `ShapeFeatures` of the points.
+        velocity: [2] ego-frame xy velocity (m/s) from the sweeps' time lags, zeros when none was found.
     """
+
+    points: np.ndarray
+    height: np.ndarray
+    fit: BoxFit2D
+    bottom: float
+    top: float
+    features: "ShapeFeatures"
+    velocity: np.ndarray
+
+
+def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: ClusterConfig) -> np.ndarray:
+    """Return the xy velocity [2] (m/s) of a cluster from the centroids of its sweeps, zeros if it looks static.
+
+    Each sweep's centroid is regressed on its time lag (c(lag) = c0 - v lag, weighted by the
+    sweep's point count); the motion is kept when it spans more than ``motion_min_shift`` metres
+    over the sweeps and explains the centroids better than a static object would.
+    """
+    lags, inverse, counts = np.unique(np.round(time_lag, 3), return_inverse=True, return_counts=True)
+    ok = counts >= config.motion_min_sweep_points
+    if ok.sum() < 3 or np.ptp(lags[ok]) < 0.1:
+        return np.zeros(2)
+    centroids = np.zeros((len(lags), 2))
+    np.add.at(centroids, inverse, points[:, :2])
+    centroids = centroids[ok] / counts[ok, None]
+    t, w = lags[ok], counts[ok].astype(float)
+    tm = (w * t).sum() / w.sum()
+    cm = (w[:, None] * centroids).sum(0) / w.sum()
+    slope = (w[:, None] * (t - tm)[:, None] * (centroids - cm)).sum(0) / (w * (t - tm) ** 2).sum()
+    velocity = -slope
+    shift = float(np.hypot(*velocity) * np.ptp(t))
+    if shift < config.motion_min_shift:
+        return np.zeros(2)
+    residual = centroids - (cm + slope * (t - tm)[:, None])
+    static = centroids - cm
+    if (w * (residual ** 2).sum(1)).sum() > 0.25 * (w * (static ** 2).sum(1)).sum():
+        return np.zeros(2)
+    return velocity
+
+
+def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: float) -> list[np.ndarray]:
+    """Return `members` split where their points leave an empty stretch of at least `gap` along their long axis.
+
+    DBSCAN chains objects whose points come closer than its eps: cars parked bumper to bumper,
+    pedestrians side by side, a barrier row. Along the cluster's principal axis the occupied
+    0.1 m bins are scanned for empty runs of at least `gap`; each piece is split again until none
+    is left. Clusters shorter than `min_length` are kept whole (0 disables splitting).
+    """
+    if gap <= 0 or len(members) < 4:
+        return [members]
+    centred = xy - xy.mean(axis=0)
+    axis = np.linalg.svd(centred, full_matrices=False)[2][0]
+    t = centred @ axis
+    if np.ptp(t) < min_length:
+        return [members]
+    step = 0.1
+    bins = np.floor((t - t.min()) / step).astype(np.int64)
+    occupied = np.zeros(bins.max() + 1, bool)
+    occupied[bins] = True
+    empty = ~occupied
+    run_start = None
+    cut = None
+    need = int(np.ceil(gap / step))
+    for b, is_empty in enumerate(empty):
+        if is_empty and run_start is None:
+            run_start = b
+        if not is_empty and run_start is not None:
+            if b - run_start >= need:
+                cut = (run_start + b) / 2
+                break
+            run_start = None
+    if cut is None:
+        return [members]
+    left = bins < cut
+    return (split_at_gaps(members[left], xy[left], gap, min_length)
+            + split_at_gaps(members[~left], xy[~left], gap, min_length))
+
+
+def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
+                    time_lag: np.ndarray | None = None) -> list[Detection]:
+    """Return the clusters of an ego cloud [N, 3] as `Detection` values (UNION's filters not yet applied).
+
+    Points of several sweeps carry their `time_lag` (s); a cluster whose sweeps drift is moved
+    to the keyframe's time with its estimated velocity before its box is fitted.
+    """
+    from ovrecon.proposals.shape import shape_features
+
     config = config or ClusterConfig()
     points_ego = require_finite("points_ego", require_shape("points_ego", points_ego, (None, 3))).astype(np.float64)
     if len(points_ego) == 0:
         log.warning("propose: empty point cloud, no proposals")
         return []
-    points, height, ground = preprocess_points(points_ego, config)
+    pre = preprocess_points(points_ego, config, time_lag)
+    points, height, ground = pre.points, pre.height, pre.ground
     if len(points) < config.min_points:
         log.warning("propose: %d points above the ground (of %d), no proposals", len(points), len(points_ego))
         return []
@@ -285,31 +395,64 @@ def propose_from_points(points_ego: np.ndarray, config: ClusterConfig | None = N
     starts = np.flatnonzero(np.r_[True, sorted_labels[1:] != sorted_labels[:-1]])
     ends = np.r_[starts[1:], len(idx)]
     rng = np.random.default_rng(config.seed)
-    # Voxels per cluster for the yaw search: density-normalised and fewer points.
-    vox_order = np.argsort(voxel_labels, kind="stable")
-    vox_sorted = voxel_labels[vox_order]
-    proposals = []
+    moving_sweeps = np.ptp(pre.time_lag) > 0.05 if len(pre.time_lag) else False
+    detections = []
+    groups = []
     for start, end in zip(starts, ends):
-        n = int(end - start)
-        if n < config.min_points:
+        if end - start >= config.min_points:
+            groups += split_at_gaps(idx[start:end], points[idx[start:end], :2], config.split_gap, config.split_min_length)
+    for members in groups:
+        if len(members) < config.min_points:
             continue
-        members = idx[start:end]
-        label = sorted_labels[start]
-        lo, hi = np.searchsorted(vox_sorted, [label, label + 1])
-        search = voxels[vox_order[lo:hi], :2]
+        xyz, h = points[members], height[members]
+        velocity = np.zeros(2)
+        if moving_sweeps:
+            velocity = estimate_cluster_velocity(xyz, pre.time_lag[members], config)
+            if velocity.any():
+                xyz = xyz.copy()
+                xyz[:, :2] += velocity[None] * pre.time_lag[members, None]
+        search = xyz[:, :2]
         if len(search) > config.fit_max_points:
             search = search[rng.choice(len(search), config.fit_max_points, replace=False)]
-        proposal = _box_from_cluster(points[members], height[members], search, ground, config, source)
+        fit = fit_box_closeness(xyz[:, :2], config.yaw_step, config.closeness_d0, search)
+        bottom = float(ground.ground_z(np.asarray(fit.center, float)[None])[0])
+        features = shape_features(xyz, h, np.asarray(fit.center, float), fit.yaw, pre.high_xy)
+        detections.append(Detection(xyz, h, fit, bottom, float(xyz[:, 2].max()), features, velocity))
+    return detections
+
+
+def passes_filters(length: float, width: float, height: float, lowest: float, distance: float,
+                   config: ClusterConfig) -> bool:
+    """Return whether a (completed) box passes UNION's size and shape filters (range-aware bottom test)."""
+    if length > config.max_length or width > config.max_width or height < config.min_height:
+        return False
+    if length * width < config.min_area or length > config.max_aspect * max(width, 1e-6):
+        return False
+    # A distant object's lowest return sits higher: the lowest beam reaches the ground only so far.
+    return lowest <= config.max_bottom + config.bottom_slope * max(0.0, distance - 20.0)
+
+
+def propose_from_points(points_ego: np.ndarray, config: ClusterConfig | None = None,
+                        source: str = "cluster", time_lag: np.ndarray | None = None) -> list[Proposal]:
+    """Return class-agnostic proposals of one keyframe's ego points [N, 3], best score first.
+
+    The visible footprint of each cluster is widened to ``min_extent`` away from the sensor;
+    no class prior is used (the scene-level `propose_scene_boxes` completes boxes amodally).
+    An empty or all-ground cloud gives [] with a logged warning, never an error.
+    """
+    config = config or ClusterConfig()
+    proposals = []
+    for det in detect_clusters(points_ego, config, time_lag):
+        proposal = _box_from_detection(det, config, source)
         if proposal is not None:
             proposals.append(proposal)
     proposals.sort(key=lambda p: -p.score)
     return proposals
 
 
-def _box_from_cluster(points: np.ndarray, height: np.ndarray, search_xy: np.ndarray, ground: GroundModel,
-                      config: ClusterConfig, source: str) -> Proposal | None:
-    """Return the proposal of one cluster, or None when UNION's filters reject it."""
-    fit = fit_box_closeness(points[:, :2], config.yaw_step, config.closeness_d0, search_xy)
+def _box_from_detection(det: Detection, config: ClusterConfig, source: str) -> Proposal | None:
+    """Return the proposal of one detection's visible footprint, or None when UNION's filters reject it."""
+    fit = det.fit
     length, width, center = fit.length, fit.width, np.asarray(fit.center, float)
     heading = np.array([np.cos(fit.yaw), np.sin(fit.yaw)])
     for axis, extent in ((heading, length), (np.array([-heading[1], heading[0]]), width)):
@@ -317,19 +460,21 @@ def _box_from_cluster(points: np.ndarray, height: np.ndarray, search_xy: np.ndar
             away = 1.0 if float(center @ axis) >= 0 else -1.0
             center = center + axis * away * (config.min_extent - extent) / 2
     length, width = max(length, config.min_extent), max(width, config.min_extent)
-    if length > config.max_length or width > config.max_width:
+    box_height = det.top - det.bottom
+    if not passes_filters(length, width, box_height, float(det.height.min()), float(np.hypot(*center)), config):
         return None
-    if length * width < config.min_area or length > config.max_aspect * max(width, 1e-6):
-        return None
-    if height.min() > config.max_bottom:
-        return None
-    bottom = float(ground.ground_z(center[None])[0])
-    top = float(points[:, 2].max())
-    box_height = top - bottom
-    if box_height < config.min_height:
-        return None
-    box = Box3D.from_yaw([center[0], center[1], (top + bottom) / 2], [width, length, box_height], fit.yaw, "ego")
-    return Proposal(box, min(1.0, len(points) / config.score_points), source, len(points))
+    box = Box3D.from_yaw([center[0], center[1], (det.top + det.bottom) / 2], [width, length, box_height], fit.yaw, "ego")
+    return Proposal(box, min(1.0, len(det.points) / config.score_points), source, len(det.points))
+
+
+def sweep_count(sample: "Sample", config: ClusterConfig) -> int:
+    """Return how many sweeps (keyframe included) to aggregate: at most ``nsweeps``, none older than ``max_time_lag``."""
+    count = 1
+    for sweep in sample.sweeps[: config.nsweeps - 1]:
+        if (sample.timestamp - sweep.timestamp) / 1e6 > config.max_time_lag + 1e-6:
+            break
+        count += 1
+    return count
 
 
 def propose_sample(sample: "Sample", config: ClusterConfig | None = None,
@@ -345,8 +490,8 @@ def propose_sample(sample: "Sample", config: ClusterConfig | None = None,
     if imported is not None:
         return sorted(imported, key=lambda p: -p.score)
     config = config or ClusterConfig()
-    cloud = sample.load_lidar(nsweeps=config.nsweeps)
+    cloud = sample.load_lidar(nsweeps=sweep_count(sample, config))
     if len(cloud) == 0:
         log.warning("sample %s: empty LiDAR sweep, no proposals", sample.token)
         return []
-    return propose_from_points(cloud.xyz, config)
+    return propose_from_points(cloud.xyz, config, time_lag=cloud.time_lag)

@@ -16,11 +16,19 @@ class ClusterConfig:
     Distances are metres, angles degrees; "height" is above the local ground plane.
 
     Attributes:
-        nsweeps: LiDAR sweeps aggregated into the keyframe's ego frame (keyframe included).
+        nsweeps: LiDAR sweeps aggregated into the keyframe's ego frame (keyframe included; fewer
+            where the dataset has fewer). 10 (nuScenes' 20 Hz sweeps over 0.5 s): moving clusters
+            are moved to the keyframe's time by their velocity across the sweeps.
+        max_time_lag: sweeps older than this (s) before the keyframe are not aggregated (0.475:
+            nuScenes' 10 sweeps span 0.45 s; datasets that keep fewer sweep files chain back to
+            earlier keyframes, whose moving objects would smear).
         ego_box: (x_min, x_max, y_min, y_max) in the ego frame of the ego vehicle's own
             points, removed first (nuScenes' Renault Zoe: rear axle at the origin).
         max_range: points beyond this xy distance from the ego origin are dropped (UNION 55).
         max_height: points this far above the ground are dropped (UNION 4).
+        high_point_height: points higher than this above the ground are kept aside as evidence
+            of background (tree canopies, building faces, lamp posts continue upwards; no vehicle
+            of the vocabulary is taller than ~4.4 m, so a trailer's top is not counted).
         ground_disc: radius of the disc whose points fit the global ground plane (UNION 40).
         ground_z_range: (lo, hi) ego z of candidate ground points for the global plane.
         ground_residual: RANSAC inlier distance of the global plane (UNION 0.10).
@@ -50,6 +58,14 @@ class ClusterConfig:
         max_length, max_width, min_height, max_bottom, max_aspect, min_area: UNION's filters
             (20, 6, 0.25, 0.75, 8, 0.25): length <= 20 m, width <= 6 m, height >= 0.25 m,
             lowest point <= 0.75 m above the ground, length/width <= 8, area >= 0.25 m^2.
+        split_gap: a cluster is split where its points leave an empty stretch this long (m) along
+            its long axis (DBSCAN chains parked cars and pedestrians side by side; 0 disables).
+        split_min_length: only clusters at least this long (m) are split.
+        bottom_slope: beyond 20 m the bottom test allows this much more per metre (m/m): a distant
+            object's lower part is often hidden behind nearer ones.
+        motion_min_sweep_points: a sweep counts in a cluster's velocity fit with this many points.
+        motion_min_shift: a cluster is moved to the keyframe's time only when its estimated motion
+            over the aggregated sweeps exceeds this (m); below it the sweeps' drift is viewpoint noise.
         min_extent: a fitted footprint side shorter than this (m) is widened to it, away from the
             sensor: a LiDAR sees only an object's near faces, so a pedestrian or pole seen from
             one side otherwise gets a sliver box that the area filter drops (0 disables). 0.5
@@ -60,10 +76,12 @@ class ClusterConfig:
         backend: "auto" (Open3D when importable, else scikit-learn), "open3d" or "sklearn".
     """
 
-    nsweeps: int = 1
+    nsweeps: int = 10
+    max_time_lag: float = 0.475
     ego_box: tuple[float, float, float, float] = (-1.5, 4.5, -1.2, 1.2)
     max_range: float = 55.0
     max_height: float = 4.0
+    high_point_height: float = 4.6
     ground_disc: float = 40.0
     ground_z_range: tuple[float, float] = (-1.5, 0.6)
     ground_residual: float = 0.10
@@ -90,6 +108,11 @@ class ClusterConfig:
     max_bottom: float = 0.75
     max_aspect: float = 8.0
     min_area: float = 0.25
+    split_gap: float = 0.3
+    split_min_length: float = 1.0
+    bottom_slope: float = 0.02
+    motion_min_sweep_points: int = 5
+    motion_min_shift: float = 1.5
     min_extent: float = 0.5
     score_points: float = 100.0
     seed: int = 0
@@ -103,7 +126,7 @@ class ClusterConfig:
             if not float(getattr(self, name)) > 0:
                 raise ConfigError(f"ClusterConfig.{name}: must be > 0, got {getattr(self, name)}")
         for name in ("nsweeps", "sector_count", "ransac_iterations", "ransac_max_points", "dbscan_min_points",
-                     "min_points", "fit_max_points", "sector_min_points"):
+                     "min_points", "fit_max_points", "sector_min_points", "motion_min_sweep_points"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ConfigError(f"ClusterConfig.{name}: must be an integer >= 1, got {value!r}")

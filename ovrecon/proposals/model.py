@@ -13,8 +13,12 @@ Convention:
                         "score": float, "source": str, "num_points": int}, ...]}
 
     ``num_points`` is the number of LiDAR points (all aggregated sweeps) that produced or
-    fall in the box, -1 when unknown; ``score`` is in [0, 1] for clustering (a point-count
-    heuristic) and the detector's score for imported boxes.
+    fall in the box, -1 when unknown (0: a tracked box placed into a keyframe where its object
+    was not detected); ``score`` is in [0, 1] for clustering ((1 - background posterior) x a
+    point-count factor) and the detector's score for imported boxes. Optional keys of scene-level
+    clustering: ``velocity`` [vx, vy] (m/s, ego frame; only for moving tracks), ``track_id`` (int,
+    the same object across the scene's keyframes) and ``features`` (the track's fused LiDAR shape
+    features, `ovrecon.proposals.shape.ShapeFeatures.to_dict` plus ``axis_known``).
 """
 
 from __future__ import annotations
@@ -42,6 +46,9 @@ class Proposal:
     score: float = 1.0
     source: str = "cluster"
     num_points: int = -1
+    velocity: tuple[float, float] | None = None
+    track_id: int | None = None
+    features: dict | None = None
 
     def __post_init__(self):
         if not isinstance(self.box, Box3D):
@@ -53,15 +60,29 @@ class Proposal:
             raise InvalidValueError(f"Proposal.score: must be finite, got {self.score}")
         object.__setattr__(self, "score", score)
         object.__setattr__(self, "num_points", int(self.num_points))
+        if self.velocity is not None:
+            velocity = tuple(float(v) for v in self.velocity)
+            if len(velocity) != 2 or not all(math.isfinite(v) for v in velocity):
+                raise InvalidValueError(f"Proposal.velocity: expected 2 finite numbers, got {self.velocity!r}")
+            object.__setattr__(self, "velocity", velocity)
+        if self.features is not None and not isinstance(self.features, dict):
+            raise InvalidValueError(f"Proposal.features: expected a mapping, got {type(self.features).__name__}")
 
     def to_dict(self) -> dict:
         """Return the JSON record of this proposal (see the module's Convention)."""
-        return {
+        record = {
             **self.box.to_dict(include_frame=False),
             "score": self.score,
             "source": self.source,
             "num_points": self.num_points,
         }
+        if self.velocity is not None:
+            record["velocity"] = [round(v, 4) for v in self.velocity]
+        if self.track_id is not None:
+            record["track_id"] = int(self.track_id)
+        if self.features is not None:
+            record["features"] = self.features
+        return record
 
     @classmethod
     def from_dict(cls, d: dict) -> "Proposal":
@@ -70,7 +91,10 @@ class Proposal:
             box = Box3D.from_dict(d, frame="ego")
         except KeyError as exc:
             raise InvalidValueError(f"proposal record lacks key {exc}") from None
-        return cls(box, float(d.get("score", 1.0)), str(d.get("source", "")), int(d.get("num_points", -1)))
+        track_id = d.get("track_id")
+        return cls(box, float(d.get("score", 1.0)), str(d.get("source", "")), int(d.get("num_points", -1)),
+                   velocity=d.get("velocity"), track_id=int(track_id) if track_id is not None else None,
+                   features=d.get("features"))
 
 
 @dataclass(frozen=True, eq=False)

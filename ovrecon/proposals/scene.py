@@ -35,18 +35,24 @@ class ProposeSummary:
 
 def propose_scene(scene: "Scene", run: RunDirectory, config: ClusterConfig | None = None,
                   boxes: str | os.PathLike | None = None, dataroot: str | os.PathLike | None = None,
-                  force: bool = False, command: str | None = None) -> ProposeSummary:
+                  force: bool = False, command: str | None = None, vocab=None) -> ProposeSummary:
     """Write ``RUN/proposals/<sample>.json`` for every keyframe of `scene`; return a summary.
 
     With `boxes` (an mmdet3d .pkl, nuScenes results JSON or ovrecon proposals) the imported
-    boxes are written, else the LiDAR is clustered with `config`. Samples already written are
+    boxes are written, else the LiDAR of the whole scene is clustered with `config`, tracked and
+    completed amodally with the size priors of `vocab` (`propose_scene_boxes`). Samples already written are
     skipped unless `force`; a run proposed before with a different source or config is a
     `RunDirectoryError` unless `force` (mixing them would make the run's outputs inconsistent).
     """
     config = config or ClusterConfig()
     source = f"import:{Path(boxes).name}" if boxes is not None else "cluster"
+    from ovrecon.proposals.complete import CompletionConfig
+    from ovrecon.proposals.track import TrackConfig
+
     stage_config = {"source": source, "boxes": os.fspath(boxes) if boxes is not None else None,
-                    "cluster": config.to_dict() if boxes is None else None}
+                    "cluster": config.to_dict() if boxes is None else None,
+                    "track": TrackConfig().to_dict() if boxes is None else None,
+                    "completion": CompletionConfig().to_dict() if boxes is None else None}
     previous = run.stage_config("proposals")
     done_before = run.samples_done("proposals")
     if previous is not None and previous != stage_config and done_before and not force:
@@ -63,6 +69,13 @@ def propose_scene(scene: "Scene", run: RunDirectory, config: ClusterConfig | Non
                         stage_info={"status": "running", "total": len(scene.samples)})
     start = time.perf_counter()
     written = skipped = count = 0
+    scene_boxes = None
+    if imported is None and (force or not all(run.is_done(s.token, "proposals") for s in scene.samples)):
+        from ovrecon.proposals.complete import propose_scene_boxes
+
+        result = propose_scene_boxes(scene.samples, config, vocab)
+        scene_boxes = result.proposals
+        log.info("propose %s: %s", scene.name, ", ".join(f"{k} {v}" for k, v in sorted(result.counts.items())))
     for sample in progress(scene.samples, desc=f"propose {scene.name}"):
         if not force and run.is_done(sample.token, "proposals"):
             skipped += 1
@@ -73,7 +86,10 @@ def propose_scene(scene: "Scene", run: RunDirectory, config: ClusterConfig | Non
             if sample_imported is None:
                 log.warning("sample %s: no imported boxes, writing an empty proposal set", sample.token)
                 sample_imported = []
-        proposals = propose_sample(sample, config, imported=sample_imported)
+        if sample_imported is not None:
+            proposals = propose_sample(sample, config, imported=sample_imported)
+        else:
+            proposals = scene_boxes[sample.token]
         write_proposals(run.proposal_path(sample.token), ProposalSet(
             sample.token, source, tuple(proposals), stage_config["cluster"] or {}))
         written += 1

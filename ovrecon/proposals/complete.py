@@ -1,0 +1,286 @@
+"""Scene-level proposals: cluster every keyframe, track the clusters, and complete each track's boxes amodally.
+
+    boxes = propose_scene_boxes(scene.samples, ClusterConfig(), vocab)   # {sample token: [Proposal]}
+
+Per keyframe, `detect_clusters` gives each cluster's visible footprint, shape features and (from
+the sweeps' time lags) velocity. The clusters are tracked across keyframes in the global frame
+(`ovrecon.proposals.track`). Per track:
+
+1. **Axis.** A moving track's length lies along its motion (so its heading has no pi flip); a
+   static track takes the long side of its best view (most points).
+2. **Fused evidence.** Visible extents along and across the axis are fused over the track's
+   hits (the largest, or the second largest with three or more hits, against outliers); the
+   shape features come from the best view.
+3. **Naming and rejection.** The `ShapeModel` scores the fused features against the vocabulary
+   and background; tracks more likely background than any object are dropped.
+4. **Completion.** The amodal size is the posterior mean of the true size of the most likely
+   class given the visible (lower-bound) extents; the visible rectangle grows by the missing
+   length on its sides away from the sensor (the LiDAR sees the near faces).
+5. **Boxes per keyframe.** A static track gets one box in the global frame (from its best view),
+   placed into every keyframe between its first and last hit, gaps included; a moving track
+   gets one box per hit, and interpolated boxes in its gaps. UNION's size and shape filters are
+   applied to the completed boxes.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from ovrecon.geometry import Box3D
+from ovrecon.proposals.cluster import Detection, detect_clusters, passes_filters, sweep_count
+from ovrecon.proposals.config import ClusterConfig
+from ovrecon.proposals.model import Proposal
+from ovrecon.proposals.shape import ShapeFeatures, ShapeModel, ShapePrior
+from ovrecon.proposals.track import Track, TrackConfig, TrackInput, heading_of, track_detections
+
+if TYPE_CHECKING:
+    from ovrecon.dataset.model import Sample
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CompletionConfig:
+    """How tracks become proposals.
+
+    Attributes:
+        background_threshold: tracks whose background posterior is at least this are dropped.
+        fill_gaps: place a track's box into the keyframes between its hits where it was missed.
+        gap_score: score factor of a box placed into a gap (no points of its own there).
+    """
+
+    background_threshold: float = 0.5
+    fill_gaps: bool = True
+    gap_score: float = 0.8
+
+    def to_dict(self) -> dict:
+        import dataclasses
+
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True, eq=False)
+class SceneProposals:
+    """What `propose_scene_boxes` gives: proposals per sample token, the tracks, and counts of what was dropped."""
+
+    proposals: dict[str, list[Proposal]]
+    tracks: int
+    counts: dict[str, int]
+
+
+def _rot2(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def _yaw_of(T) -> float:
+    m = T.matrix
+    return math.atan2(m[1, 0], m[0, 0])
+
+
+def _extents(points_xy: np.ndarray, yaw: float) -> tuple[np.ndarray, float, float, float, float]:
+    """Return (centre [2] of the points' rectangle along yaw, lo1, hi1, lo2, hi2 offsets from it)."""
+    e1 = np.array([math.cos(yaw), math.sin(yaw)])
+    e2 = np.array([-e1[1], e1[0]])
+    c1, c2 = points_xy @ e1, points_xy @ e2
+    m1, m2 = (c1.max() + c1.min()) / 2, (c2.max() + c2.min()) / 2
+    return e1 * m1 + e2 * m2, float(np.ptp(c1)), float(np.ptp(c2)), m1, m2
+
+
+def _robust_max(values: list[float]) -> float:
+    values = sorted(values)
+    return values[-2] if len(values) >= 3 else values[-1]
+
+
+def amodal_footprint(points_xy: np.ndarray, yaw: float, length: float, width: float,
+                     sensor_xy: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Return (centre [2], length, width) of the amodal footprint of visible points along `yaw`.
+
+    The points' rectangle along (yaw, yaw + 90 deg) grows to at least (length, width); each
+    side grows away from the sensor, which sees only the near faces.
+    """
+    center, vis_l, vis_w, _, _ = _extents(points_xy, yaw)
+    e1 = np.array([math.cos(yaw), math.sin(yaw)])
+    e2 = np.array([-e1[1], e1[0]])
+    out_l, out_w = max(length, vis_l), max(width, vis_w)
+    for axis, extent, target in ((e1, vis_l, out_l), (e2, vis_w, out_w)):
+        away = 1.0 if float((center - sensor_xy) @ axis) >= 0 else -1.0
+        center = center + axis * away * (target - extent) / 2
+    return center, out_l, out_w
+
+
+def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | None = None, vocab=None,
+                        track_config: TrackConfig | None = None, completion: CompletionConfig | None = None,
+                        prior: ShapePrior | None = None, source: str = "cluster") -> SceneProposals:
+    """Return amodal, tracked proposals for every keyframe of a scene (in the order given).
+
+    Args:
+        samples: the scene's keyframes in time order.
+        config: clustering parameters (``nsweeps`` sweeps per keyframe, fewer where the data has fewer).
+        vocab: the vocabulary whose size priors complete the boxes (default: the built-in one).
+        track_config, completion, prior: tracker, completion and shape-model parameters.
+    """
+    from ovrecon.progress import progress
+    from ovrecon.vocab import Vocabulary
+
+    config = config or ClusterConfig()
+    track_config = track_config or TrackConfig()
+    completion = completion or CompletionConfig()
+    vocab = vocab or Vocabulary.load()
+    model = ShapeModel(vocab, prior)
+    counts = Counter()
+    detections: list[list[Detection]] = []
+    frames: list[list[TrackInput]] = []
+    for sample in progress(samples, desc="cluster", unit="keyframe"):
+        cloud = sample.load_lidar(nsweeps=sweep_count(sample, config))
+        dets = detect_clusters(cloud.xyz, config, cloud.time_lag) if len(cloud) else []
+        detections.append(dets)
+        R = sample.T_global_ego.matrix[:3, :3]
+        centers = np.array([[*d.fit.center, 0.0] for d in dets]).reshape(-1, 3)
+        centers_global = sample.T_global_ego.apply(centers)[:, :2] if len(dets) else np.zeros((0, 2))
+        frames.append([TrackInput(c, (R[:2, :2] @ d.velocity) if d.velocity.any() else np.zeros(2),
+                                  d.fit.length * d.fit.width) for c, d in zip(centers_global, dets)])
+        counts["clusters"] += len(dets)
+    times = [(s.timestamp - samples[0].timestamp) / 1e6 for s in samples] if samples else []
+    tracks = track_detections(frames, times, track_config)
+    out: dict[str, list[Proposal]] = {s.token: [] for s in samples}
+    summaries = [_summarise_track(tr, samples, detections, track_config) for tr in tracks]
+    features = [s.features for s in summaries]
+    background_prior = model.fit_background_prior(features)
+    counts["background_share_percent"] = int(round(100 * background_prior))
+    scores = model.score(features, background_prior) if summaries else None
+    for n, (track, summary) in enumerate(zip(tracks, summaries)):
+        p_bg = float(scores.background[n])
+        if p_bg >= completion.background_threshold:
+            counts["background"] += 1
+            continue
+        c = int(np.argmax(scores.posterior[n, :-1]))
+        swapped = False if summary.axis_known else bool(scores.swapped[n, c])
+        length, width, height = model.complete(summary.features.visible_lwh, c, swapped)
+        if swapped:
+            summary = summary.turned()
+        boxes = _track_boxes(track, summary, samples, detections, length, width, height, completion)
+        kept = 0
+        for k, box, num_points, lowest in boxes:
+            distance = float(np.hypot(*box.center[:2]))
+            if not passes_filters(box.wlh[1], box.wlh[0], box.wlh[2], lowest, distance, config):
+                counts["filtered"] += 1
+                continue
+            score = (1.0 - p_bg) * min(1.0, summary.features.num_points / config.score_points)
+            if num_points == 0:
+                score *= completion.gap_score
+            velocity = None
+            if summary.moving:
+                R_ego_global = samples[k].T_global_ego.matrix[:3, :3].T
+                velocity = tuple(float(v) for v in (R_ego_global[:2, :2] @ summary.velocity))
+            features = {**summary.features.to_dict(), "axis_known": summary.axis_known}
+            out[samples[k].token].append(Proposal(box, score, source, num_points, velocity=velocity,
+                                                  track_id=track.id, features=features))
+            kept += 1
+        counts["kept_tracks"] += bool(kept)
+    for token in out:
+        out[token].sort(key=lambda p: -p.score)
+    counts["tracks"] = len(tracks)
+    return SceneProposals(out, len(tracks), dict(counts))
+
+
+@dataclass(frozen=True, eq=False)
+class _TrackSummary:
+    """A track's fused evidence: features, axis (global yaw), whether the axis is known from motion."""
+
+    features: ShapeFeatures
+    yaw_global: float
+    axis_known: bool
+    moving: bool
+    velocity: np.ndarray  # [2] global
+    best: tuple[int, int]  # (keyframe, detection) of the best view
+
+    def turned(self) -> "_TrackSummary":
+        """Return the summary with the axis turned by 90 degrees (the visible long side is the width)."""
+        l, w, h = self.features.visible_lwh
+        return _TrackSummary(self.features.replace(visible_lwh=(w, l, h)), self.yaw_global + math.pi / 2,
+                             self.axis_known, self.moving, self.velocity, self.best)
+
+
+def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> _TrackSummary:
+    hits = [(k, detections[k][i]) for k, i in track.hits]
+    best_k, best = max(hits, key=lambda h: len(h[1].points))
+    best_index = track.hits[[d is best for _, d in hits].index(True)]
+    moving = track.is_moving(config)
+    velocity = track.mean_velocity() if moving else np.zeros(2)
+    if moving:
+        yaw_global = heading_of(velocity)
+    else:
+        yaw_global = best.fit.yaw + _yaw_of(samples[best_k].T_global_ego)
+    along, across, tops = [], [], []
+    for k, det in hits:
+        yaw_ego = yaw_global - _yaw_of(samples[k].T_global_ego)
+        _, l, w, _, _ = _extents(det.points[:, :2], yaw_ego)
+        along.append(l)
+        across.append(w)
+        tops.append(det.features.visible_lwh[2])
+    f = best.features
+    lwh = (max(_robust_max(along), 0.05), max(_robust_max(across), 0.05), _robust_max(tops))
+    high = int(np.median([d.features.high_points for _, d in hits]))
+    features = ShapeFeatures(lwh, f.clearance, f.top_spread, high, len(best.points), f.range)
+    if not moving and lwh[1] > lwh[0]:  # keep the convention: a static axis is the visible long side
+        features = features.replace(visible_lwh=(lwh[1], lwh[0], lwh[2]))
+        yaw_global += math.pi / 2
+    return _TrackSummary(features, yaw_global, moving, moving, velocity, best_index)
+
+
+def _box_from_points(det: Detection, yaw_ego: float, length: float, width: float, height: float,
+                     sensor_xy: np.ndarray) -> Box3D:
+    center, l, w = amodal_footprint(det.points[:, :2], yaw_ego, length, width, sensor_xy)
+    h = max(height, det.top - det.bottom)
+    return Box3D.from_yaw([center[0], center[1], det.bottom + h / 2], [w, l, h], yaw_ego, "ego")
+
+
+def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, length, width, height,
+                 completion: CompletionConfig) -> list[tuple[int, Box3D, int, float]]:
+    """Return (keyframe, box in its ego frame, points of its own, lowest point height) of a track's keyframes."""
+    hit_of = {k: detections[k][i] for k, i in track.hits}
+    first, last = track.hits[0][0], track.hits[-1][0]
+    span = range(first, last + 1) if completion.fill_gaps else sorted(hit_of)
+    out = []
+    if not summary.moving:
+        k, i = summary.best
+        det = detections[k][i]
+        sample = samples[k]
+        sensor = sample.T_ego_lidar.matrix[:2, 3]
+        box_global = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width,
+                                      height, sensor).transform(sample.T_global_ego)
+        for k in span:
+            if k not in hit_of and not completion.fill_gaps:
+                continue
+            box = box_global.transform(samples[k].T_global_ego.inverse())
+            det_k = hit_of.get(k)
+            out.append((k, box, len(det_k.points) if det_k is not None else 0,
+                        float(det_k.height.min()) if det_k is not None else float(det.height.min())))
+        return out
+    placed: dict[int, Box3D] = {}
+    for k, det in hit_of.items():
+        sample = samples[k]
+        sensor = sample.T_ego_lidar.matrix[:2, 3]
+        box = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width, height, sensor)
+        placed[k] = box.transform(sample.T_global_ego)
+        out.append((k, box, len(det.points), float(det.height.min())))
+    if completion.fill_gaps:
+        ks = sorted(placed)
+        for a, b in zip(ks[:-1], ks[1:]):
+            for k in range(a + 1, b):
+                t = (k - a) / (b - a)
+                center = (1 - t) * placed[a].center + t * placed[b].center
+                box_global = Box3D(center, placed[a].wlh, placed[a].wxyz, "global")
+                lowest = float(hit_of[a].height.min())
+                out.append((k, box_global.transform(samples[k].T_global_ego.inverse()), 0, lowest))
+    return sorted(out, key=lambda x: x[0])
+
+
+__all__ = ["CompletionConfig", "SceneProposals", "amodal_footprint", "propose_scene_boxes"]

@@ -1,0 +1,373 @@
+"""LiDAR shape features of an object cluster, and the weight-free shape model that names and completes it.
+
+A LiDAR sees only the faces of an object that turn towards the sensor, so a cluster's extents
+are *lower bounds* of the object's size: a car seen head-on shows its 1.9 m width and a few
+decimetres of depth. The shape model scores every class of the vocabulary (and a background
+outcome) from what the points do show:
+
+- **visible extents** (length along the fitted long side, width, height above ground), each
+  either fully seen (Gaussian around the class's true size) or cut short by self-occlusion
+  (uniform below the true size), with both footprint orientations tried;
+- **ground clearance**: the median, over 0.5 m slices along the long side, of the lowest point
+  above ground (a trailer's container floats ~1 m above the road, a bus body ~0.3 m, crawler
+  tracks touch it);
+- **top spread**: how uneven the roof line is over the slices (a truck's cab is lower than its
+  cargo box, an excavator's boom is one peak; buses and trailers are flat);
+- **high points**: LiDAR returns above 4.6 m over the footprint: tree canopies,
+  building faces and lamp posts continue upwards, vehicles do not;
+- class-frequency priors and a background prior.
+
+Convention:
+    ``visible_lwh`` is (length, width, height): length >= width are the extents of the points
+    along the fitted footprint's long and short sides, height the top (98th percentile) above
+    the local ground. A class's size prior is the vocabulary's (w, l, h) mean and std.
+    Log-likelihoods are natural logs of densities in metres.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ovrecon.errors import ConfigError
+
+DEFAULT_SHAPE_PRIOR_PATH = Path(__file__).resolve().parent.parent / "data" / "shape_prior.yaml"
+BACKGROUND = "background"
+_LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
+_SLICE = 0.5  # metres per slice along the long side for clearance and roof-line features
+
+
+@dataclass(frozen=True)
+class ShapeFeatures:
+    """What a cluster's points show of its object (see the module's Convention)."""
+
+    visible_lwh: tuple[float, float, float]
+    clearance: float
+    top_spread: float
+    high_points: int
+    num_points: int
+    range: float
+
+    def to_dict(self) -> dict:
+        return {"visible_lwh": [round(float(v), 4) for v in self.visible_lwh], "clearance": round(self.clearance, 4),
+                "top_spread": round(self.top_spread, 4), "high_points": int(self.high_points),
+                "num_points": int(self.num_points), "range": round(self.range, 3)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ShapeFeatures":
+        lwh = tuple(float(v) for v in d["visible_lwh"])
+        if len(lwh) != 3:
+            raise ValueError(f"visible_lwh: expected 3 numbers, got {d['visible_lwh']!r}")
+        return cls(lwh, float(d["clearance"]), float(d["top_spread"]), int(d["high_points"]),
+                   int(d["num_points"]), float(d["range"]))
+
+    def replace(self, **changes) -> "ShapeFeatures":
+        import dataclasses
+
+        return dataclasses.replace(self, **changes)
+
+
+def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, yaw: float,
+                   high_xy: np.ndarray | None = None, high_margin: float = 0.3) -> ShapeFeatures:
+    """Return the shape features of one cluster.
+
+    Args:
+        xyz: [N, 3] the cluster's points (ego frame).
+        height: [N] their heights above the local ground.
+        center_xy: [2] centre of the fitted footprint; yaw: its long side's direction.
+        high_xy: [M, 2] xy of the points above the height cut (not clustered), or None.
+        high_margin: the footprint is grown by this (m) when counting high points.
+    """
+    e1 = np.array([math.cos(yaw), math.sin(yaw)])
+    e2 = np.array([-e1[1], e1[0]])
+    local = xyz[:, :2] - center_xy
+    c1, c2 = local @ e1, local @ e2
+    length, width = float(np.ptp(c1)), float(np.ptp(c2))
+    if width > length:
+        length, width, c1 = width, length, c2
+    top = float(np.percentile(height, 98))
+    slices = np.floor((c1 - c1.min()) / _SLICE).astype(np.int64)
+    order = np.argsort(slices, kind="stable")
+    s_sorted, h_sorted = slices[order], height[order]
+    starts = np.flatnonzero(np.r_[True, s_sorted[1:] != s_sorted[:-1]])
+    counts = np.diff(np.r_[starts, len(s_sorted)])
+    lows = np.minimum.reduceat(h_sorted, starts)
+    tops = np.maximum.reduceat(h_sorted, starts)
+    dense = counts >= 2
+    clearance = float(np.median(lows[dense])) if dense.any() else float(height.min())
+    spread = float(np.percentile(tops, 90) - np.percentile(tops, 10)) / max(top, 0.5) if len(tops) >= 3 else 0.0
+    high = 0
+    if high_xy is not None and len(high_xy):
+        hl = high_xy - center_xy
+        p1, p2 = local @ e1, local @ e2
+        h1, h2 = hl @ e1, hl @ e2
+        high = int(((h1 >= p1.min() - high_margin) & (h1 <= p1.max() + high_margin)
+                    & (h2 >= p2.min() - high_margin) & (h2 <= p2.max() + high_margin)).sum())
+    rng = float(np.hypot(*np.asarray(center_xy, float)))
+    return ShapeFeatures((max(length, 0.05), max(width, 0.05), max(top, 0.05)), clearance, spread, high, len(xyz), rng)
+
+
+def _gauss_logpdf(x, mean, std):
+    return -0.5 * ((x - mean) / std) ** 2 - np.log(std) - _LOG_SQRT_2PI
+
+
+def _log_norm_cdf(z):
+    from scipy.special import log_ndtr
+
+    return log_ndtr(z)
+
+
+@dataclass(frozen=True)
+class ClassShape:
+    """Per-class parameters of the shape features beyond size: (mean, std) of clearance and top spread."""
+
+    clearance: tuple[float, float]
+    top_spread: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class ShapePrior:
+    """All parameters of the shape model (loaded from ``ovrecon/data/shape_prior.yaml``; see that file's sources).
+
+    Attributes:
+        full_footprint: probabilities that (both, only the long, only the short, neither) visible
+            footprint side(s) show the object's whole extent.
+        full_height: probability that the visible height is the whole height.
+        measurement_std: (footprint, height) std (m) of a fully seen extent around the true one.
+        classes: {class: ClassShape}; classes not listed use `default_class`.
+        default_class: shape parameters of classes without their own (open-vocabulary extras).
+        size_std: {class: (w, l, h) std (m)} replacing the vocabulary's size std in this model
+            (spreads measured on annotated boxes; the vocabulary's are broad guesses).
+        frequency: {class: relative frequency}; classes not listed get `default_frequency`.
+        default_frequency: frequency of unlisted classes.
+        frequency_power: the log prior is multiplied by this (0 = flat prior over classes).
+        background_prior: prior probability that a cluster is no object of the vocabulary.
+        background_size_range: (length, width, height) upper bounds (m) of the background's uniform sizes.
+        background: ClassShape of background clusters.
+        high_point_min: a cluster "continues upwards" with at least this many points above the cut.
+        high_point_share: (object, background): share of clusters that continue upwards.
+    """
+
+    full_footprint: tuple[float, float, float, float] = (0.3, 0.3, 0.3, 0.1)
+    full_height: float = 0.7
+    measurement_std: tuple[float, float] = (0.15, 0.15)
+    classes: dict = field(default_factory=dict)
+    default_class: ClassShape = ClassShape((0.3, 0.25), (0.2, 0.15))
+    size_std: dict = field(default_factory=dict)
+    frequency: dict = field(default_factory=dict)
+    default_frequency: float = 0.01
+    frequency_power: float = 1.0
+    background_prior: float = 0.5
+    background_size_range: tuple[float, float, float] = (20.0, 6.0, 4.5)
+    background: ClassShape = ClassShape((0.4, 0.4), (0.3, 0.25))
+    high_point_min: int = 5
+    high_point_share: tuple[float, float] = (0.09, 0.82)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike | None = None) -> "ShapePrior":
+        """Return the prior of a YAML file (default: the built-in ``shape_prior.yaml``)."""
+        import yaml
+
+        source = Path(path) if path is not None else DEFAULT_SHAPE_PRIOR_PATH
+        try:
+            data = yaml.safe_load(source.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise ConfigError(f"{source}: cannot read shape prior ({exc.strerror or exc})") from None
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{source}: invalid YAML: {exc}") from None
+        return cls.from_dict(data, str(source))
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "shape prior") -> "ShapePrior":
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: expected a mapping")
+        known = {f for f in cls.__dataclass_fields__} | {"version", "source"}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}")
+
+        def shape(d, where):
+            try:
+                return ClassShape(tuple(float(v) for v in d["clearance"]), tuple(float(v) for v in d["top_spread"]))
+            except (KeyError, TypeError, ValueError):
+                raise ConfigError(f"{source}: {where}: expected clearance: [mean, std] and top_spread: [mean, std]") from None
+
+        values = {k: v for k, v in data.items() if k not in ("version", "source")}
+        try:
+            if "classes" in values:
+                values["classes"] = {str(k): shape(v, f"classes.{k}") for k, v in values["classes"].items()}
+            for key in ("default_class", "background"):
+                if key in values:
+                    values[key] = shape(values[key], key)
+            for key in ("full_footprint", "measurement_std", "background_size_range", "high_point_share"):
+                if key in values:
+                    values[key] = tuple(float(v) for v in values[key])
+            if "size_std" in values:
+                values["size_std"] = {str(k): tuple(float(x) for x in v) for k, v in values["size_std"].items()}
+                if any(len(v) != 3 or min(v) <= 0 for v in values["size_std"].values()):
+                    raise ConfigError(f"{source}: size_std: expected 3 positive numbers (w, l, h) per class")
+            if "frequency" in values:
+                values["frequency"] = {str(k): float(v) for k, v in values["frequency"].items()}
+            prior = cls(**values)
+        except (TypeError, ValueError, AttributeError) as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+        if len(prior.full_footprint) != 4 or abs(sum(prior.full_footprint) - 1) > 1e-6:
+            raise ConfigError(f"{source}: full_footprint: expected 4 probabilities summing to 1")
+        if not 0 < prior.background_prior < 1 or not 0 < prior.full_height < 1:
+            raise ConfigError(f"{source}: background_prior and full_height must lie in (0, 1)")
+        return prior
+
+
+@dataclass(frozen=True, eq=False)
+class ShapeScores:
+    """The shape model's verdict on N clusters over C classes.
+
+    Attributes:
+        class_log_likelihood: [N, C] log p(features | class), best orientation mixture.
+        posterior: [N, C + 1] posterior over the classes and, last, background.
+        swapped: [N, C] bool, True where the class fits better with the visible long side as its width.
+    """
+
+    class_log_likelihood: np.ndarray
+    posterior: np.ndarray
+    swapped: np.ndarray
+
+    @property
+    def background(self) -> np.ndarray:  # [N]
+        return self.posterior[:, -1]
+
+
+class ShapeModel:
+    """Scores shape features against the vocabulary's classes and background, and completes boxes.
+
+        model = ShapeModel(vocab)                         # built-in shape_prior.yaml
+        scores = model.score([features, ...])             # ShapeScores
+        l, w, h = model.complete(features, class_index, swapped)
+    """
+
+    def __init__(self, vocab, prior: ShapePrior | None = None):
+        self.vocab = vocab
+        self.prior = prior or ShapePrior.load()
+        mean, std = vocab.size_priors()  # [C, 3] w, l, h
+        self.mean_lwh = mean[:, [1, 0, 2]]
+        self.std_lwh = std[:, [1, 0, 2]].copy()
+        for c, name in enumerate(vocab.names):
+            if name in self.prior.size_std:
+                self.std_lwh[c] = np.asarray(self.prior.size_std[name], float)[[1, 0, 2]]
+        shapes = [self.prior.classes.get(n, self.prior.default_class) for n in vocab.names]
+        self.clearance = np.array([s.clearance for s in shapes])  # [C, 2]
+        self.spread = np.array([s.top_spread for s in shapes])
+        freq = np.array([self.prior.frequency.get(n, self.prior.default_frequency) for n in vocab.names], float)
+        freq = freq / freq.sum()
+        self.log_class_prior = self.prior.frequency_power * np.log(freq)
+
+    def _dim_terms(self, v: np.ndarray, mean: np.ndarray, std: np.ndarray, noise: float):
+        """Return log densities [N, C] of visible extents v [N] being the full extent, and being cut short."""
+        sd = np.sqrt(std ** 2 + noise ** 2)
+        full = _gauss_logpdf(v[:, None], mean[None], sd[None])
+        cut = _log_norm_cdf((mean[None] - v[:, None]) / std[None]) - np.log(mean[None])
+        return full, cut
+
+    def size_log_likelihood(self, lwh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return (log p(visible extents | class) [N, C], swapped [N, C]) under the visibility mixture."""
+        p = self.prior
+        f_l = {}
+        terms = []
+        for swap in (False, True):
+            a, b = (lwh[:, 0], lwh[:, 1]) if not swap else (lwh[:, 1], lwh[:, 0])
+            la_full, la_cut = self._dim_terms(a, self.mean_lwh[:, 0], self.std_lwh[:, 0], p.measurement_std[0])
+            lb_full, lb_cut = self._dim_terms(b, self.mean_lwh[:, 1], self.std_lwh[:, 1], p.measurement_std[0])
+            w = np.log(np.asarray(p.full_footprint))
+            foot = np.logaddexp.reduce(np.stack([w[0] + la_full + lb_full, w[1] + la_full + lb_cut,
+                                                 w[2] + la_cut + lb_full, w[3] + la_cut + lb_cut]), axis=0)
+            terms.append(foot)
+        h_full, h_cut = self._dim_terms(lwh[:, 2], self.mean_lwh[:, 2], self.std_lwh[:, 2], p.measurement_std[1])
+        height = np.logaddexp(math.log(p.full_height) + h_full, math.log(1 - p.full_height) + h_cut)
+        as_is, turned = terms
+        f_l = np.logaddexp(as_is, turned) - math.log(2.0) + height
+        return f_l, turned > as_is
+
+    def score(self, features: list[ShapeFeatures], background_prior: float | None = None) -> ShapeScores:
+        """Return the class likelihoods and the posterior (classes + background) of each cluster.
+
+        `background_prior` overrides the prior's share of background clusters (see `fit_background_prior`).
+        """
+        C = len(self.vocab)
+        if not features:
+            return ShapeScores(np.zeros((0, C)), np.zeros((0, C + 1)), np.zeros((0, C), bool))
+        p = self.prior
+        lwh = np.array([f.visible_lwh for f in features], float)
+        clearance = np.array([f.clearance for f in features])
+        spread = np.array([f.top_spread for f in features])
+        high = np.array([f.high_points >= p.high_point_min for f in features])
+        size, swapped = self.size_log_likelihood(lwh)
+        shape = (_gauss_logpdf(clearance[:, None], self.clearance[None, :, 0], self.clearance[None, :, 1])
+                 + _gauss_logpdf(spread[:, None], self.spread[None, :, 0], self.spread[None, :, 1]))
+        obj_share, bg_share = p.high_point_share
+        high_obj = np.where(high, math.log(obj_share), math.log(1 - obj_share))
+        high_bg = np.where(high, math.log(bg_share), math.log(1 - bg_share))
+        class_ll = size + shape + high_obj[:, None]
+        bg_size = -math.log(float(np.prod(p.background_size_range))) * np.ones(len(features))
+        bg_size = np.where((lwh <= np.asarray(p.background_size_range)).all(axis=1), bg_size, bg_size - 10.0)
+        bg_ll = (bg_size + _gauss_logpdf(clearance, *p.background.clearance)
+                 + _gauss_logpdf(spread, *p.background.top_spread) + high_bg)
+        pi_bg = p.background_prior if background_prior is None else float(background_prior)
+        joint = np.concatenate([class_ll + self.log_class_prior[None] + math.log(1 - pi_bg),
+                                (bg_ll + math.log(pi_bg))[:, None]], axis=1)
+        joint -= joint.max(axis=1, keepdims=True)
+        posterior = np.exp(joint)
+        posterior /= posterior.sum(axis=1, keepdims=True)
+        return ShapeScores(class_ll, posterior, swapped)
+
+    def fit_background_prior(self, features: list[ShapeFeatures], iterations: int = 20,
+                             bounds: tuple[float, float] = (0.05, 0.95)) -> float:
+        """Return the share of background among a scene's clusters, fitted by EM on the clusters themselves.
+
+        The share of clutter (walls, trees, poles) among LiDAR clusters differs between a sparse
+        suburb and a dense city block, so it is a mixture weight to estimate per scene rather
+        than a constant: starting from the prior's value, each step sets it to the mean
+        background posterior of the scene's clusters (empirical Bayes), within `bounds`.
+        """
+        pi = self.prior.background_prior
+        if not features:
+            return pi
+        for _ in range(iterations):
+            new = float(np.clip(self.score(features, pi).background.mean(), *bounds))
+            if abs(new - pi) < 1e-4:
+                return new
+            pi = new
+        return pi
+
+    def complete(self, visible_lwh, class_index: int, swapped: bool) -> tuple[float, float, float]:
+        """Return the amodal (length, width, height) of a cluster of class `class_index`.
+
+        Each extent is the posterior mean of the true extent: the visible one where the model
+        believes it fully seen, else the class prior's mean truncated below at the visible
+        extent (E[s | s >= v]), weighted by how likely each case is.
+        `swapped` says the visible long side is the object's width.
+        """
+        v = np.asarray(visible_lwh, float)
+        along = np.array([v[1], v[0], v[2]]) if swapped else v
+        out = []
+        noise = (self.prior.measurement_std[0],) * 2 + (self.prior.measurement_std[1],)
+        q = (0.5, 0.5, self.prior.full_height)
+        for d in range(3):
+            mu, sd = self.mean_lwh[class_index, d], self.std_lwh[class_index, d]
+            x = along[d]
+            full, cut = self._dim_terms(np.array([x]), np.array([mu]), np.array([sd]), noise[d])
+            lf, lc = math.log(q[d]) + float(full[0, 0]), math.log(1 - q[d]) + float(cut[0, 0])
+            r = 1.0 / (1.0 + math.exp(min(50.0, lc - lf)))
+            alpha = (x - mu) / sd
+            from scipy.special import ndtr
+
+            tail = max(1.0 - float(ndtr(alpha)), 1e-12)
+            truncated = mu + sd * math.exp(-0.5 * alpha * alpha - _LOG_SQRT_2PI) / tail
+            out.append(max(x, r * x + (1 - r) * max(truncated, x)))
+        return float(out[0]), float(out[1]), float(out[2])
+
+
+__all__ = ["BACKGROUND", "ClassShape", "ShapeFeatures", "ShapeModel", "ShapePrior", "ShapeScores", "shape_features"]

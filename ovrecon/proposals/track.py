@@ -1,0 +1,213 @@
+"""Track LiDAR clusters across a scene's keyframes (AB3DMOT-style, in the global frame).
+
+Each track is a constant-velocity Kalman filter on the BEV centre, state (x, y, vx, vy) in the
+`global` frame. Keyframe by keyframe the tracks are predicted, then matched one-to-one to the
+keyframe's detections by the Hungarian method on centre distance (plus a size-change term),
+within a gate. A detection whose sweeps gave it a velocity also measures the velocity. Unmatched
+detections start tracks; a track that misses more than ``max_misses`` keyframes in a row ends.
+Offline, every track is kept, even one seen once: tracking here fuses evidence over time, it
+does not gate detections.
+
+Convention:
+    Keyframe times are seconds from the scene's first keyframe. A `Track` lists its hits as
+    (keyframe index, detection index) pairs in time order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ovrecon.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """Tracker parameters (metres, seconds).
+
+    Attributes:
+        gate: largest centre distance (m) between a track's prediction and a detection it takes.
+        new_track_gate: the gate of a track seen once and without velocity (its prediction is its
+            last position, so a moving object may have gone further): AB3DMOT's 2 m at 10 Hz
+            scales to keyframes at 2 Hz.
+        size_weight: metres of cost per metre of change in sqrt(visible footprint area).
+        max_misses: a track ends after this many keyframes in a row without a detection.
+        position_std: measurement std of a detection's centre (partial views move it).
+        velocity_std: measurement std of a sweep-derived velocity (m/s).
+        accel_std: process noise (m/s^2) of the constant-velocity model.
+        moving_speed: a track whose mean speed over its hits exceeds this (m/s) and that moved
+            more than ``moving_distance`` is moving: its heading is its direction of motion.
+        moving_distance: see `moving_speed` (m).
+    """
+
+    gate: float = 2.5
+    new_track_gate: float = 4.0
+    size_weight: float = 1.0
+    max_misses: int = 2
+    position_std: float = 0.4
+    velocity_std: float = 1.0
+    accel_std: float = 2.0
+    moving_speed: float = 1.0
+    moving_distance: float = 1.5
+
+    def __post_init__(self):
+        for name in ("gate", "new_track_gate", "position_std", "velocity_std", "accel_std"):
+            if not float(getattr(self, name)) > 0:
+                raise ConfigError(f"TrackConfig.{name}: must be > 0, got {getattr(self, name)}")
+        if int(self.max_misses) < 0:
+            raise ConfigError(f"TrackConfig.max_misses: must be >= 0, got {self.max_misses}")
+
+    def to_dict(self) -> dict:
+        import dataclasses
+
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class TrackInput:
+    """One detection as the tracker sees it: global xy centre, global xy velocity (zeros: none), footprint area."""
+
+    center: np.ndarray  # [2]
+    velocity: np.ndarray  # [2]
+    area: float
+
+
+@dataclass(eq=False)
+class Track:
+    """A tracked object: its hits, its filter state and, once finished, its motion summary."""
+
+    id: int
+    hits: list[tuple[int, int]] = field(default_factory=list)
+    state: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    cov: np.ndarray = field(default_factory=lambda: np.eye(4))
+    misses: int = 0
+    has_velocity: bool = False
+    area: float = 0.0
+    centers: list[np.ndarray] = field(default_factory=list)  # filtered global centre after each hit
+    times: list[float] = field(default_factory=list)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.state[2:]
+
+    def mean_velocity(self) -> np.ndarray:
+        """Return the average velocity over the track's life (first to last hit), zeros for one hit."""
+        if len(self.times) < 2 or self.times[-1] <= self.times[0]:
+            return self.state[2:].copy() if self.has_velocity else np.zeros(2)
+        return (self.centers[-1] - self.centers[0]) / (self.times[-1] - self.times[0])
+
+    def is_moving(self, config: TrackConfig) -> bool:
+        if len(self.times) >= 2:
+            travelled = float(np.hypot(*(self.centers[-1] - self.centers[0])))
+            speed = float(np.hypot(*self.mean_velocity()))
+            return travelled >= config.moving_distance and speed >= config.moving_speed
+        return self.has_velocity and float(np.hypot(*self.velocity)) >= config.moving_speed
+
+
+def _predict(track: Track, dt: float, config: TrackConfig) -> None:
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt
+    q = config.accel_std ** 2
+    G = np.array([[dt * dt / 2, 0], [0, dt * dt / 2], [dt, 0], [0, dt]])
+    track.state = F @ track.state
+    track.cov = F @ track.cov @ F.T + q * G @ G.T
+
+
+def _update(track: Track, det: TrackInput, config: TrackConfig) -> None:
+    measured_velocity = bool(np.any(det.velocity))
+    if measured_velocity:
+        H = np.eye(4)
+        z = np.r_[det.center, det.velocity]
+        R = np.diag([config.position_std ** 2] * 2 + [config.velocity_std ** 2] * 2)
+    else:
+        H = np.eye(4)[:2]
+        z = det.center
+        R = np.eye(2) * config.position_std ** 2
+    S = H @ track.cov @ H.T + R
+    K = track.cov @ H.T @ np.linalg.inv(S)
+    track.state = track.state + K @ (z - H @ track.state)
+    track.cov = (np.eye(4) - K @ H) @ track.cov
+    track.has_velocity = track.has_velocity or measured_velocity
+
+
+def track_detections(frames: list[list[TrackInput]], times: list[float],
+                     config: TrackConfig | None = None) -> list[Track]:
+    """Return the tracks over keyframes of detections (`frames[k]`: keyframe k's detections, global frame).
+
+    Args:
+        frames: per keyframe, its detections as `TrackInput` values.
+        times: [K] keyframe times in seconds (increasing).
+        config: tracker parameters.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    config = config or TrackConfig()
+    if len(frames) != len(times):
+        raise ConfigError(f"track_detections: {len(frames)} frames but {len(times)} times")
+    active: list[Track] = []
+    finished: list[Track] = []
+    next_id = 0
+    previous_time = None
+    for k, (dets, t) in enumerate(zip(frames, times)):
+        dt = 0.0 if previous_time is None else float(t - previous_time)
+        if dt < 0:
+            raise ConfigError(f"track_detections: keyframe times must increase (keyframe {k})")
+        previous_time = t
+        for track in active:
+            _predict(track, dt, config)
+        matches: list[tuple[int, int]] = []
+        if active and dets:
+            pred = np.array([tr.state[:2] for tr in active])
+            centers = np.array([d.center for d in dets])
+            dist = np.hypot(*(pred[:, None, :] - centers[None]).transpose(2, 0, 1))
+            size = np.abs(np.sqrt([tr.area for tr in active])[:, None] - np.sqrt([d.area for d in dets])[None])
+            gates = np.array([config.gate if (len(tr.hits) > 1 or tr.has_velocity) else config.new_track_gate
+                              for tr in active])
+            cost = dist + config.size_weight * size
+            big = 1e6
+            cost = np.where(dist <= gates[:, None], cost, big)
+            rows, cols = linear_sum_assignment(cost)
+            matches = [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < big]
+        taken_tracks = {r for r, _ in matches}
+        taken_dets = {c for _, c in matches}
+        for r, c in matches:
+            track, det = active[r], dets[c]
+            _update(track, det, config)
+            track.hits.append((k, c))
+            track.misses = 0
+            track.area = max(track.area, det.area)
+            track.centers.append(track.state[:2].copy())
+            track.times.append(float(t))
+        still = []
+        for r, track in enumerate(active):
+            if r not in taken_tracks:
+                track.misses += 1
+            (finished if track.misses > config.max_misses else still).append(track)
+        active = still
+        for c, det in enumerate(dets):
+            if c in taken_dets:
+                continue
+            track = Track(next_id)
+            next_id += 1
+            track.state = np.r_[det.center, det.velocity]
+            v_var = config.velocity_std ** 2 if np.any(det.velocity) else 10.0 ** 2
+            track.cov = np.diag([config.position_std ** 2] * 2 + [v_var] * 2)
+            track.has_velocity = bool(np.any(det.velocity))
+            track.hits.append((k, c))
+            track.area = det.area
+            track.centers.append(det.center.copy())
+            track.times.append(float(t))
+            active.append(track)
+    tracks = finished + active
+    tracks.sort(key=lambda tr: tr.id)
+    return tracks
+
+
+def heading_of(velocity: np.ndarray) -> float:
+    """Return the yaw (rad, about +z from +x) of an xy velocity."""
+    return float(math.atan2(velocity[1], velocity[0]))
+
+
+__all__ = ["Track", "TrackConfig", "TrackInput", "heading_of", "track_detections"]
