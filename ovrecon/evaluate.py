@@ -242,12 +242,18 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
         acc.add_iou("object", pred_any, gt_object, valid)
         _box_counts(acc, s, labeled, max_distance, min_points, iou_threshold, distance_threshold)
         for g in s.gt:
-            if g.label in DETECTION_CLASSES or g.label in classes:
+            if (g.label in DETECTION_CLASSES or g.label in classes) and _countable(g, max_distance, min_points):
                 acc.gt_count[g.label] = acc.gt_count.get(g.label, 0) + 1
-        for label in pred_labels:
-            acc.pred_count[label] = acc.pred_count.get(label, 0) + 1
+        for p, label in zip(s.predictions, pred_labels):
+            if float(np.hypot(*p.box.center[:2])) <= max_distance:
+                acc.pred_count[label] = acc.pred_count.get(label, 0) + 1
     return _report(acc, split, labeled, len(samples), min_visibility, max_distance, min_points,
                    iou_threshold, distance_threshold)
+
+
+def _countable(g: EvalBox, max_distance: float, min_points: int) -> bool:
+    """Return whether a GT box counts: within `max_distance` and with >= `min_points` LiDAR points (unknown counts)."""
+    return float(np.hypot(*g.box.center[:2])) <= max_distance and (g.num_points < 0 or g.num_points >= min_points)
 
 
 def _box_counts(acc, s: SampleEval, labeled, max_distance, min_points, iou_threshold, distance_threshold):
@@ -339,6 +345,39 @@ def report_markdown(report: dict, title: str = "ovrecon evaluation") -> str:
 
 
 # Run-level ---------------------------------------------------------------------------------------
+def gt_visibility(sample) -> list[int]:
+    """Return the visibility token of each annotation; unknown ones (0, mmdet3d infos) are computed.
+
+    Unknown tokens get the same LiDAR depth test across the six cameras as pseudo boxes
+    (`ovrecon.bev.visibility.estimate_visibility`), so the ``min_visibility`` filter means the
+    same for both; a warning says so once per sample.
+    """
+    from ovrecon.dataset.model import VISIBILITY_UNKNOWN
+
+    tokens = [a.visibility for a in sample.annotations]
+    unknown = [i for i, t in enumerate(tokens) if t == VISIBILITY_UNKNOWN]
+    if unknown and sample.cameras:
+        from ovrecon.bev.visibility import estimate_visibility
+
+        cameras = [sample.camera(c) for c in sample.cameras]
+        computed = estimate_visibility([sample.annotations[i].box for i in unknown], cameras, sample.load_lidar(1).xyz)
+        for i, t in zip(unknown, computed):
+            tokens[i] = int(t)
+        log.info("sample %s: %d GT visibility token(s) unknown, computed from the LiDAR depth test",
+                 sample.token, len(unknown))
+    return [t if t else 4 for t in tokens]
+
+
+def _read_previous_report(path) -> dict:
+    import json
+
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
 def evaluate_run(run, scene=None, dataroot=None, split=None, min_visibility: int = 2, grid: BEVGrid | None = None) -> dict:
     """Return the report of a run directory against GT, and write RUN/report.json and RUN/report.md.
 
@@ -372,7 +411,8 @@ def evaluate_run(run, scene=None, dataroot=None, split=None, min_visibility: int
             continue
         if not sample.has_annotations:
             raise InvalidValueError(f"sample {sample.token}: the dataset has no GT annotations to evaluate against")
-        gt = [EvalBox(a.box, a.detection_class, 1.0, a.visibility, a.num_lidar_pts) for a in sample.annotations]
+        gt = [EvalBox(a.box, a.detection_class, 1.0, v, a.num_lidar_pts)
+              for a, v in zip(sample.annotations, gt_visibility(sample))]
         if mode == "boxes":
             _, boxes = read_labeled_boxes(run.boxes_path(sample.token))
             preds = [EvalBox(b.box, b.label, b.score, b.visibility) for b in boxes]
@@ -388,6 +428,9 @@ def evaluate_run(run, scene=None, dataroot=None, split=None, min_visibility: int
     report = evaluate_samples(samples, split, min_visibility, grid)
     report["scene"] = scene.name
     report["run"] = str(run.root)
+    previous = _read_previous_report(run.report_json)
+    if "labeling" in previous:  # the label stage's counts and timings stay in the report
+        report["labeling"] = previous["labeling"]
     write_json(run.report_json, report)
     write_text(run.report_md, report_markdown(report, f"ovrecon evaluation: {scene.name}"))
     return report

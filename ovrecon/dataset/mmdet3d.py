@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ovrecon.dataset.model import Annotation, CameraImage, LidarSweep, Sample, Scene, SceneSummary
+from ovrecon.dataset.model import VISIBILITY_UNKNOWN, Annotation, CameraImage, LidarSweep, Sample, Scene, SceneSummary
 from ovrecon.errors import CorruptFileError, ForbiddenPickleError, InvalidValueError, SceneNotFoundError
 from ovrecon.geometry import Box3D, Camera, RigidTransform
 
@@ -246,6 +246,7 @@ class MMDet3DInfos:
                 token=f"{token}-{j}", box=box_lidar.transform(T_ego_lidar),
                 category=self.class_names.get(label, "other"),
                 num_lidar_pts=int(inst.get("num_lidar_pts", -1)), velocity=velocity,
+                visibility=VISIBILITY_UNKNOWN,  # mmdet3d infos carry none; evaluate computes it from the LiDAR
             ))
         return Sample(token=token, scene_name=scene_name, index=index, timestamp=timestamp, T_global_ego=T_global_ego,
                       lidar=lidar, sweeps=tuple(sweeps), cameras=cameras, annotations=tuple(annotations),

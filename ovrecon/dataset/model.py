@@ -52,6 +52,9 @@ def category_to_class(category: str) -> str | None:
     return last if last in {"stroller", "wheelchair"} else None
 
 
+VISIBILITY_UNKNOWN = 0  # an annotation without a visibility token (mmdet3d infos): evaluation computes one
+
+
 @dataclass(frozen=True, eq=False)
 class Annotation:
     """A ground-truth box of a sample, in the sample's ego frame."""
@@ -61,7 +64,7 @@ class Annotation:
     category: str  # nuScenes category name, e.g. "vehicle.car"
     instance_token: str = ""
     attributes: tuple[str, ...] = ()
-    visibility: int = 4  # nuScenes visibility token 1..4 (0-40, 40-60, 60-80, 80-100 %)
+    visibility: int = 4  # nuScenes visibility token 1..4 (0-40, 40-60, 60-80, 80-100 %); 0 = unknown
     num_lidar_pts: int = -1  # -1 when unknown
     velocity: np.ndarray | None = None  # [2] ego-frame xy m/s, or None
 

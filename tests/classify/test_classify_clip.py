@@ -122,7 +122,7 @@ def test_registry_and_loading_errors(tmp_path):
         get_classifier("clip", model=str(tmp_path / "absent"))
     with pytest.raises(ConfigError, match=r"--clip-model nobody/no-clip: cannot load this model id"):
         get_classifier("clip", model="nobody/no-clip")
-    with pytest.raises(ConfigError, match=r"classifier 'bert': unknown backend \(choose from size-prior, clip, clip\+size-prior\)"):
+    with pytest.raises(ConfigError, match=r"classifier 'bert': unknown backend \(choose from shape-prior, size-prior, clip, clip\+shape-prior, clip\+size-prior\)"):
         get_classifier("bert")
     with pytest.raises(ConfigError, match=r"classifier 'size-prior': unknown option\(s\) model \(it takes: height_noise, height_weight, min_points, temperature\)"):
         get_classifier("size-prior", model="x")

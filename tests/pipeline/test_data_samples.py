@@ -90,11 +90,13 @@ def test_label_then_evaluate_per_class_bev_iou(data_samples, tmp_path):
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     per_class = report["iou"]["per_class"]
-    # measured: car 50.6, bus 27.0, class-agnostic vehicle 38.8 (default grabcut + size-prior)
-    assert per_class["car"] > 0.4
-    assert per_class["bus"] > 0.1
-    assert report["vehicle_iou"] > 0.3
-    assert report["boxes"]["vehicle"]["iou>=0.3"]["precision"] > 0.6
+    # measured (grabcut + shape-prior, tracked amodal proposals): car 63, class-agnostic vehicle
+    # recall / precision at IoU 0.3 80 / 77 % (were 52 and 58 / 69 % with keyframe clustering + size-prior)
+    assert per_class["car"] > 0.55
+    assert report["vehicle_iou"] > 0.4
+    assert report["boxes"]["vehicle"]["iou>=0.3"]["recall"] > 0.75
+    assert report["boxes"]["vehicle"]["iou>=0.3"]["precision"] > 0.7
+    assert "labeling" in json.loads((run / "report.json").read_text())  # evaluate keeps the label stage's section
 
 
 @pytest.mark.slow

@@ -1,0 +1,61 @@
+"""Scene-level proposals against data_samples' exact GT, amodal footprints, gap splitting, motion."""
+
+import numpy as np
+import pytest
+
+from ovrecon.proposals.cluster import estimate_cluster_velocity, split_at_gaps
+from ovrecon.proposals.complete import amodal_footprint
+from ovrecon.proposals.config import ClusterConfig
+
+
+def test_amodal_footprint_grows_away_from_the_sensor():
+    # The near (sensor-facing) face of a car 10 m ahead, seen as a 1.9 m x 0.3 m strip.
+    xy = np.stack(np.meshgrid(np.linspace(10.0, 10.3, 4), np.linspace(-0.95, 0.95, 20)), -1).reshape(-1, 2)
+    center, length, width = amodal_footprint(xy, 0.0, 4.6, 1.9, np.zeros(2))
+    assert (length, width) == pytest.approx((4.6, 1.9), abs=1e-9)
+    assert center[0] == pytest.approx(10.0 + 2.3, abs=1e-9)  # the near face stays where the LiDAR saw it
+    assert center[1] == pytest.approx(0.0, abs=1e-9)
+    center, _, _ = amodal_footprint(-xy, 0.0, 4.6, 1.9, np.zeros(2))
+    assert center[0] == pytest.approx(-12.3, abs=1e-9)
+
+
+def test_split_at_gaps_separates_a_row_of_parked_cars():
+    rng = np.random.default_rng(0)
+    a = rng.uniform([0, 0], [4.5, 1.9], (300, 2))
+    b = rng.uniform([5.0, 0], [9.5, 1.9], (300, 2))  # 0.5 m behind the first
+    xy = np.vstack([a, b])
+    parts = split_at_gaps(np.arange(len(xy)), xy, gap=0.3, min_length=1.0)
+    assert sorted(len(p) for p in parts) == [300, 300]
+    assert split_at_gaps(np.arange(300), a, gap=0.3, min_length=1.0)[0].tolist() == list(range(300))
+    assert len(split_at_gaps(np.arange(len(xy)), xy, gap=0.0, min_length=1.0)) == 1
+
+
+def test_cluster_velocity_from_sweep_time_lags():
+    config = ClusterConfig()
+    rng = np.random.default_rng(1)
+    lags = np.repeat(np.arange(10) * 0.05, 40)
+    body = np.tile(rng.uniform([0, 0, 0.3], [4.5, 1.9, 1.6], (40, 3)), (10, 1))  # the same surface each sweep
+    moving = body.copy()
+    moving[:, 0] -= 8.0 * lags  # at lag t the car was 8 t metres further back
+    np.testing.assert_allclose(estimate_cluster_velocity(moving, lags, config), [8.0, 0.0], atol=0.3)
+    np.testing.assert_array_equal(estimate_cluster_velocity(body, lags, config), [0.0, 0.0])
+    np.testing.assert_array_equal(estimate_cluster_velocity(body, np.zeros(len(body)), config), [0.0, 0.0])
+
+
+@pytest.mark.slow
+def test_scene_proposals_on_data_samples_recall_vehicles_amodally(data_samples):
+    from ovrecon.dataset import open_dataset
+    from ovrecon.evaluate import EvalBox, SampleEval, evaluate_samples
+    from ovrecon.proposals.complete import propose_scene_boxes
+
+    scene = open_dataset(data_samples).scene("synth-0001")
+    result = propose_scene_boxes(scene.samples)
+    assert result.tracks > 0 and result.counts["background"] > 0
+    samples = [SampleEval(s.token, [EvalBox(a.box, a.detection_class, 1.0, a.visibility, a.num_lidar_pts)
+                                    for a in s.annotations],
+                          [EvalBox(p.box, None, p.score) for p in result.proposals[s.token]]) for s in scene.samples]
+    report = evaluate_samples(samples)
+    # measured: 86 % class-agnostic vehicle recall at BEV IoU 0.3 (keyframe clustering: 60 %)
+    assert report["boxes"]["vehicle"]["iou>=0.3"]["recall"] > 0.8
+    moving = [p for ps in result.proposals.values() for p in ps if p.velocity is not None]
+    assert moving and all(p.track_id is not None and p.features for p in moving)

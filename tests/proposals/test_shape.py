@@ -1,0 +1,81 @@
+"""The shape model: features of known point sets, lower-bound extents, background, completion."""
+
+import numpy as np
+import pytest
+
+from ovrecon.errors import ConfigError
+from ovrecon.proposals.shape import ShapeFeatures, ShapeModel, ShapePrior, shape_features
+from ovrecon.vocab import Vocabulary
+
+
+def _box_points(l, w, h, bottom=0.0, step=0.1):
+    xs, ys, zs = np.arange(0, l + 1e-9, step), np.arange(0, w + 1e-9, step), np.arange(bottom, h + 1e-9, step)
+    grid = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
+    return grid
+
+
+def test_features_of_a_floating_box_measure_extents_and_clearance():
+    pts = _box_points(10.0, 2.5, 3.8, bottom=1.1)
+    pts[:, :2] += [20.0, 5.0]
+    f = shape_features(pts, pts[:, 2], np.array([25.0, 6.25]), 0.0)
+    np.testing.assert_allclose(f.visible_lwh, (10.0, 2.5, 3.8), atol=0.06)
+    assert f.clearance == pytest.approx(1.1, abs=1e-6)
+    assert f.top_spread == pytest.approx(0.0, abs=1e-9)
+    assert f.high_points == 0 and f.num_points == len(pts)
+    high = np.array([[25.0, 6.0], [40.0, 6.0]])  # one above the footprint, one far away
+    assert shape_features(pts, pts[:, 2], np.array([25.0, 6.25]), 0.0, high).high_points == 1
+    assert ShapeFeatures.from_dict(f.to_dict()).visible_lwh == pytest.approx(f.visible_lwh, abs=1e-4)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return ShapeModel(Vocabulary.load())
+
+
+def _f(l, w, h, clearance=0.35, spread=0.1, high=0):
+    return ShapeFeatures((l, w, h), clearance, spread, high, 200, 15.0)
+
+
+def test_visible_extents_are_lower_bounds(model):
+    names = model.vocab.names
+    # A car seen head-on: its 1.9 m width and 0.5 m of depth. As true sizes this is a
+    # motorcycle-like sliver; as lower bounds it is a car seen from the front.
+    s = model.score([_f(1.9, 0.5, 1.6)])
+    assert names[int(np.argmax(s.posterior[0, :-1]))] == "car"
+    assert s.swapped[0, names.index("car")]  # the visible long side is the car's width
+    length, width, height = model.complete((1.9, 0.5, 1.6), names.index("car"), True)
+    assert 4.0 < length < 5.2 and 1.8 < width < 2.2
+
+
+def test_completion_keeps_a_fully_seen_extent_and_fills_a_short_one(model):
+    car = model.vocab.names.index("car")
+    length, width, _ = model.complete((4.6, 1.95, 1.7), car, False)
+    assert length == pytest.approx(4.6, abs=0.15) and width == pytest.approx(1.95, abs=0.1)
+    length, _, _ = model.complete((1.2, 1.95, 1.7), car, False)
+    assert length > 4.0
+
+
+def test_background_outcome_for_clusters_that_continue_upwards(model):
+    s = model.score([_f(6.0, 0.6, 3.9, clearance=0.35, high=40), _f(4.5, 1.9, 1.6)])
+    assert s.background[0] > 0.9
+    assert s.background[1] < 0.2
+    np.testing.assert_allclose(s.posterior.sum(1), 1.0)
+
+
+def test_scene_background_share_is_fitted_by_em(model):
+    clutter = [_f(6.0, 0.5, 3.9, high=30)] * 8 + [_f(4.5, 1.9, 1.6)] * 2
+    share = model.fit_background_prior(clutter)
+    assert 0.7 < share < 0.9
+    assert model.fit_background_prior([]) == model.prior.background_prior
+
+
+def test_prior_file_errors(tmp_path):
+    bad = tmp_path / "p.yaml"
+    bad.write_text("full_footprint: [0.5, 0.5, 0.5, 0.5]\n")
+    with pytest.raises(ConfigError, match="full_footprint: expected 4 probabilities summing to 1"):
+        ShapePrior.load(bad)
+    bad.write_text("colour: red\n")
+    with pytest.raises(ConfigError, match="unknown key\\(s\\) colour"):
+        ShapePrior.load(bad)
+    with pytest.raises(ConfigError, match="cannot read shape prior"):
+        ShapePrior.load(tmp_path / "absent.yaml")

@@ -1,0 +1,62 @@
+"""The scene tracker: constant-velocity Kalman filter, Hungarian association, birth and death."""
+
+import numpy as np
+import pytest
+
+from ovrecon.errors import ConfigError
+from ovrecon.proposals.track import TrackConfig, TrackInput, track_detections
+
+
+def _det(x, y, vx=0.0, vy=0.0, area=8.0):
+    return TrackInput(np.array([x, y], float), np.array([vx, vy], float), area)
+
+
+def test_two_objects_crossing_keep_their_ids_and_velocities():
+    times = [0.5 * k for k in range(8)]
+    # A moves +x at 6 m/s (3 m per keyframe: within a new track's gate), B is parked 3 m beside its path.
+    frames = [[_det(-12 + 6 * t, 0.0), _det(0.0, 3.0)] for t in times]
+    tracks = track_detections(frames, times)
+    assert len(tracks) == 2
+    moving = [tr for tr in tracks if tr.is_moving(TrackConfig())]
+    assert len(moving) == 1
+    np.testing.assert_allclose(moving[0].mean_velocity(), [6.0, 0.0], atol=0.3)
+    assert [k for k, i in moving[0].hits] == list(range(8))
+    assert all(i == 0 for _, i in moving[0].hits)
+
+
+def test_sweep_velocity_lets_a_fast_object_be_followed_from_its_second_keyframe():
+    times = [0.0, 0.5, 1.0]
+    frames = [[_det(0.0, 0.0, 12.0, 0.0)], [_det(6.0, 0.0, 12.0, 0.0)], [_det(12.0, 0.0, 12.0, 0.0)]]
+    tracks = track_detections(frames, times)
+    assert len(tracks) == 1 and len(tracks[0].hits) == 3
+    # Without the sweep velocity a new track's gate (4 m) cannot reach 6 m away.
+    frames_no_v = [[_det(0.0, 0.0)], [_det(6.0, 0.0)], [_det(12.0, 0.0)]]
+    assert len(track_detections(frames_no_v, times)) == 3
+
+
+def test_a_track_survives_max_misses_gaps_and_then_ends():
+    times = [0.5 * k for k in range(7)]
+    frames = [[_det(0, 0)], [], [], [_det(0, 0)], [], [], []]
+    tracks = track_detections(frames, times, TrackConfig(max_misses=2))
+    assert len(tracks) == 1 and [k for k, _ in tracks[0].hits] == [0, 3]
+    frames = [[_det(0, 0)], [], [], [], [_det(0, 0)]]
+    assert len(track_detections(frames, times[:5], TrackConfig(max_misses=2))) == 2
+
+
+def test_size_term_keeps_a_pedestrian_off_a_car_track():
+    times = [0.0, 0.5]
+    frames = [[_det(0, 0, area=9.0)], [_det(0.3, 0, area=0.4), _det(1.0, 0, area=9.0)]]
+    tracks = track_detections(frames, times)
+    car = [tr for tr in tracks if tr.hits[0][0] == 0][0]
+    assert car.hits == [(0, 0), (1, 1)]
+
+
+def test_empty_scene_and_bad_input():
+    assert track_detections([], []) == []
+    assert track_detections([[], []], [0.0, 0.5]) == []
+    with pytest.raises(ConfigError, match="2 frames but 1 times"):
+        track_detections([[], []], [0.0])
+    with pytest.raises(ConfigError, match="keyframe times must increase"):
+        track_detections([[], []], [1.0, 0.5])
+    with pytest.raises(ConfigError, match="TrackConfig.gate: must be > 0"):
+        TrackConfig(gate=0)
