@@ -53,6 +53,12 @@ class EntryPointGroup(click.Group):
                 raise
             click.echo(f"Error: {_one_line(exc)}", err=True)
             ctx.exit(1)
+        except BrokenPipeError:  # `ovrecon info | head`: the reader left; stop quietly, as other tools do
+            import os
+
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            ctx.exit(141)
         except KeyboardInterrupt:
             if _verbose(ctx):
                 raise

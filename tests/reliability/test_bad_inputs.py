@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from support.catalogue import DATA_SAMPLES as DATA_SAMPLES_ROOT
 from support.catalogue import SCENE, Workspace, check_result, edit_table, invoke, snapshot
 
 TINY = "scene-0001"
@@ -356,6 +357,16 @@ def escaping_channel(ws, mp):
     return ["label", TINY, "--dataroot", root, "--out", ws.out, "--segmenter", "box"]
 
 
+def boxes_results_not_a_list(ws, mp):
+    """No reader check covers it (yet): the last-resort handler still gives one line, exit 1."""
+    from ovrecon.dataset import open_dataset
+
+    token = open_dataset(ws.data_samples()).scene(SCENE).samples[0].token
+    boxes = ws.tmp / "boxes.json"
+    boxes.write_text(json.dumps({"results": {token: 5}}))
+    return ["propose", SCENE, "--dataroot", ws.data_samples(), "--boxes", boxes, "--out", ws.out]
+
+
 def prev_to_itself(rows):
     for row in rows:
         if lidar_key_sd(row):
@@ -477,6 +488,7 @@ CASES = [
     Case("read-only-out", read_only_out, 1, ("cannot write", "Permission denied"), "none"),
     Case("disk-full-during-label", disk_full_during_label, 1, ("cannot write", "No space left on device"), "none"),
     Case("run-of-another-scene", stale_run_of_other_scene, 1, ("holds scene 'scene-0999'",), "none"),
+    Case("boxes-results-not-a-list", boxes_results_not_a_list, 1, ("run with -v for the traceback",), "none"),
     # 5. silent wrong results
     Case("dangling-scene-token", tiny_info(first("scene_token", "nope"), "sample", scene=None), 1,
          ("sample.json", "field 'scene_token'", "belongs to no scene")),
@@ -520,3 +532,27 @@ def test_bad_input(case, tmp_path, request, monkeypatch, tiny_template):
         assert not any((tmp_path / "elsewhere").iterdir())
     if case.id == "out-is-a-file":
         assert ws.out.read_text() == "x"
+
+
+def test_verbose_shows_the_traceback_of_an_unforeseen_error(tmp_path, monkeypatch):
+    """-v never hides the traceback: the last-resort handler lets the exception through."""
+    import ovrecon.dataset as opening
+
+    def broken(*a, **k):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(opening, "open_dataset", broken)
+    quiet = invoke(["info"], tmp_path)
+    assert quiet.exit_code == 1 and "Error: ZeroDivisionError: a bug (run with -v for the traceback)" in quiet.stderr
+    loud = invoke(["-v", "info"], tmp_path)
+    assert isinstance(loud.exception, ZeroDivisionError)
+    monkeypatch.undo()
+    ovrecon_error = invoke(["-v", "info", "--dataroot", tmp_path], tmp_path)
+    assert type(ovrecon_error.exception).__name__ == "DatasetError"
+
+
+def test_a_closed_stdout_ends_quietly(tmp_path):
+    """`ovrecon info | head -0`: no traceback and no 'Error:' line when the reader goes away."""
+    proc = subprocess.run(f"'{sys.executable}' -m ovrecon.cli.main info --dataroot '{DATA_SAMPLES_ROOT}' --json | head -c 0",
+                          shell=True, capture_output=True, text=True, cwd=tmp_path)
+    assert "Traceback" not in proc.stderr and "Error" not in proc.stderr
