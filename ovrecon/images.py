@@ -43,7 +43,8 @@ def _open(path: Path, what: str):
     try:
         im = Image.open(path)
     except Image.DecompressionBombError as exc:
-        raise CorruptFileError(path, f"{what} too large to decode ({' '.join(str(exc).split())[:120]})") from None
+        raise CorruptFileError(path, f"{what} is above the limit of {MAX_IMAGE_PIXELS:,} pixels, too large to decode "
+                                     f"({' '.join(str(exc).split())[:120]})") from None
     except (OSError, SyntaxError, ValueError) as exc:
         raise CorruptFileError(path, f"unreadable {what}: {' '.join(str(exc).split())}") from None
     width, height = im.size
@@ -52,3 +53,14 @@ def _open(path: Path, what: str):
         raise CorruptFileError(path, f"{what} of {width} x {height} pixels is above the limit of "
                                      f"{MAX_IMAGE_PIXELS:,} pixels")
     return im
+
+
+def check_camera_images(samples) -> None:
+    """Read the header of every camera image of `samples`: missing, unreadable or huge files fail here.
+
+    Called before a command's first write, so a 30000 x 30000 image stops the run with nothing
+    written instead of being decoded (Pillow's own guard can be switched off by other libraries).
+    """
+    for sample in samples:
+        for image in sample.cameras.values():
+            image_size(image.path, "camera image")

@@ -20,6 +20,7 @@ from pathlib import Path
 from ovrecon.atomic import write_json, write_png
 from ovrecon.errors import InvalidValueError, RunDirectoryError, SceneNotFoundError
 from ovrecon.pipeline.config import LabelConfig
+from ovrecon.images import check_camera_images
 from ovrecon.lock import holding_lock
 from ovrecon.paths import check_scene_names, safe_name
 from ovrecon.run import RunDirectory
@@ -147,6 +148,7 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
         raise RunDirectoryError(f"{run.root}: labeled before with another configuration; use --force or another --out")
     chosen = select_samples(scene, every, samples)
     check_scene_names(scene, chosen)
+    check_camera_images(chosen)
     run.check_folders()
     subset = replace(scene, samples=tuple(chosen))
     models = build_models(config, vocab_path, extra_classes)  # bad options fail before the first write

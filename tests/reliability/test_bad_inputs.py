@@ -357,6 +357,21 @@ def escaping_channel(ws, mp):
     return ["label", TINY, "--dataroot", root, "--out", ws.out, "--segmenter", "box"]
 
 
+def huge_camera_image(ws, mp):
+    """Checked from its header before the first write (Pillow's guard is off once the nuScenes devkit is imported)."""
+    root = ws.data_samples()
+    huge_png(root / "huge.png")
+    edit_table(root, "sample_data", first("filename", "huge.png", camera_sd_of(root)))
+    return label_ds()(ws, mp)
+
+
+def camera_sd_of(root):
+    """A matcher for the CAM_FRONT keyframe row of data_samples' first sample."""
+    sample = json.loads((root / "v1.0-mini" / "sample.json").read_text())
+    first_sample = min(sample, key=lambda r: r["timestamp"])["token"]
+    return lambda r: r["sample_token"] == first_sample and "CAM_FRONT/" in r["filename"] and r["is_key_frame"]
+
+
 def boxes_results_not_a_list(ws, mp):
     """No reader check covers it (yet): the last-resort handler still gives one line, exit 1."""
     from ovrecon.dataset import open_dataset
@@ -407,7 +422,7 @@ CASES = [
          ("asks bytearray for 1.5e+09",), "none"),
     Case("pickle-set-of-range-1e10", pickle_bytes(b"cbuiltins\nset\n(cbuiltins\nrange\n(I10000000000\ntRtR."), 1,
          ("asks set for 1e+10",), "none"),
-    Case("image-30000x30000", pickle_huge_image, 1, ("big.png", "too large to decode"), "none"),
+    Case("image-30000x30000", pickle_huge_image, 1, ("big.png", "camera image", "above the limit of 64,000,000 pixels"), "none"),
     # 4. malformed tables: one line naming the file and the field
     Case("timestamp-string", tiny_info(first("timestamp", "noon"), "sample"), 1, ("sample.json", "field 'timestamp'")),
     Case("width-string", tiny_info(first("width", "wide", camera_sd), "sample_data"), 1, ("sample_data.json", "field 'width'")),
@@ -488,6 +503,7 @@ CASES = [
     Case("read-only-out", read_only_out, 1, ("cannot write", "Permission denied"), "none"),
     Case("disk-full-during-label", disk_full_during_label, 1, ("cannot write", "No space left on device"), "none"),
     Case("run-of-another-scene", stale_run_of_other_scene, 1, ("holds scene 'scene-0999'",), "none"),
+    Case("camera-image-30000x30000-in-label", huge_camera_image, 1, ("huge.png", "above the limit of 64,000,000"), "none"),
     Case("boxes-results-not-a-list", boxes_results_not_a_list, 1, ("run with -v for the traceback",), "none"),
     # 5. silent wrong results
     Case("dangling-scene-token", tiny_info(first("scene_token", "nope"), "sample", scene=None), 1,
