@@ -120,7 +120,32 @@ def label_and_write(sample, run: RunDirectory, models, config: LabelConfig) -> d
     return stats
 
 
+def _records_failure(function):
+    """Decorate `label_scene` so that an error leaves ``stages.label.status = "failed"`` (and the message), not "running"."""
+    import functools
+    import inspect
+
+    signature = inspect.signature(function)
+
+    @functools.wraps(function)
+    def wrapper(*args, **kwargs):
+        try:
+            return function(*args, **kwargs)
+        except Exception as exc:
+            run = RunDirectory(signature.bind(*args, **kwargs).arguments["run_root"])
+            try:
+                if run.read_manifest().get("stages", {}).get(STAGE, {}).get("status") == "running":
+                    run.update_manifest(stage=STAGE, stage_info={"status": "failed",
+                                                                 "error": " ".join(str(exc).split())[:300]})
+            except Exception:  # the error being reported matters more than the manifest
+                log.debug("could not record the failure in %s", run.manifest_path, exc_info=True)
+            raise
+
+    return wrapper
+
+
 @holding_lock("run_root")
+@_records_failure
 def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelConfig(), boxes=None,
                 cluster_config=None, vocab_path=None, extra_classes=(), every: int = 1, samples: str | None = None,
                 jobs: int = 1, force: bool = False, command: str | None = None) -> LabelSummary:

@@ -202,11 +202,9 @@ def read_only_out(ws, mp):
 
 def disk_full_during_label(ws, mp):
     real = os.fsync
-    calls = []
 
     def fsync(fd):
-        calls.append(fd)
-        if len(calls) > 4:  # the manifest and proposals fit, the keyframe's outputs do not
+        if "/masks/" in os.readlink(f"/proc/self/fd/{fd}"):  # proposals fit, the keyframe's first mask does not
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(fd)
 
@@ -546,6 +544,9 @@ def test_bad_input(case, tmp_path, request, monkeypatch, tiny_template):
         assert str(holder.pid) in result.output
     if case.id == "symlinked-boxes-folder":
         assert not any((tmp_path / "elsewhere").iterdir())
+    if case.id == "disk-full-during-label":  # the manifest says what happened, not "running"
+        stage = json.loads((ws.out / "manifest.json").read_text())["stages"]["label"]
+        assert stage["status"] == "failed" and "No space left on device" in stage["error"]
     if case.id == "out-is-a-file":
         assert ws.out.read_text() == "x"
 
