@@ -498,6 +498,7 @@ CASES = [
     Case("evaluate-manifest-nested", evaluate_corrupt_manifest, 1, ("manifest.json", "invalid JSON"), "labeled"),
     Case("cluster-config-not-numeric", cluster_config_not_numeric, 1, ("dbscan_eps: expected float", "'wide'"), "none"),
     Case("vocab-invalid-yaml", bad_vocab, 1, ("vocab.yaml",), "none"),
+    Case("segmenter-option-unknown", label_ds("--segmenter-option", "nonsense=3"), 1, ("nonsense",), "none"),
     Case("read-only-out", read_only_out, 1, ("cannot write", "Permission denied"), "none"),
     Case("disk-full-during-label", disk_full_during_label, 1, ("cannot write", "No space left on device"), "none"),
     Case("run-of-another-scene", stale_run_of_other_scene, 1, ("holds scene 'scene-0999'",), "none"),
@@ -516,6 +517,10 @@ CASES = [
 ]
 
 
+# Cases that fail after some whole files were written (a full disk), by design.
+PARTIAL = {"disk-full-during-label"}
+
+
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_bad_input(case, tmp_path, request, monkeypatch, tiny_template):
     ws = Workspace(tmp_path, template=tiny_template)
@@ -527,6 +532,7 @@ def test_bad_input(case, tmp_path, request, monkeypatch, tiny_template):
     args = case.setup(ws, monkeypatch)
     before = snapshot(tmp_path, [ws.out, *ws.allowed])
     out_before = snapshot(ws.out, []) if ws.out.is_dir() else {}
+    out_existed = ws.out.exists()
     try:
         result = invoke(args, ws.work)
     finally:
@@ -540,6 +546,8 @@ def test_bad_input(case, tmp_path, request, monkeypatch, tiny_template):
     assert not (ws.work / "runs").exists() or not any((ws.work / "runs").rglob("*")), "a default run was written"
     grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 1024
     assert grown_mb < 400, f"peak memory grew by {grown_mb:.0f} MB"
+    if case.code and not out_existed and case.id not in PARTIAL:  # refused before the first write
+        assert not ws.out.exists(), sorted(p.name for p in ws.out.rglob("*"))
     if case.id == "run-directory-locked":
         assert str(holder.pid) in result.output
     if case.id == "symlinked-boxes-folder":
