@@ -37,6 +37,7 @@ class NuScenesTables:
         self.version_dir = self.dataroot / version
         self.max_sweeps = max_sweeps
         self.index = TableIndex(self.version_dir)
+        self._scenes_checked = False
 
     # -- typed field access: every malformed value names its table, row and field ---------------
     def _field(self, table: str, row, key: str, kind, default=_REQUIRED):
@@ -111,12 +112,15 @@ class NuScenesTables:
 
     def _check_sample_scenes(self) -> None:
         """Refuse samples whose scene_token names no scene: they would silently vanish from every scene."""
+        if self._scenes_checked:
+            return
         orphan = self.index.con.execute(
             "SELECT token, scene_token FROM sample WHERE scene_token IS NULL OR scene_token NOT IN "
             "(SELECT token FROM scene) LIMIT 1").fetchone()
         if orphan is not None:
             raise CorruptFileError(self.version_dir / "sample.json", f"row {orphan[0]}: field 'scene_token': token "
                                    f"{_short(orphan[1])} not found in scene.json (the sample belongs to no scene)")
+        self._scenes_checked = True
 
     def has_scene(self, name: str) -> bool:
         return bool(self.index.where("scene", "name", name))
