@@ -25,9 +25,10 @@ HEADER = """\
 # Size means are not here: the vocabulary's (nuScenes class means) are used; size_std: std of the
 # annotated (w, l, h) per class (per annotation, so long-lived objects weigh more).
 # frequency: share of each class among LiDAR clusters matched to GT; background_prior: share of
-# clusters matched to no object; classes: mean and std of ground clearance and top spread of the
-# matched clusters; high_point_share: share of (object, background) clusters with >= 5 returns
-# above 4.6 m over their footprint (ClusterConfig.high_point_height).
+# clusters matched to no object; high_point_share: share of (object, background) clusters with >= 5
+# returns above 4.6 m over their footprint (ClusterConfig.high_point_height); histograms: counts of
+# ground clearance, top spread and edge fit per class, for all objects and for background, and of
+# the background clusters' visible log length, log width and height.
 """
 
 HIGH_POINT_MIN = 5  # ShapePrior.high_point_min
@@ -62,33 +63,56 @@ def collect(roots, nsweeps: int = 10):
     return rows, sizes
 
 
+BINS = {
+    "clearance": np.round(np.arange(0.25, 4.01, 0.15), 3),
+    "top_spread": np.round(np.arange(0.0, 1.001, 0.05), 3),
+    "edge_fit": np.round(np.arange(0.0, 1.001, 0.05), 3),
+    "log_length": np.round(np.linspace(np.log(0.05), np.log(30.0), 25), 4),
+    "log_width": np.round(np.linspace(np.log(0.05), np.log(8.0), 20), 4),
+    "height": np.round(np.arange(0.0, 4.51, 0.25), 3),
+}
+
+
+def feature_value(f, name: str) -> float:
+    if name == "log_length":
+        return float(np.log(f.visible_lwh[0]))
+    if name == "log_width":
+        return float(np.log(f.visible_lwh[1]))
+    if name == "height":
+        return float(f.visible_lwh[2])
+    return float(getattr(f, name))
+
+
+def histogram(fs, name: str) -> list[int]:
+    edges = BINS[name]
+    x = np.array([feature_value(f, name) for f in fs])
+    idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+    return np.bincount(idx, minlength=len(edges) - 1).tolist()
+
+
 def summarise(rows, sizes) -> dict:
     by = defaultdict(list)
     for label, f in rows:
         by[label].append(f)
-
-    def stats(fs, key, floor):
-        x = np.array([getattr(f, key) for f in fs])
-        return [round(float(np.mean(x)), 3), round(max(float(np.std(x)), floor), 3)]
-
-    classes = {c: {"clearance": stats(fs, "clearance", 0.05), "top_spread": stats(fs, "top_spread", 0.05)}
-               for c, fs in sorted(by.items()) if c != "background" and len(fs) >= 3}
     objects = [f for c, fs in by.items() if c != "background" for f in fs]
     background = by.get("background", [])
     counts = {c: len(fs) for c, fs in sorted(by.items()) if c != "background"}
     total = sum(counts.values())
+    histograms = {}
+    for name in BINS:
+        groups = {"objects": histogram(objects, name), "background": histogram(background, name)}
+        if name in ("clearance", "top_spread", "edge_fit"):
+            groups.update({c: histogram(fs, name) for c, fs in sorted(by.items()) if c != "background"})
+        histograms[name] = {"edges": [float(e) for e in BINS[name]], "counts": groups}
     size_std = {c: [round(max(float(v), 0.02), 3) for v in np.std(np.array(w), axis=0)]
                 for c, w in sorted(sizes.items()) if len(w) >= 10}
+    share = lambda fs: round(float(np.mean([f.high_points >= HIGH_POINT_MIN for f in fs])), 3) if fs else 0.5  # noqa: E731
     return {
         "size_std": size_std,
-        "classes": classes,
-        "background": {"clearance": stats(background, "clearance", 0.05),
-                       "top_spread": stats(background, "top_spread", 0.05)} if background else None,
-        "high_point_share": [round(float(np.mean([f.high_points >= HIGH_POINT_MIN for f in objects])), 3),
-                             round(float(np.mean([f.high_points >= HIGH_POINT_MIN for f in background])), 3)
-                             if background else None],
         "frequency": {c: round(n / total, 4) for c, n in counts.items()},
         "background_prior": round(len(background) / max(1, len(rows)), 3),
+        "high_point_share": [max(share(objects), 0.002), min(share(background), 0.998)],
+        "histograms": histograms,
         "source": f"scripts/fit_shape_prior.py: {total} object and {len(background)} background clusters",
     }
 
@@ -103,7 +127,7 @@ def main(argv=None) -> int:
 
     result = summarise(*collect(args.roots, args.sweeps))
     result["source"] += f" of {', '.join(Path(r).name for r in args.roots)} (--sweeps {args.sweeps})"
-    text = HEADER + yaml.safe_dump({"version": 1, **result}, sort_keys=False)
+    text = HEADER + yaml.safe_dump({"version": 1, **result}, sort_keys=False, default_flow_style=None, width=200)
     print(text)
     if args.out:
         from ovrecon.atomic import write_text

@@ -3,167 +3,94 @@
 # Size means are not here: the vocabulary's (nuScenes class means) are used; size_std: std of the
 # annotated (w, l, h) per class (per annotation, so long-lived objects weigh more).
 # frequency: share of each class among LiDAR clusters matched to GT; background_prior: share of
-# clusters matched to no object; classes: mean and std of ground clearance and top spread of the
-# matched clusters; high_point_share: share of (object, background) clusters with >= 5 returns
-# above 4.6 m over their footprint (ClusterConfig.high_point_height).
+# clusters matched to no object; high_point_share: share of (object, background) clusters with >= 5
+# returns above 4.6 m over their footprint (ClusterConfig.high_point_height); histograms: counts of
+# ground clearance, top spread and edge fit per class, for all objects and for background, and of
+# the background clusters' visible log length, log width and height.
 version: 1
 size_std:
-  barrier:
-  - 0.162
-  - 0.041
-  - 0.026
-  bicycle:
-  - 0.05
-  - 0.093
-  - 0.313
-  bus:
-  - 0.072
-  - 0.833
-  - 0.169
-  car:
-  - 0.188
-  - 0.448
-  - 0.207
-  construction_vehicle:
-  - 0.235
-  - 1.409
-  - 0.126
-  motorcycle:
-  - 0.054
-  - 0.114
-  - 0.174
-  pedestrian:
-  - 0.083
-  - 0.111
-  - 0.096
-  stroller:
-  - 0.048
-  - 0.084
-  - 0.06
-  traffic_cone:
-  - 0.029
-  - 0.036
-  - 0.129
-  trailer:
-  - 0.086
-  - 0.847
-  - 0.238
-  truck:
-  - 0.206
-  - 1.354
-  - 0.44
-  wheelchair:
-  - 0.038
-  - 0.058
-  - 0.034
-classes:
-  barrier:
-    clearance:
-    - 0.456
-    - 0.162
-    top_spread:
-    - 0.092
-    - 0.08
-  bicycle:
-    clearance:
-    - 0.492
-    - 0.242
-    top_spread:
-    - 0.21
-    - 0.176
-  bus:
-    clearance:
-    - 0.624
-    - 0.495
-    top_spread:
-    - 0.326
-    - 0.344
-  car:
-    clearance:
-    - 0.642
-    - 0.346
-    top_spread:
-    - 0.278
-    - 0.239
-  construction_vehicle:
-    clearance:
-    - 0.997
-    - 0.787
-    top_spread:
-    - 0.335
-    - 0.247
-  motorcycle:
-    clearance:
-    - 0.484
-    - 0.177
-    top_spread:
-    - 0.21
-    - 0.195
-  pedestrian:
-    clearance:
-    - 0.762
-    - 0.403
-    top_spread:
-    - 0.014
-    - 0.065
-  stroller:
-    clearance:
-    - 0.548
-    - 0.196
-    top_spread:
-    - 0.093
-    - 0.151
-  traffic_cone:
-    clearance:
-    - 0.373
-    - 0.061
-    top_spread:
-    - 0.0
-    - 0.05
-  trailer:
-    clearance:
-    - 1.031
-    - 0.642
-    top_spread:
-    - 0.05
-    - 0.062
-  truck:
-    clearance:
-    - 0.84
-    - 0.578
-    top_spread:
-    - 0.174
-    - 0.17
-  wheelchair:
-    clearance:
-    - 0.53
-    - 0.366
-    top_spread:
-    - 0.154
-    - 0.212
-background:
+  barrier: [0.162, 0.041, 0.026]
+  bicycle: [0.05, 0.093, 0.313]
+  bus: [0.072, 0.833, 0.169]
+  car: [0.188, 0.448, 0.207]
+  construction_vehicle: [0.235, 1.409, 0.126]
+  motorcycle: [0.054, 0.114, 0.174]
+  pedestrian: [0.083, 0.111, 0.096]
+  stroller: [0.048, 0.084, 0.06]
+  traffic_cone: [0.029, 0.036, 0.129]
+  trailer: [0.086, 0.847, 0.238]
+  truck: [0.206, 1.354, 0.44]
+  wheelchair: [0.038, 0.058, 0.034]
+frequency: {barrier: 0.0206, bicycle: 0.018, bus: 0.034, car: 0.492, construction_vehicle: 0.045, motorcycle: 0.0244, pedestrian: 0.1529, stroller: 0.0128, traffic_cone: 0.0276, trailer: 0.0559, truck: 0.1008,
+  wheelchair: 0.0161}
+background_prior: 0.405
+high_point_share: [0.005, 0.777]
+histograms:
   clearance:
-  - 1.662
-  - 1.166
+    edges: [0.25, 0.4, 0.55, 0.7, 0.85, 1.0, 1.15, 1.3, 1.45, 1.6, 1.75, 1.9, 2.05, 2.2, 2.35, 2.5, 2.65, 2.8, 2.95, 3.1, 3.25, 3.4, 3.55, 3.7, 3.85, 4.0]
+    counts:
+      objects: [545, 194, 240, 167, 155, 71, 46, 20, 3, 1, 89, 0, 2, 2, 3, 4, 10, 1, 2, 0, 1, 0, 1, 0, 0]
+      background: [76, 107, 121, 85, 76, 31, 18, 12, 0, 0, 195, 5, 5, 5, 5, 9, 21, 13, 20, 35, 107, 41, 37, 18, 17]
+      barrier: [16, 7, 7, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      bicycle: [17, 3, 2, 2, 3, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      bus: [26, 2, 9, 6, 1, 0, 1, 0, 0, 0, 7, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0]
+      car: [300, 67, 137, 101, 94, 26, 12, 6, 0, 0, 23, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      construction_vehicle: [27, 8, 2, 3, 3, 3, 2, 1, 0, 0, 14, 0, 1, 1, 0, 0, 4, 1, 0, 0, 0, 0, 0, 0, 0]
+      motorcycle: [19, 7, 6, 4, 2, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      pedestrian: [47, 43, 39, 26, 27, 15, 18, 8, 2, 0, 13, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      stroller: [4, 8, 5, 0, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      traffic_cone: [28, 15, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      trailer: [13, 7, 8, 16, 9, 6, 9, 1, 0, 1, 12, 0, 0, 0, 2, 1, 1, 0, 0, 0, 0, 0, 1, 0, 0]
+      truck: [37, 18, 23, 7, 12, 20, 3, 4, 1, 0, 20, 0, 0, 1, 1, 3, 5, 0, 1, 0, 1, 0, 0, 0, 0]
+      wheelchair: [11, 9, 2, 1, 0, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
   top_spread:
-  - 0.065
-  - 0.112
-high_point_share:
-- 0.005
-- 0.745
-frequency:
-  barrier: 0.0219
-  bicycle: 0.0185
-  bus: 0.037
-  car: 0.4781
-  construction_vehicle: 0.048
-  motorcycle: 0.0254
-  pedestrian: 0.1632
-  stroller: 0.0137
-  traffic_cone: 0.0302
-  trailer: 0.059
-  truck: 0.0878
-  wheelchair: 0.0171
-background_prior: 0.434
-source: 'scripts/fit_shape_prior.py: 1458 object and 1120 background clusters of seed101,
-  seed102, seed103, seed104 (--sweeps 10)'
+    edges: [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0]
+    counts:
+      objects: [810, 65, 65, 49, 35, 35, 31, 64, 145, 99, 48, 48, 35, 13, 11, 4, 0, 0, 0, 0]
+      background: [729, 83, 78, 39, 49, 61, 7, 1, 2, 3, 1, 1, 1, 0, 0, 3, 0, 1, 0, 0]
+      barrier: [11, 8, 8, 2, 0, 2, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      bicycle: [12, 0, 0, 3, 4, 4, 2, 2, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      bus: [23, 2, 0, 1, 2, 2, 2, 4, 12, 0, 2, 0, 0, 0, 2, 1, 0, 0, 0, 0]
+      car: [298, 33, 11, 13, 8, 13, 18, 46, 120, 90, 30, 37, 28, 12, 8, 1, 0, 0, 0, 0]
+      construction_vehicle: [20, 1, 2, 1, 2, 1, 2, 5, 5, 6, 9, 9, 4, 0, 1, 2, 0, 0, 0, 0]
+      motorcycle: [15, 1, 1, 1, 4, 3, 1, 4, 3, 1, 3, 1, 0, 0, 0, 0, 0, 0, 0, 0]
+      pedestrian: [225, 0, 1, 9, 2, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0]
+      stroller: [14, 0, 2, 0, 0, 1, 1, 1, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      traffic_cone: [43, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      trailer: [55, 14, 13, 1, 4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      truck: [78, 6, 27, 18, 9, 8, 4, 1, 2, 0, 0, 0, 3, 1, 0, 0, 0, 0, 0, 0]
+      wheelchair: [16, 0, 0, 0, 0, 1, 0, 1, 3, 2, 2, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+  edge_fit:
+    edges: [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0]
+    counts:
+      objects: [102, 165, 151, 148, 194, 220, 136, 150, 103, 72, 64, 24, 11, 3, 14, 0, 0, 0, 0, 0]
+      background: [57, 73, 114, 146, 140, 101, 102, 78, 105, 58, 29, 15, 16, 8, 12, 5, 0, 0, 0, 0]
+      barrier: [2, 5, 8, 5, 3, 5, 1, 1, 1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0]
+      bicycle: [0, 1, 0, 1, 2, 3, 4, 2, 1, 7, 1, 3, 2, 1, 0, 0, 0, 0, 0, 0]
+      bus: [3, 12, 10, 1, 3, 2, 3, 4, 0, 0, 0, 0, 1, 1, 13, 0, 0, 0, 0, 0]
+      car: [51, 69, 63, 101, 132, 137, 76, 64, 38, 19, 11, 2, 2, 0, 1, 0, 0, 0, 0, 0]
+      construction_vehicle: [4, 7, 7, 5, 10, 10, 9, 9, 2, 1, 4, 1, 1, 0, 0, 0, 0, 0, 0, 0]
+      motorcycle: [1, 0, 1, 1, 1, 4, 3, 7, 9, 7, 4, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      pedestrian: [0, 3, 6, 5, 17, 31, 20, 40, 34, 26, 37, 17, 2, 0, 0, 0, 0, 0, 0, 0]
+      stroller: [0, 1, 1, 2, 6, 6, 4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      traffic_cone: [0, 0, 4, 4, 5, 4, 6, 7, 6, 6, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+      trailer: [19, 30, 18, 8, 3, 3, 3, 0, 1, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0, 0]
+      truck: [22, 37, 33, 15, 10, 13, 4, 8, 3, 4, 6, 0, 1, 1, 0, 0, 0, 0, 0, 0]
+      wheelchair: [0, 0, 0, 0, 2, 2, 3, 8, 8, 2, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+  log_length:
+    edges: [-2.9957, -2.7292, -2.4627, -2.1961, -1.9296, -1.663, -1.3965, -1.13, -0.8634, -0.5969, -0.3303, -0.0638, 0.2027, 0.4693, 0.7358, 1.0023, 1.2689, 1.5354, 1.802, 2.0685, 2.335, 2.6016, 2.8681,
+      3.1347, 3.4012]
+    counts:
+      objects: [5, 11, 8, 18, 33, 11, 14, 15, 63, 107, 107, 135, 130, 178, 122, 85, 240, 141, 43, 34, 50, 4, 3, 0]
+      background: [0, 3, 10, 40, 114, 86, 46, 5, 10, 13, 19, 14, 23, 79, 170, 91, 23, 37, 50, 36, 55, 37, 18, 80]
+  log_width:
+    edges: [-2.9957, -2.7286, -2.4615, -2.1944, -1.9273, -1.6602, -1.393, -1.1259, -0.8588, -0.5917, -0.3246, -0.0575, 0.2096, 0.4768, 0.7439, 1.011, 1.2781, 1.5452, 1.8123, 2.0794]
+    counts:
+      objects: [143, 67, 38, 75, 26, 55, 63, 121, 139, 70, 54, 56, 128, 308, 159, 55, 0, 0, 0]
+      background: [196, 49, 79, 100, 71, 52, 7, 11, 11, 21, 21, 80, 116, 90, 54, 29, 12, 25, 35]
+  height:
+    edges: [0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0, 3.25, 3.5, 3.75, 4.0, 4.25, 4.5]
+    counts:
+      objects: [0, 17, 117, 192, 239, 219, 100, 380, 13, 22, 74, 67, 53, 21, 17, 26, 0, 0]
+      background: [0, 0, 2, 11, 1, 1, 3, 7, 0, 1, 17, 74, 185, 30, 95, 632, 0, 0]
+source: 'scripts/fit_shape_prior.py: 1557 object and 1059 background clusters of seed101, seed102, seed103, seed104 (--sweeps 10)'

@@ -397,20 +397,26 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
     rng = np.random.default_rng(config.seed)
     moving_sweeps = np.ptp(pre.time_lag) > 0.05 if len(pre.time_lag) else False
     detections = []
+    # Per DBSCAN cluster: its velocity from the sweeps, its points moved to the keyframe's time,
+    # then split at gaps (objects in one lane at one speed smear into each other before that).
+    moved = points.copy()
+    velocity_of = np.zeros((len(points), 2))
     groups = []
     for start, end in zip(starts, ends):
-        if end - start >= config.min_points:
-            groups += split_at_gaps(idx[start:end], points[idx[start:end], :2], config.split_gap, config.split_min_length)
+        if end - start < config.min_points:
+            continue
+        members = idx[start:end]
+        if moving_sweeps:
+            velocity = estimate_cluster_velocity(points[members], pre.time_lag[members], config)
+            if velocity.any():
+                moved[members, :2] += velocity[None] * pre.time_lag[members, None]
+                velocity_of[members] = velocity
+        groups += split_at_gaps(members, moved[members, :2], config.split_gap, config.split_min_length)
     for members in groups:
         if len(members) < config.min_points:
             continue
-        xyz, h = points[members], height[members]
-        velocity = np.zeros(2)
-        if moving_sweeps:
-            velocity = estimate_cluster_velocity(xyz, pre.time_lag[members], config)
-            if velocity.any():
-                xyz = xyz.copy()
-                xyz[:, :2] += velocity[None] * pre.time_lag[members, None]
+        xyz, h = moved[members], height[members]
+        velocity = velocity_of[members[0]]
         search = xyz[:, :2]
         if len(search) > config.fit_max_points:
             search = search[rng.choice(len(search), config.fit_max_points, replace=False)]

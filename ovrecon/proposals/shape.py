@@ -13,6 +13,8 @@ outcome) from what the points do show:
   tracks touch it);
 - **top spread**: how uneven the roof line is over the slices (a truck's cab is lower than its
   cargo box, an excavator's boom is one peak; buses and trailers are flat);
+- **edge fit**: the mean distance of the points to the nearest footprint edge, over half the
+  footprint's width: returns of a vehicle lie on its faces, a tree's or a hedge's fill its outline;
 - **high points**: LiDAR returns above 4.6 m over the footprint: tree canopies,
   building faces and lamp posts continue upwards, vehicles do not;
 - class-frequency priors and a background prior.
@@ -51,11 +53,13 @@ class ShapeFeatures:
     high_points: int
     num_points: int
     range: float
+    edge_fit: float = 0.1
 
     def to_dict(self) -> dict:
         return {"visible_lwh": [round(float(v), 4) for v in self.visible_lwh], "clearance": round(self.clearance, 4),
                 "top_spread": round(self.top_spread, 4), "high_points": int(self.high_points),
-                "num_points": int(self.num_points), "range": round(self.range, 3)}
+                "num_points": int(self.num_points), "range": round(self.range, 3),
+                "edge_fit": round(self.edge_fit, 4)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ShapeFeatures":
@@ -63,7 +67,7 @@ class ShapeFeatures:
         if len(lwh) != 3:
             raise ValueError(f"visible_lwh: expected 3 numbers, got {d['visible_lwh']!r}")
         return cls(lwh, float(d["clearance"]), float(d["top_spread"]), int(d["high_points"]),
-                   int(d["num_points"]), float(d["range"]))
+                   int(d["num_points"]), float(d["range"]), float(d.get("edge_fit", 0.1)))
 
     def replace(self, **changes) -> "ShapeFeatures":
         import dataclasses
@@ -108,7 +112,15 @@ def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, y
         high = int(((h1 >= p1.min() - high_margin) & (h1 <= p1.max() + high_margin)
                     & (h2 >= p2.min() - high_margin) & (h2 <= p2.max() + high_margin)).sum())
     rng = float(np.hypot(*np.asarray(center_xy, float)))
-    return ShapeFeatures((max(length, 0.05), max(width, 0.05), max(top, 0.05)), clearance, spread, high, len(xyz), rng)
+    # Surfaces vs volumes: a vehicle's returns lie on the faces turned to the sensor (near the
+    # footprint's edges), a tree's or a bush's fill its outline.
+    q1, q2 = local @ e1, local @ e2
+    d1 = np.minimum(q1 - q1.min(), q1.max() - q1)
+    d2 = np.minimum(q2 - q2.min(), q2.max() - q2)
+    half = max(min(np.ptp(q1), np.ptp(q2)) / 2, 0.05)
+    edge_fit = float(np.mean(np.minimum(d1, d2)) / half)
+    return ShapeFeatures((max(length, 0.05), max(width, 0.05), max(top, 0.05)), clearance, spread, high, len(xyz), rng,
+                         edge_fit)
 
 
 def _gauss_logpdf(x, mean, std):
@@ -121,12 +133,40 @@ def _log_norm_cdf(z):
     return log_ndtr(z)
 
 
-@dataclass(frozen=True)
-class ClassShape:
-    """Per-class parameters of the shape features beyond size: (mean, std) of clearance and top spread."""
+HISTOGRAM_FEATURES = ("clearance", "top_spread", "edge_fit")
+BACKGROUND_SIZE_FEATURES = ("log_length", "log_width", "height")
 
-    clearance: tuple[float, float]
-    top_spread: tuple[float, float]
+
+@dataclass(frozen=True)
+class Histogram:
+    """A smoothed histogram density of one feature: bin edges [B + 1] and counts per group [B].
+
+    Values outside the edges fall into the first or last bin. `density` mixes a group's counts
+    with the pooled object counts (``smoothing`` pseudo-observations) and a floor, so a class
+    seen rarely in the fitting data borrows the shape of all objects.
+    """
+
+    edges: tuple[float, ...]
+    counts: dict  # group name ("background", "objects" or a class) -> tuple of counts
+
+    def bin_of(self, x: np.ndarray) -> np.ndarray:
+        edges = np.asarray(self.edges)
+        return np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+
+    def log_density(self, x: np.ndarray, group: str, smoothing: float = 20.0) -> np.ndarray:
+        """Return log densities [N] of values x [N] under `group` (unknown groups use the pooled objects)."""
+        edges = np.asarray(self.edges)
+        widths = np.diff(edges)
+        pooled = np.asarray(self.counts.get("objects", np.ones(len(widths))), float)
+        pooled = (pooled + 0.5) / (pooled + 0.5).sum()
+        own = np.asarray(self.counts.get(group, ()), float)
+        if group == "background" and own.size:
+            probs = (own + 0.5) / (own + 0.5).sum()
+        elif own.size:
+            probs = (own + smoothing * pooled) / (own.sum() + smoothing)
+        else:
+            probs = pooled
+        return np.log(probs / widths)[self.bin_of(np.asarray(x, float))]
 
 
 @dataclass(frozen=True)
@@ -138,34 +178,32 @@ class ShapePrior:
             footprint side(s) show the object's whole extent.
         full_height: probability that the visible height is the whole height.
         measurement_std: (footprint, height) std (m) of a fully seen extent around the true one.
-        classes: {class: ClassShape}; classes not listed use `default_class`.
-        default_class: shape parameters of classes without their own (open-vocabulary extras).
         size_std: {class: (w, l, h) std (m)} replacing the vocabulary's size std in this model
             (spreads measured on annotated boxes; the vocabulary's are broad guesses).
+        histograms: {feature: Histogram} of clearance, top spread and edge fit per class, for
+            all objects ("objects") and for background; and of the background's visible log
+            length, log width and height.
         frequency: {class: relative frequency}; classes not listed get `default_frequency`.
         default_frequency: frequency of unlisted classes.
         frequency_power: the log prior is multiplied by this (0 = flat prior over classes).
         background_prior: prior probability that a cluster is no object of the vocabulary.
-        background_size_range: (length, width, height) upper bounds (m) of the background's uniform sizes.
-        background: ClassShape of background clusters.
         high_point_min: a cluster "continues upwards" with at least this many points above the cut.
         high_point_share: (object, background): share of clusters that continue upwards.
+        smoothing: pseudo-observations of the pooled object histogram added to each class's.
     """
 
     full_footprint: tuple[float, float, float, float] = (0.3, 0.3, 0.3, 0.1)
     full_height: float = 0.7
     measurement_std: tuple[float, float] = (0.15, 0.15)
-    classes: dict = field(default_factory=dict)
-    default_class: ClassShape = ClassShape((0.3, 0.25), (0.2, 0.15))
     size_std: dict = field(default_factory=dict)
+    histograms: dict = field(default_factory=dict)
     frequency: dict = field(default_factory=dict)
     default_frequency: float = 0.01
     frequency_power: float = 1.0
     background_prior: float = 0.5
-    background_size_range: tuple[float, float, float] = (20.0, 6.0, 4.5)
-    background: ClassShape = ClassShape((0.4, 0.4), (0.3, 0.25))
     high_point_min: int = 5
     high_point_share: tuple[float, float] = (0.09, 0.82)
+    smoothing: float = 20.0
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None) -> "ShapePrior":
@@ -189,36 +227,37 @@ class ShapePrior:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}")
-
-        def shape(d, where):
-            try:
-                return ClassShape(tuple(float(v) for v in d["clearance"]), tuple(float(v) for v in d["top_spread"]))
-            except (KeyError, TypeError, ValueError):
-                raise ConfigError(f"{source}: {where}: expected clearance: [mean, std] and top_spread: [mean, std]") from None
-
         values = {k: v for k, v in data.items() if k not in ("version", "source")}
         try:
-            if "classes" in values:
-                values["classes"] = {str(k): shape(v, f"classes.{k}") for k, v in values["classes"].items()}
-            for key in ("default_class", "background"):
-                if key in values:
-                    values[key] = shape(values[key], key)
-            for key in ("full_footprint", "measurement_std", "background_size_range", "high_point_share"):
+            for key in ("full_footprint", "measurement_std", "high_point_share"):
                 if key in values:
                     values[key] = tuple(float(v) for v in values[key])
+            if "frequency" in values:
+                values["frequency"] = {str(k): float(v) for k, v in values["frequency"].items()}
             if "size_std" in values:
                 values["size_std"] = {str(k): tuple(float(x) for x in v) for k, v in values["size_std"].items()}
                 if any(len(v) != 3 or min(v) <= 0 for v in values["size_std"].values()):
                     raise ConfigError(f"{source}: size_std: expected 3 positive numbers (w, l, h) per class")
-            if "frequency" in values:
-                values["frequency"] = {str(k): float(v) for k, v in values["frequency"].items()}
+            if "histograms" in values:
+                hists = {}
+                for name, h in values["histograms"].items():
+                    edges = tuple(float(e) for e in h["edges"])
+                    counts = {str(g): tuple(float(c) for c in v) for g, v in h["counts"].items()}
+                    if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])) \
+                            or any(len(v) != len(edges) - 1 for v in counts.values()):
+                        raise ConfigError(f"{source}: histograms.{name}: needs increasing edges and one count per bin")
+                    hists[str(name)] = Histogram(edges, counts)
+                values["histograms"] = hists
             prior = cls(**values)
-        except (TypeError, ValueError, AttributeError) as exc:
+        except (TypeError, ValueError, AttributeError, KeyError) as exc:
             raise ConfigError(f"{source}: {exc}") from None
         if len(prior.full_footprint) != 4 or abs(sum(prior.full_footprint) - 1) > 1e-6:
             raise ConfigError(f"{source}: full_footprint: expected 4 probabilities summing to 1")
         if not 0 < prior.background_prior < 1 or not 0 < prior.full_height < 1:
             raise ConfigError(f"{source}: background_prior and full_height must lie in (0, 1)")
+        missing = [f for f in HISTOGRAM_FEATURES + BACKGROUND_SIZE_FEATURES if f not in prior.histograms]
+        if missing:
+            raise ConfigError(f"{source}: histograms: missing {', '.join(missing)}")
         return prior
 
 
@@ -258,9 +297,6 @@ class ShapeModel:
         for c, name in enumerate(vocab.names):
             if name in self.prior.size_std:
                 self.std_lwh[c] = np.asarray(self.prior.size_std[name], float)[[1, 0, 2]]
-        shapes = [self.prior.classes.get(n, self.prior.default_class) for n in vocab.names]
-        self.clearance = np.array([s.clearance for s in shapes])  # [C, 2]
-        self.spread = np.array([s.top_spread for s in shapes])
         freq = np.array([self.prior.frequency.get(n, self.prior.default_frequency) for n in vocab.names], float)
         freq = freq / freq.sum()
         self.log_class_prior = self.prior.frequency_power * np.log(freq)
@@ -301,20 +337,27 @@ class ShapeModel:
             return ShapeScores(np.zeros((0, C)), np.zeros((0, C + 1)), np.zeros((0, C), bool))
         p = self.prior
         lwh = np.array([f.visible_lwh for f in features], float)
-        clearance = np.array([f.clearance for f in features])
-        spread = np.array([f.top_spread for f in features])
+        values = {"clearance": np.array([f.clearance for f in features]),
+                  "top_spread": np.array([f.top_spread for f in features]),
+                  "edge_fit": np.array([f.edge_fit for f in features]),
+                  "log_length": np.log(lwh[:, 0]), "log_width": np.log(lwh[:, 1]), "height": lwh[:, 2]}
         high = np.array([f.high_points >= p.high_point_min for f in features])
         size, swapped = self.size_log_likelihood(lwh)
-        shape = (_gauss_logpdf(clearance[:, None], self.clearance[None, :, 0], self.clearance[None, :, 1])
-                 + _gauss_logpdf(spread[:, None], self.spread[None, :, 0], self.spread[None, :, 1]))
+        shape = np.zeros_like(size)
+        bg_ll = np.zeros(len(features))
+        for name in HISTOGRAM_FEATURES:
+            hist = p.histograms[name]
+            for c, cls_name in enumerate(self.vocab.names):
+                shape[:, c] += hist.log_density(values[name], cls_name, p.smoothing)
+            bg_ll += hist.log_density(values[name], "background")
+        # The background's visible size, as densities in metres (d log x / dx = 1 / x).
+        bg_ll += p.histograms["log_length"].log_density(values["log_length"], "background") - values["log_length"]
+        bg_ll += p.histograms["log_width"].log_density(values["log_width"], "background") - values["log_width"]
+        bg_ll += p.histograms["height"].log_density(values["height"], "background")
         obj_share, bg_share = p.high_point_share
         high_obj = np.where(high, math.log(obj_share), math.log(1 - obj_share))
-        high_bg = np.where(high, math.log(bg_share), math.log(1 - bg_share))
+        bg_ll += np.where(high, math.log(bg_share), math.log(1 - bg_share))
         class_ll = size + shape + high_obj[:, None]
-        bg_size = -math.log(float(np.prod(p.background_size_range))) * np.ones(len(features))
-        bg_size = np.where((lwh <= np.asarray(p.background_size_range)).all(axis=1), bg_size, bg_size - 10.0)
-        bg_ll = (bg_size + _gauss_logpdf(clearance, *p.background.clearance)
-                 + _gauss_logpdf(spread, *p.background.top_spread) + high_bg)
         pi_bg = p.background_prior if background_prior is None else float(background_prior)
         joint = np.concatenate([class_ll + self.log_class_prior[None] + math.log(1 - pi_bg),
                                 (bg_ll + math.log(pi_bg))[:, None]], axis=1)
@@ -370,4 +413,4 @@ class ShapeModel:
         return float(out[0]), float(out[1]), float(out[2])
 
 
-__all__ = ["BACKGROUND", "ClassShape", "ShapeFeatures", "ShapeModel", "ShapePrior", "ShapeScores", "shape_features"]
+__all__ = ["BACKGROUND", "Histogram", "ShapeFeatures", "ShapeModel", "ShapePrior", "ShapeScores", "shape_features"]

@@ -79,3 +79,16 @@ def test_prior_file_errors(tmp_path):
         ShapePrior.load(bad)
     with pytest.raises(ConfigError, match="cannot read shape prior"):
         ShapePrior.load(tmp_path / "absent.yaml")
+
+
+def test_edge_fit_tells_surfaces_from_volumes():
+    rng = np.random.default_rng(0)
+    along = np.c_[rng.uniform(0, 4.5, 200), np.zeros(200)]
+    across = np.c_[np.zeros(80), rng.uniform(0, 1.9, 80)]
+    l_shape = np.vstack([along, across])  # a car's side and rear, as a LiDAR sees them
+    filled = rng.uniform([0, 0], [4.5, 1.9], (280, 2))  # a bush of the same outline
+    z = rng.uniform(0.3, 1.6, 280)
+    f_l = shape_features(np.c_[l_shape, z], z, np.array([2.25, 0.95]), 0.0)
+    f_v = shape_features(np.c_[filled, z], z, np.array([2.25, 0.95]), 0.0)
+    assert f_l.edge_fit < 0.05
+    assert f_v.edge_fit > 0.3
