@@ -314,7 +314,13 @@ def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: 
     slope = (w[:, None] * (t - tm)[:, None] * (centroids - cm)).sum(0) / (w * (t - tm) ** 2).sum()
     velocity = -slope
     shift = float(np.hypot(*velocity) * np.ptp(t))
-    if shift < config.motion_min_shift:
+    # A static object's centroid drifts with the viewpoint by up to a metre (other faces come
+    # into view as the ego passes); a small one's hardly does, and a walking pedestrian's 0.6 m
+    # over 0.45 s is motion.
+    centred = points[:, :2] - points[:, :2].mean(axis=0)
+    extent = float(np.ptp(centred @ np.linalg.svd(centred, full_matrices=False)[2][0])) if len(points) > 2 else 0.0
+    threshold = config.motion_min_shift if extent > config.motion_small_extent else config.motion_small_shift
+    if shift < threshold:
         return np.zeros(2)
     residual = centroids - (cm + slope * (t - tm)[:, None])
     static = centroids - cm

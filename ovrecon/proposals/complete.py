@@ -152,9 +152,10 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
     out: dict[str, list[Proposal]] = {s.token: [] for s in samples}
     summaries = [_summarise_track(tr, samples, detections, track_config) for tr in tracks]
     features = [s.features for s in summaries]
-    background_prior = model.fit_background_prior(features)
+    views = [[detections[k][i].features for k, i in tr.hits] for tr in tracks]
+    background_prior = model.fit_background_prior(features, views=views)
     counts["background_share_percent"] = int(round(100 * background_prior))
-    scores = model.score(features, background_prior) if summaries else None
+    scores = model.score(features, background_prior, views) if summaries else None
     for n, (track, summary) in enumerate(zip(tracks, summaries)):
         p_bg = float(scores.background[n])
         if p_bg >= completion.background_threshold:

@@ -65,7 +65,11 @@ class ClusterConfig:
             object's lower part is often hidden behind nearer ones.
         motion_min_sweep_points: a sweep counts in a cluster's velocity fit with this many points.
         motion_min_shift: a cluster is moved to the keyframe's time only when its estimated motion
-            over the aggregated sweeps exceeds this (m); below it the sweeps' drift is viewpoint noise.
+            over the aggregated sweeps exceeds this (m); below, the centroid's drift is the
+            viewpoint changing (a static object shows other faces as the ego passes).
+        motion_small_extent, motion_small_shift: clusters at most `motion_small_extent` long (m,
+            along their principal axis, smear included) use the lower threshold
+            `motion_small_shift` (m): a pedestrian walks 0.6 m over 10 sweeps.
         min_extent: a fitted footprint side shorter than this (m) is widened to it, away from the
             sensor: a LiDAR sees only an object's near faces, so a pedestrian or pole seen from
             one side otherwise gets a sliver box that the area filter drops (0 disables). 0.5
@@ -113,6 +117,8 @@ class ClusterConfig:
     bottom_slope: float = 0.02
     motion_min_sweep_points: int = 5
     motion_min_shift: float = 1.5
+    motion_small_extent: float = 1.5
+    motion_small_shift: float = 0.4
     min_extent: float = 0.5
     score_points: float = 100.0
     seed: int = 0

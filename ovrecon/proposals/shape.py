@@ -327,10 +327,16 @@ class ShapeModel:
         f_l = np.logaddexp(as_is, turned) - math.log(2.0) + height
         return f_l, turned > as_is
 
-    def score(self, features: list[ShapeFeatures], background_prior: float | None = None) -> ShapeScores:
+    def score(self, features: list[ShapeFeatures], background_prior: float | None = None,
+              views: list[list[ShapeFeatures]] | None = None) -> ShapeScores:
         """Return the class likelihoods and the posterior (classes + background) of each cluster.
 
-        `background_prior` overrides the prior's share of background clusters (see `fit_background_prior`).
+        Args:
+            features: one `ShapeFeatures` per cluster or track (its fused visible extents).
+            background_prior: overrides the prior's share of background clusters (see `fit_background_prior`).
+            views: per track, the features of each of its detections: the clearance, roof-line and
+                edge-fit terms are then averaged over the views (a track seen ten times is named
+                from all ten, not from its best view alone).
         """
         C = len(self.vocab)
         if not features:
@@ -345,11 +351,20 @@ class ShapeModel:
         size, swapped = self.size_log_likelihood(lwh)
         shape = np.zeros_like(size)
         bg_ll = np.zeros(len(features))
+        if views is not None:
+            owner = np.concatenate([np.full(len(v), i) for i, v in enumerate(views)]).astype(np.int64)
+            per_view = [f for v in views for f in v]
+            counts = np.bincount(owner, minlength=len(features)).astype(float)
         for name in HISTOGRAM_FEATURES:
             hist = p.histograms[name]
+            if views is None:
+                x, average = values[name], lambda a: a  # noqa: E731
+            else:
+                x = np.array([getattr(f, name) for f in per_view])
+                average = lambda a: np.bincount(owner, a, minlength=len(features)) / np.maximum(counts, 1)  # noqa: E731
             for c, cls_name in enumerate(self.vocab.names):
-                shape[:, c] += hist.log_density(values[name], cls_name, p.smoothing)
-            bg_ll += hist.log_density(values[name], "background")
+                shape[:, c] += average(hist.log_density(x, cls_name, p.smoothing))
+            bg_ll += average(hist.log_density(x, "background"))
         # The background's visible size, as densities in metres (d log x / dx = 1 / x).
         bg_ll += p.histograms["log_length"].log_density(values["log_length"], "background") - values["log_length"]
         bg_ll += p.histograms["log_width"].log_density(values["log_width"], "background") - values["log_width"]
@@ -367,7 +382,8 @@ class ShapeModel:
         return ShapeScores(class_ll, posterior, swapped)
 
     def fit_background_prior(self, features: list[ShapeFeatures], iterations: int = 20,
-                             bounds: tuple[float, float] = (0.05, 0.95)) -> float:
+                             bounds: tuple[float, float] = (0.05, 0.95),
+                             views: list[list[ShapeFeatures]] | None = None) -> float:
         """Return the share of background among a scene's clusters, fitted by EM on the clusters themselves.
 
         The share of clutter (walls, trees, poles) among LiDAR clusters differs between a sparse
@@ -379,7 +395,7 @@ class ShapeModel:
         if not features:
             return pi
         for _ in range(iterations):
-            new = float(np.clip(self.score(features, pi).background.mean(), *bounds))
+            new = float(np.clip(self.score(features, pi, views).background.mean(), *bounds))
             if abs(new - pi) < 1e-4:
                 return new
             pi = new
