@@ -176,7 +176,10 @@ class ShapePrior:
     Attributes:
         full_footprint: probabilities that (both, only the long, only the short, neither) visible
             footprint side(s) show the object's whole extent.
-        full_height: probability that the visible height is the whole height.
+        full_height: probability that the top is seen (the rest: hidden, uniform below the true height).
+        beam_spacing_deg: vertical angle between LiDAR beams (HDL-32E, nuScenes: 1.33 deg): the top
+            return lies up to range x tan(spacing) below the true top.
+        height_cut: points above this height are not clustered (`ClusterConfig.max_height`).
         measurement_std: (footprint, height) std (m) of a fully seen extent around the true one.
         size_std: {class: (w, l, h) std (m)} replacing the vocabulary's size std in this model
             (spreads measured on annotated boxes; the vocabulary's are broad guesses).
@@ -193,7 +196,9 @@ class ShapePrior:
     """
 
     full_footprint: tuple[float, float, float, float] = (0.3, 0.3, 0.3, 0.1)
-    full_height: float = 0.7
+    full_height: float = 0.9
+    beam_spacing_deg: float = 1.33
+    height_cut: float = 4.0
     measurement_std: tuple[float, float] = (0.15, 0.15)
     size_std: dict = field(default_factory=dict)
     histograms: dict = field(default_factory=dict)
@@ -308,10 +313,26 @@ class ShapeModel:
         cut = _log_norm_cdf((mean[None] - v[:, None]) / std[None]) - np.log(mean[None])
         return full, cut
 
-    def size_log_likelihood(self, lwh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def height_terms(self, h: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+        """Return log p(visible height | class) [N, C] of visible heights h [N] at xy ranges [N].
+
+        The top return lies up to one beam gap (range x tan(beam spacing)) below the true top; a
+        visible height at the height cut only says the object reaches it (censored). With
+        probability 1 - `full_height` the top is hidden (uniform below the true height).
+        """
+        p = self.prior
+        gap = np.asarray(ranges, float) * math.tan(math.radians(p.beam_spacing_deg))
+        mean = self.mean_lwh[None, :, 2] - gap[:, None] / 2
+        sd = np.sqrt(self.std_lwh[None, :, 2] ** 2 + (gap[:, None] ** 2) / 12 + p.measurement_std[1] ** 2)
+        at_cut = h >= p.height_cut - 0.1
+        full = np.where(at_cut[:, None], _log_norm_cdf((mean - (p.height_cut - 0.1)) / sd),
+                        _gauss_logpdf(h[:, None], mean, sd))
+        _, cut = self._dim_terms(h, self.mean_lwh[:, 2], self.std_lwh[:, 2], p.measurement_std[1])
+        return np.logaddexp(math.log(p.full_height) + full, math.log(1 - p.full_height) + cut)
+
+    def size_log_likelihood(self, lwh: np.ndarray, ranges: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Return (log p(visible extents | class) [N, C], swapped [N, C]) under the visibility mixture."""
         p = self.prior
-        f_l = {}
         terms = []
         for swap in (False, True):
             a, b = (lwh[:, 0], lwh[:, 1]) if not swap else (lwh[:, 1], lwh[:, 0])
@@ -321,8 +342,7 @@ class ShapeModel:
             foot = np.logaddexp.reduce(np.stack([w[0] + la_full + lb_full, w[1] + la_full + lb_cut,
                                                  w[2] + la_cut + lb_full, w[3] + la_cut + lb_cut]), axis=0)
             terms.append(foot)
-        h_full, h_cut = self._dim_terms(lwh[:, 2], self.mean_lwh[:, 2], self.std_lwh[:, 2], p.measurement_std[1])
-        height = np.logaddexp(math.log(p.full_height) + h_full, math.log(1 - p.full_height) + h_cut)
+        height = self.height_terms(lwh[:, 2], np.zeros(len(lwh)) if ranges is None else ranges)
         as_is, turned = terms
         f_l = np.logaddexp(as_is, turned) - math.log(2.0) + height
         return f_l, turned > as_is
@@ -348,7 +368,7 @@ class ShapeModel:
                   "edge_fit": np.array([f.edge_fit for f in features]),
                   "log_length": np.log(lwh[:, 0]), "log_width": np.log(lwh[:, 1]), "height": lwh[:, 2]}
         high = np.array([f.high_points >= p.high_point_min for f in features])
-        size, swapped = self.size_log_likelihood(lwh)
+        size, swapped = self.size_log_likelihood(lwh, np.array([f.range for f in features]))
         shape = np.zeros_like(size)
         bg_ll = np.zeros(len(features))
         if views is not None:
