@@ -150,6 +150,8 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
     times = [(s.timestamp - samples[0].timestamp) / 1e6 for s in samples] if samples else []
     tracks = track_detections(frames, times, track_config)
     out: dict[str, list[Proposal]] = {s.token: [] for s in samples}
+    # With several sweeps per keyframe, motion is measured within each keyframe (sweep velocities);
+    # the drift of a visible box's centre as the ego passes a parked trailer is not motion.
     summaries = [_summarise_track(tr, samples, detections, track_config) for tr in tracks]
     features = [s.features for s in summaries]
     views = [[detections[k][i].features for k, i in tr.hits] for tr in tracks]
@@ -213,7 +215,7 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     hits = [(k, detections[k][i]) for k, i in track.hits]
     best_k, best = max(hits, key=lambda h: len(h[1].points))
     best_index = track.hits[[d is best for _, d in hits].index(True)]
-    moving = track.is_moving(config)
+    moving = _is_moving(track, hits, samples, config)
     velocity = track.mean_velocity() if moving else np.zeros(2)
     if moving:
         yaw_global = heading_of(velocity)
@@ -229,11 +231,36 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     f = best.features
     lwh = (max(_robust_max(along), 0.05), max(_robust_max(across), 0.05), _robust_max(tops))
     high = int(np.median([d.features.high_points for _, d in hits]))
-    features = ShapeFeatures(lwh, f.clearance, f.top_spread, high, len(best.points), f.range)
+    features = ShapeFeatures(lwh, f.clearance, f.top_spread, high, len(best.points), f.range, f.edge_fit)
     if not moving and lwh[1] > lwh[0]:  # keep the convention: a static axis is the visible long side
         features = features.replace(visible_lwh=(lwh[1], lwh[0], lwh[2]))
         yaw_global += math.pi / 2
     return _TrackSummary(features, yaw_global, moving, moving, velocity, best_index)
+
+
+def _is_moving(track: Track, hits, samples, config: TrackConfig) -> bool:
+    """Return whether a track moves: most of its detections moved within their sweeps, or its
+    centre travelled further than its visible extent grew.
+
+    A parked trailer that the ego passes shows 2 m of itself, then 14 m: the centre of what is
+    visible shifts by half the growth, which is viewpoint, not motion.
+    """
+    measured = sum(bool(det.velocity.any()) for _, det in hits)
+    if 2 * measured > len(hits):
+        return True
+    if len(track.times) < 2 or track.times[-1] <= track.times[0]:
+        return False
+    shift = track.centers[-1] - track.centers[0]
+    travelled = float(np.hypot(*shift))
+    if travelled < 1e-6:
+        return False
+    axis = math.atan2(shift[1], shift[0])
+    (k0, first), (k1, last) = hits[0], hits[-1]
+    growth = abs(_extents(last.points[:, :2], axis - _yaw_of(samples[k1].T_global_ego))[1]
+                 - _extents(first.points[:, :2], axis - _yaw_of(samples[k0].T_global_ego))[1])
+    corrected = travelled - growth / 2
+    speed = corrected / (track.times[-1] - track.times[0])
+    return corrected >= config.moving_distance and speed >= config.moving_speed
 
 
 def _box_from_points(det: Detection, yaw_ego: float, length: float, width: float, height: float,
