@@ -7,8 +7,10 @@ class-frequency priors, all from ``ovrecon/data/shape_prior.yaml`` (estimated on
 training data, see docs/quality.md) and the vocabulary's size priors. The background outcome is
 used by the proposal stage to drop clusters; here the posterior is renormalised over the classes.
 
-Features come from the proposal (``Proposal.features``: fused over the object's track), or,
-for imported boxes, from the LiDAR points inside the box (its own frame, bottom as ground).
+Features come from the proposal (``Proposal.features``: fused over the object's track; when it
+carries the proposal stage's ``class_posterior`` over the same classes, that posterior is used, so
+a box is named for the class it was completed for), or, for imported boxes, from the LiDAR points
+inside the box (its own frame, bottom as ground).
 """
 
 from __future__ import annotations
@@ -84,8 +86,16 @@ class ShapePriorClassifier(Classifier):
         items = check_items(items)
         if not items:
             return np.zeros((0, len(vocab)))
+        rows: dict[int, np.ndarray] = {}
         features = []
-        for item in items:
+        for n, item in enumerate(items):
+            posterior = (item.features or {}).get("class_posterior")
+            if isinstance(posterior, dict) and set(posterior) >= set(vocab.names):
+                # Named at the proposal stage from the whole track (every view), with the scene's
+                # fitted background share: the box was completed for this class, keep it.
+                row = np.array([float(posterior[c]) for c in vocab.names])
+                if np.all(np.isfinite(row)) and row.sum() > 0:
+                    rows[n] = row / row.sum()
             if item.features is not None:
                 try:
                     features.append(ShapeFeatures.from_dict(item.features))
@@ -94,7 +104,10 @@ class ShapePriorClassifier(Classifier):
                     raise InvalidValueError(f"shape-prior: malformed proposal features: {exc}") from None
             features.append(features_from_box(item))
         scores = self._model(vocab).score(features)
-        logp = np.log(np.maximum(scores.posterior[:, :-1], 1e-300)) / self.temperature
+        posterior = scores.posterior[:, :-1].copy()
+        for n, row in rows.items():
+            posterior[n] = row
+        logp = np.log(np.maximum(posterior, 1e-300)) / self.temperature
         logp -= logp.max(axis=1, keepdims=True)
         p = np.exp(logp)
         return p / p.sum(axis=1, keepdims=True)

@@ -182,7 +182,9 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
             if summary.moving:
                 R_ego_global = samples[k].T_global_ego.matrix[:3, :3].T
                 velocity = tuple(float(v) for v in (R_ego_global[:2, :2] @ summary.velocity))
-            features = {**summary.features.to_dict(), "axis_known": summary.axis_known}
+            features = {**summary.features.to_dict(), "axis_known": summary.axis_known,
+                        "class_posterior": {name: round(float(v), 6)
+                                            for name, v in zip(vocab.names, scores.posterior[n, :-1])}}
             out[samples[k].token].append(Proposal(box, score, source, num_points, velocity=velocity,
                                                   track_id=track.id, features=features))
             kept += 1
@@ -203,12 +205,13 @@ class _TrackSummary:
     moving: bool
     velocity: np.ndarray  # [2] global
     best: tuple[int, int]  # (keyframe, detection) of the best view
+    placeable: frozenset = frozenset()  # keyframes whose detection is consistent with the track
 
     def turned(self) -> "_TrackSummary":
         """Return the summary with the axis turned by 90 degrees (the visible long side is the width)."""
         l, w, h = self.features.visible_lwh
         return _TrackSummary(self.features.replace(visible_lwh=(w, l, h)), self.yaw_global + math.pi / 2,
-                             self.axis_known, self.moving, self.velocity, self.best)
+                             self.axis_known, self.moving, self.velocity, self.best, self.placeable)
 
 
 def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> _TrackSummary:
@@ -228,6 +231,16 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
         along.append(l)
         across.append(w)
         tops.append(det.features.visible_lwh[2])
+    # A detection much larger than the track's typical one is the object merged with a neighbour
+    # in that keyframe: it neither sizes the track nor places its box.
+    ml, mw = float(np.median(along)), float(np.median(across))
+    consistent = [a <= 2 * ml + 1.0 and b <= 2 * mw + 1.0 for a, b in zip(along, across)]
+    keep = [j for j, ok in enumerate(consistent) if ok]
+    if best is not hits[keep[0]][1] and not consistent[[d is best for _, d in hits].index(True)]:
+        j = max(keep, key=lambda j: len(hits[j][1].points))
+        best_k, best = hits[j]
+        best_index = track.hits[j]
+    along, across, tops = [along[j] for j in keep], [across[j] for j in keep], [tops[j] for j in keep]
     f = best.features
     lwh = (max(_robust_max(along), 0.05), max(_robust_max(across), 0.05), _robust_max(tops))
     high = int(np.median([d.features.high_points for _, d in hits]))
@@ -235,7 +248,8 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     if not moving and lwh[1] > lwh[0]:  # keep the convention: a static axis is the visible long side
         features = features.replace(visible_lwh=(lwh[1], lwh[0], lwh[2]))
         yaw_global += math.pi / 2
-    return _TrackSummary(features, yaw_global, moving, moving, velocity, best_index)
+    placeable = frozenset(track.hits[j][0] for j in keep)
+    return _TrackSummary(features, yaw_global, moving, moving, velocity, best_index, placeable)
 
 
 def _is_moving(track: Track, hits, samples, config: TrackConfig) -> bool:
@@ -294,20 +308,36 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         return out
     placed: dict[int, Box3D] = {}
     for k, det in hit_of.items():
+        if k not in summary.placeable:
+            continue
         sample = samples[k]
         sensor = sample.T_ego_lidar.matrix[:2, 3]
         box = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width, height, sensor)
         placed[k] = box.transform(sample.T_global_ego)
         out.append((k, box, len(det.points), float(det.height.min())))
-    if completion.fill_gaps:
-        ks = sorted(placed)
-        for a, b in zip(ks[:-1], ks[1:]):
-            for k in range(a + 1, b):
-                t = (k - a) / (b - a)
-                center = (1 - t) * placed[a].center + t * placed[b].center
-                box_global = Box3D(center, placed[a].wlh, placed[a].wxyz, "global")
-                lowest = float(hit_of[a].height.min())
-                out.append((k, box_global.transform(samples[k].T_global_ego.inverse()), 0, lowest))
+    ks = sorted(placed)
+    times = [s.timestamp / 1e6 for s in samples]
+    lowest = float(min(d.height.min() for d in hit_of.values()))
+    for k in span:
+        if k in placed or (k not in hit_of and not completion.fill_gaps):
+            continue
+        before = [a for a in ks if a < k]
+        after = [b for b in ks if b > k]
+        if before and after:  # between two placed boxes: interpolate
+            a, b = before[-1], after[0]
+            t = (times[k] - times[a]) / (times[b] - times[a])
+            center = (1 - t) * placed[a].center + t * placed[b].center
+            ref = placed[a]
+        elif before or after:  # past the last (or before the first) placed box: constant velocity
+            ref = placed[before[-1] if before else after[0]]
+            ref_k = before[-1] if before else after[0]
+            center = ref.center + np.r_[summary.velocity * (times[k] - times[ref_k]), 0.0]
+        else:
+            continue
+        det_k = hit_of.get(k)
+        box_global = Box3D(center, ref.wlh, ref.wxyz, "global")
+        out.append((k, box_global.transform(samples[k].T_global_ego.inverse()),
+                    len(det_k.points) if det_k is not None else 0, lowest))
     return sorted(out, key=lambda x: x[0])
 
 
