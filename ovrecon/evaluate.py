@@ -242,7 +242,7 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
         acc.add_iou("object", pred_any, gt_object, valid)
         _box_counts(acc, s, labeled, max_distance, min_points, iou_threshold, distance_threshold)
         for g in s.gt:
-            if (g.label in DETECTION_CLASSES or g.label in classes) and _countable(g, max_distance, min_points):
+            if (g.label in DETECTION_CLASSES or g.label in classes) and _countable(g, max_distance, min_visibility):
                 acc.gt_count[g.label] = acc.gt_count.get(g.label, 0) + 1
         for p, label in zip(s.predictions, pred_labels):
             if float(np.hypot(*p.box.center[:2])) <= max_distance:
@@ -251,9 +251,9 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
                    iou_threshold, distance_threshold)
 
 
-def _countable(g: EvalBox, max_distance: float, min_points: int) -> bool:
-    """Return whether a GT box counts: within `max_distance` and with >= `min_points` LiDAR points (unknown counts)."""
-    return float(np.hypot(*g.box.center[:2])) <= max_distance and (g.num_points < 0 or g.num_points >= min_points)
+def _countable(g: EvalBox, max_distance: float, min_visibility: int) -> bool:
+    """Return whether a GT box counts in the instance statistics: within `max_distance`, visibility >= `min_visibility`."""
+    return float(np.hypot(*g.box.center[:2])) <= max_distance and g.visibility >= min_visibility
 
 
 def _box_counts(acc, s: SampleEval, labeled, max_distance, min_points, iou_threshold, distance_threshold):
