@@ -367,6 +367,42 @@ def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: f
             + split_at_gaps(members[~left], xy[~left], gap, min_length))
 
 
+def split_at_steps(members: np.ndarray, xy: np.ndarray, height: np.ndarray, min_step: float,
+                   min_length: float) -> list[np.ndarray]:
+    """Return `members` split where their roof line steps by at least `min_step` (m) along the long axis.
+
+    A parked trailer (3.9 m) with a car (1.5 m) in its shadow makes one DBSCAN cluster with no gap;
+    their tops do not match. The cluster is cut into 0.5 m slices along its principal axis and cut
+    where the median slice top on either side differs most, when that difference is at least
+    `min_step`, both sides are at least `min_length` long and the step between the two slices at
+    the cut is sharp (at least half of it). Pieces are split again.
+    """
+    if min_step <= 0 or len(members) < 8:
+        return [members]
+    centred = xy - xy.mean(axis=0)
+    t = centred @ np.linalg.svd(centred, full_matrices=False)[2][0]
+    if np.ptp(t) < 2 * min_length:
+        return [members]
+    slices = np.floor((t - t.min()) / 0.5).astype(np.int64)
+    n = int(slices.max()) + 1
+    tops = np.full(n, np.nan)
+    np.fmax.at(tops, slices, height)
+    occupied = np.flatnonzero(np.isfinite(tops))
+    need = int(np.ceil(min_length / 0.5))
+    best, cut = 0.0, None
+    for j in range(need, len(occupied) - need + 1):
+        left, right = tops[occupied[:j]], tops[occupied[j:]]
+        step = abs(float(np.median(left)) - float(np.median(right)))
+        sharp = abs(tops[occupied[j - 1]] - tops[occupied[j]]) >= step / 2
+        if step > best and sharp:
+            best, cut = step, occupied[j]
+    if cut is None or best < min_step:
+        return [members]
+    left = slices < cut
+    return (split_at_steps(members[left], xy[left], height[left], min_step, min_length)
+            + split_at_steps(members[~left], xy[~left], height[~left], min_step, min_length))
+
+
 def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
                     time_lag: np.ndarray | None = None) -> list[Detection]:
     """Return the clusters of an ego cloud [N, 3] as `Detection` values (UNION's filters not yet applied).
@@ -417,7 +453,8 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
             if velocity.any():
                 moved[members, :2] += velocity[None] * pre.time_lag[members, None]
                 velocity_of[members] = velocity
-        groups += split_at_gaps(members, moved[members, :2], config.split_gap, config.split_min_length)
+        for piece in split_at_gaps(members, moved[members, :2], config.split_gap, config.split_min_length):
+            groups += split_at_steps(piece, moved[piece, :2], height[piece], config.split_step, config.split_step_length)
     for members in groups:
         if len(members) < config.min_points:
             continue

@@ -61,6 +61,9 @@ class ClusterConfig:
         split_gap: a cluster is split where its points leave an empty stretch this long (m) along
             its long axis (DBSCAN chains parked cars and pedestrians side by side; 0 disables).
         split_min_length: only clusters at least this long (m) are split.
+        split_step, split_step_length: a cluster is also split where its roof line steps by at least
+            `split_step` (m) with at least `split_step_length` (m) on either side (a car beside a
+            trailer; a truck's cab-to-box step is ~0.5 m, a car's hood-to-roof ~0.7 m). 0 disables.
         bottom_slope: beyond 20 m the bottom test allows this much more per metre (m/m): a distant
             object's lower part is often hidden behind nearer ones.
         motion_min_sweep_points: a sweep counts in a cluster's velocity fit with this many points.
@@ -114,6 +117,8 @@ class ClusterConfig:
     min_area: float = 0.25
     split_gap: float = 0.3
     split_min_length: float = 1.0
+    split_step: float = 1.5
+    split_step_length: float = 1.5
     bottom_slope: float = 0.02
     motion_min_sweep_points: int = 5
     motion_min_shift: float = 1.5
