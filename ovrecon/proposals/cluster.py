@@ -283,6 +283,8 @@ class Detection:
         bottom, top: ego z of the ground under the box and of the highest point.
         features: `ShapeFeatures` of the points.
         velocity: [2] ego-frame xy velocity (m/s) from the sweeps' time lags, zeros when none was found.
+        occluded_below: other returns lie between the sensor and the cluster, lower than its lowest
+            point: its bottom is hidden (a pedestrian behind a parked car), not floating.
     """
 
     points: np.ndarray
@@ -292,6 +294,12 @@ class Detection:
     top: float
     features: "ShapeFeatures"
     velocity: np.ndarray
+    occluded_below: bool = False
+
+    @property
+    def lowest(self) -> float:
+        """Height of the lowest point above ground for UNION's bottom test (0 when the bottom is hidden)."""
+        return 0.0 if self.occluded_below else float(self.height.min())
 
 
 def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: ClusterConfig) -> np.ndarray:
@@ -403,6 +411,23 @@ def split_at_steps(members: np.ndarray, xy: np.ndarray, height: np.ndarray, min_
             + split_at_steps(members[~left], xy[~left], height[~left], min_step, min_length))
 
 
+def occluded_below(points: np.ndarray, height: np.ndarray, center_xy: np.ndarray, lowest: float,
+                   half_angle_deg: float, min_points: int = 3) -> bool:
+    """Return whether non-ground returns lie between the sensor and `center_xy`, below `lowest`.
+
+    Such returns (within `half_angle_deg` of the centre's azimuth, at least 0.5 m nearer) hide the
+    object's lower part: its lowest visible point is high because it is occluded, not floating.
+    """
+    distance = float(np.hypot(*center_xy))
+    if distance < 1.0:
+        return False
+    azimuth = np.arctan2(center_xy[1], center_xy[0])
+    r = np.hypot(points[:, 0], points[:, 1])
+    d_az = np.abs((np.arctan2(points[:, 1], points[:, 0]) - azimuth + np.pi) % (2 * np.pi) - np.pi)
+    near = (r < distance - 0.5) & (d_az <= np.radians(half_angle_deg)) & (height < lowest)
+    return int(near.sum()) >= min_points
+
+
 def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
                     time_lag: np.ndarray | None = None) -> list[Detection]:
     """Return the clusters of an ego cloud [N, 3] as `Detection` values (UNION's filters not yet applied).
@@ -466,7 +491,9 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
         fit = fit_box_closeness(xyz[:, :2], config.yaw_step, config.closeness_d0, search)
         bottom = float(ground.ground_z(np.asarray(fit.center, float)[None])[0])
         features = shape_features(xyz, h, np.asarray(fit.center, float), fit.yaw, pre.high_xy)
-        detections.append(Detection(xyz, h, fit, bottom, float(xyz[:, 2].max()), features, velocity))
+        occluded = bool(h.min() > config.max_bottom) and occluded_below(
+            points, height, np.asarray(fit.center, float), float(h.min()), config.occlusion_azimuth)
+        detections.append(Detection(xyz, h, fit, bottom, float(xyz[:, 2].max()), features, velocity, occluded))
     return detections
 
 
@@ -510,7 +537,7 @@ def _box_from_detection(det: Detection, config: ClusterConfig, source: str) -> P
             center = center + axis * away * (config.min_extent - extent) / 2
     length, width = max(length, config.min_extent), max(width, config.min_extent)
     box_height = det.top - det.bottom
-    if not passes_filters(length, width, box_height, float(det.height.min()), float(np.hypot(*center)), config):
+    if not passes_filters(length, width, box_height, det.lowest, float(np.hypot(*center)), config):
         return None
     box = Box3D.from_yaw([center[0], center[1], (det.top + det.bottom) / 2], [width, length, box_height], fit.yaw, "ego")
     return Proposal(box, min(1.0, len(det.points) / config.score_points), source, len(det.points))

@@ -304,7 +304,7 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
             box = box_global.transform(samples[k].T_global_ego.inverse())
             det_k = hit_of.get(k)
             out.append((k, box, len(det_k.points) if det_k is not None else 0,
-                        float(det_k.height.min()) if det_k is not None else float(det.height.min())))
+                        det_k.lowest if det_k is not None else det.lowest))
         return out
     placed: dict[int, Box3D] = {}
     for k, det in hit_of.items():
@@ -314,10 +314,10 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         sensor = sample.T_ego_lidar.matrix[:2, 3]
         box = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width, height, sensor)
         placed[k] = box.transform(sample.T_global_ego)
-        out.append((k, box, len(det.points), float(det.height.min())))
+        out.append((k, box, len(det.points), det.lowest))
     ks = sorted(placed)
     times = [s.timestamp / 1e6 for s in samples]
-    lowest = float(min(d.height.min() for d in hit_of.values()))
+    lowest = float(min(d.lowest for d in hit_of.values()))
     for k in span:
         if k in placed or (k not in hit_of and not completion.fill_gaps):
             continue

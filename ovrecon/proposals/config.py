@@ -64,6 +64,9 @@ class ClusterConfig:
         split_step, split_step_length: a cluster is also split where its roof line steps by at least
             `split_step` (m) with at least `split_step_length` (m) on either side (a car beside a
             trailer; a truck's cab-to-box step is ~0.5 m, a car's hood-to-roof ~0.7 m). 0 disables.
+        occlusion_azimuth: a cluster whose lowest point fails the bottom test passes it when at
+            least 3 returns within this many degrees of its azimuth, nearer to the sensor, lie
+            below that point (its legs or wheels are hidden behind a parked car, not floating).
         bottom_slope: beyond 20 m the bottom test allows this much more per metre (m/m): a distant
             object's lower part is often hidden behind nearer ones.
         motion_min_sweep_points: a sweep counts in a cluster's velocity fit with this many points.
@@ -119,6 +122,7 @@ class ClusterConfig:
     split_min_length: float = 1.0
     split_step: float = 1.5
     split_step_length: float = 1.5
+    occlusion_azimuth: float = 2.0
     bottom_slope: float = 0.02
     motion_min_sweep_points: int = 5
     motion_min_shift: float = 1.5
