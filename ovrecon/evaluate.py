@@ -31,6 +31,7 @@ import numpy as np
 from ovrecon.bev.rasterize import rasterize_boxes
 from ovrecon.errors import InvalidValueError
 from ovrecon.geometry import BEVGrid, Box3D
+from ovrecon.geometry.footprint import bev_iou
 
 log = logging.getLogger(__name__)
 
@@ -89,47 +90,8 @@ def parse_split(text: str | None) -> dict[str, tuple[str, ...]]:
     return split
 
 
-# Geometry --------------------------------------------------------------------------------------
-def _clip_polygon(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
-    """Return subject [N, 2] clipped by the convex counter-clockwise polygon clip [M, 2] (Sutherland-Hodgman)."""
-    out = subject
-    for k in range(len(clip)):
-        if len(out) == 0:
-            break
-        a, b = clip[k], clip[(k + 1) % len(clip)]
-        edge = b - a
-        side = edge[0] * (out[:, 1] - a[1]) - edge[1] * (out[:, 0] - a[0])
-        new = []
-        for i in range(len(out)):
-            j = (i + 1) % len(out)
-            pi, pj, si, sj = out[i], out[j], side[i], side[j]
-            if si >= 0:
-                new.append(pi)
-            if (si >= 0) != (sj >= 0):
-                t = si / (si - sj)
-                new.append(pi + t * (pj - pi))
-        out = np.array(new).reshape(-1, 2)
-    return out
-
-
-def _area(poly: np.ndarray) -> float:
-    if len(poly) < 3:
-        return 0.0
-    x, y = poly[:, 0], poly[:, 1]
-    return float(abs(0.5 * (x @ np.roll(y, -1) - np.roll(x, -1) @ y)))
-
-
-def bev_box_iou(a: Box3D, b: Box3D) -> float:
-    """Return the IoU of two boxes' footprints (rotated rectangles in xy)."""
-    fa, fb = _ccw(a.footprint()), _ccw(b.footprint())
-    inter = _area(_clip_polygon(fa, fb))
-    union = _area(fa) + _area(fb) - inter
-    return inter / union if union > 0 else 0.0
-
-
-def _ccw(poly: np.ndarray) -> np.ndarray:
-    x, y = poly[:, 0], poly[:, 1]
-    return poly if (x @ np.roll(y, -1) - np.roll(x, -1) @ y) >= 0 else poly[::-1]
+# Geometry: footprint IoU lives with the boxes (ovrecon.geometry.footprint).
+bev_box_iou = bev_iou
 
 
 def match_greedy(preds: Sequence[EvalBox], gts: Sequence[EvalBox], criterion: str, threshold: float) -> list[int]:
@@ -252,8 +214,10 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
 
 
 def _countable(g: EvalBox, max_distance: float, min_visibility: int) -> bool:
-    """Return whether a GT box counts in the instance statistics: within `max_distance`, visibility >= `min_visibility`."""
-    return float(np.hypot(*g.box.center[:2])) <= max_distance and g.visibility >= min_visibility
+    """Return whether a GT box counts in the instance statistics: within `max_distance`, and seen by
+    some sensor (a LiDAR point, or visibility >= `min_visibility` in the cameras)."""
+    seen = g.num_points != 0 or g.visibility >= min_visibility
+    return float(np.hypot(*g.box.center[:2])) <= max_distance and seen
 
 
 def _box_counts(acc, s: SampleEval, labeled, max_distance, min_points, iou_threshold, distance_threshold):

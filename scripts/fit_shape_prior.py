@@ -28,7 +28,8 @@ HEADER = """\
 # clusters matched to no object; high_point_share: share of (object, background) clusters with >= 5
 # returns above 4.6 m over their footprint (ClusterConfig.high_point_height); histograms: counts of
 # ground clearance, top spread and edge fit per class, for all objects and for background, and of
-# the background clusters' visible log length, log width and height.
+# the background clusters' visible log length, log width and height; visible_height: measured
+# visible heights per class.
 """
 
 HIGH_POINT_MIN = 5  # ShapePrior.high_point_min
@@ -70,6 +71,7 @@ BINS = {
     "log_length": np.round(np.linspace(np.log(0.05), np.log(30.0), 25), 4),
     "log_width": np.round(np.linspace(np.log(0.05), np.log(8.0), 20), 4),
     "height": np.round(np.arange(0.0, 4.51, 0.25), 3),
+    "visible_height": np.round(np.arange(0.0, 4.51, 0.2), 3),
 }
 
 
@@ -78,7 +80,7 @@ def feature_value(f, name: str) -> float:
         return float(np.log(f.visible_lwh[0]))
     if name == "log_width":
         return float(np.log(f.visible_lwh[1]))
-    if name == "height":
+    if name in ("height", "visible_height"):
         return float(f.visible_lwh[2])
     return float(getattr(f, name))
 
@@ -101,7 +103,7 @@ def summarise(rows, sizes) -> dict:
     histograms = {}
     for name in BINS:
         groups = {"objects": histogram(objects, name), "background": histogram(background, name)}
-        if name in ("clearance", "top_spread", "edge_fit"):
+        if name in ("clearance", "top_spread", "edge_fit", "visible_height"):
             groups.update({c: histogram(fs, name) for c, fs in sorted(by.items()) if c != "background"})
         histograms[name] = {"edges": [float(e) for e in BINS[name]], "counts": groups}
     size_std = {c: [round(max(float(v), 0.02), 3) for v in np.std(np.array(w), axis=0)]

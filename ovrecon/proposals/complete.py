@@ -53,11 +53,15 @@ class CompletionConfig:
         background_threshold: tracks whose background posterior is at least this are dropped.
         fill_gaps: place a track's box into the keyframes between its hits where it was missed.
         gap_score: score factor of a box placed into a gap (no points of its own there).
+        nms_iou, nms_cover: a keyframe's proposal is dropped when its footprint IoU with a better one
+            exceeds `nms_iou`, or more than `nms_cover` of the smaller footprint lies inside it.
     """
 
     background_threshold: float = 0.5
     fill_gaps: bool = True
     gap_score: float = 0.8
+    nms_iou: float = 0.3
+    nms_cover: float = 0.6
 
     def to_dict(self) -> dict:
         import dataclasses
@@ -72,6 +76,25 @@ class SceneProposals:
     proposals: dict[str, list[Proposal]]
     tracks: int
     counts: dict[str, int]
+
+
+def suppress_overlaps(proposals: list[Proposal], max_iou: float, max_cover: float) -> list[Proposal]:
+    """Return the proposals best first, without any that overlaps a better one (greedy NMS).
+
+    A proposal goes when its footprint IoU with a kept one exceeds `max_iou`, or when more than
+    `max_cover` of the smaller footprint lies inside the other: one object split into two clusters
+    and completed twice, or a track's box placed over a neighbour's.
+    """
+    from ovrecon.geometry.footprint import footprint_overlap
+
+    kept: list[Proposal] = []
+    for p in sorted(proposals, key=lambda p: (-p.score, -p.num_points)):
+        reach = np.hypot(*p.box.wlh[:2]) / 2
+        if any(np.hypot(*(q.box.center[:2] - p.box.center[:2])) < reach + np.hypot(*q.box.wlh[:2]) / 2
+               and (lambda o: o[0] > max_iou or o[1] > max_cover)(footprint_overlap(p.box, q.box)) for q in kept):
+            continue
+        kept.append(p)
+    return kept
 
 
 def _rot2(yaw: float) -> np.ndarray:
@@ -155,9 +178,10 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
     summaries = [_summarise_track(tr, samples, detections, track_config) for tr in tracks]
     features = [s.features for s in summaries]
     views = [[detections[k][i].features for k, i in tr.hits] for tr in tracks]
-    background_prior = model.fit_background_prior(features, views=views)
+    axis_known = np.array([s.axis_known for s in summaries], bool)
+    background_prior = model.fit_background_prior(features, views=views, axis_known=axis_known)
     counts["background_share_percent"] = int(round(100 * background_prior))
-    scores = model.score(features, background_prior, views) if summaries else None
+    scores = model.score(features, background_prior, views, axis_known) if summaries else None
     for n, (track, summary) in enumerate(zip(tracks, summaries)):
         p_bg = float(scores.background[n])
         if p_bg >= completion.background_threshold:
@@ -190,7 +214,9 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
             kept += 1
         counts["kept_tracks"] += bool(kept)
     for token in out:
-        out[token].sort(key=lambda p: -p.score)
+        kept_boxes = suppress_overlaps(out[token], completion.nms_iou, completion.nms_cover)
+        counts["suppressed"] += len(out[token]) - len(kept_boxes)
+        out[token] = kept_boxes
     counts["tracks"] = len(tracks)
     return SceneProposals(out, len(tracks), dict(counts))
 
@@ -341,4 +367,4 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
     return sorted(out, key=lambda x: x[0])
 
 
-__all__ = ["CompletionConfig", "SceneProposals", "amodal_footprint", "propose_scene_boxes"]
+__all__ = ["CompletionConfig", "SceneProposals", "amodal_footprint", "propose_scene_boxes", "suppress_overlaps"]

@@ -193,6 +193,7 @@ class ShapePrior:
         high_point_min: a cluster "continues upwards" with at least this many points above the cut.
         high_point_share: (object, background): share of clusters that continue upwards.
         smoothing: pseudo-observations of the pooled object histogram added to each class's.
+        min_class_samples: a class's measured visible-height histogram is used from this many samples.
     """
 
     full_footprint: tuple[float, float, float, float] = (0.3, 0.3, 0.3, 0.1)
@@ -209,6 +210,7 @@ class ShapePrior:
     high_point_min: int = 5
     high_point_share: tuple[float, float] = (0.09, 0.82)
     smoothing: float = 20.0
+    min_class_samples: int = 20
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None) -> "ShapePrior":
@@ -328,9 +330,18 @@ class ShapeModel:
         full = np.where(at_cut[:, None], _log_norm_cdf((mean - (p.height_cut - 0.1)) / sd),
                         _gauss_logpdf(h[:, None], mean, sd))
         _, cut = self._dim_terms(h, self.mean_lwh[:, 2], self.std_lwh[:, 2], p.measurement_std[1])
-        return np.logaddexp(math.log(p.full_height) + full, math.log(1 - p.full_height) + cut)
+        model = np.logaddexp(math.log(p.full_height) + full, math.log(1 - p.full_height) + cut)
+        # Where the fitting data saw a class often enough, its measured visible heights (glass that
+        # returns nothing, roofs missed end-on) are mixed in half and half.
+        hist = p.histograms.get("visible_height")
+        if hist is not None:
+            for c, name in enumerate(self.vocab.names):
+                if sum(hist.counts.get(name, ())) >= p.min_class_samples:
+                    model[:, c] = np.logaddexp(model[:, c], hist.log_density(h, name, p.smoothing)) - math.log(2.0)
+        return model
 
-    def size_log_likelihood(self, lwh: np.ndarray, ranges: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def size_log_likelihood(self, lwh: np.ndarray, ranges: np.ndarray | None = None,
+                            axis_known: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Return (log p(visible extents | class) [N, C], swapped [N, C]) under the visibility mixture."""
         p = self.prior
         terms = []
@@ -344,11 +355,13 @@ class ShapeModel:
             terms.append(foot)
         height = self.height_terms(lwh[:, 2], np.zeros(len(lwh)) if ranges is None else ranges)
         as_is, turned = terms
-        f_l = np.logaddexp(as_is, turned) - math.log(2.0) + height
-        return f_l, turned > as_is
+        either = np.logaddexp(as_is, turned) - math.log(2.0)
+        if axis_known is not None:  # a moving track's length lies along its motion
+            either = np.where(np.asarray(axis_known, bool)[:, None], as_is, either)
+        return either + height, turned > as_is
 
     def score(self, features: list[ShapeFeatures], background_prior: float | None = None,
-              views: list[list[ShapeFeatures]] | None = None) -> ShapeScores:
+              views: list[list[ShapeFeatures]] | None = None, axis_known: np.ndarray | None = None) -> ShapeScores:
         """Return the class likelihoods and the posterior (classes + background) of each cluster.
 
         Args:
@@ -357,6 +370,8 @@ class ShapeModel:
             views: per track, the features of each of its detections: the clearance, roof-line and
                 edge-fit terms are then averaged over the views (a track seen ten times is named
                 from all ten, not from its best view alone).
+            axis_known: [N] bool, True where the visible length is known to lie along the object's
+                length (a moving track): the swapped footprint orientation is then not tried.
         """
         C = len(self.vocab)
         if not features:
@@ -368,7 +383,7 @@ class ShapeModel:
                   "edge_fit": np.array([f.edge_fit for f in features]),
                   "log_length": np.log(lwh[:, 0]), "log_width": np.log(lwh[:, 1]), "height": lwh[:, 2]}
         high = np.array([f.high_points >= p.high_point_min for f in features])
-        size, swapped = self.size_log_likelihood(lwh, np.array([f.range for f in features]))
+        size, swapped = self.size_log_likelihood(lwh, np.array([f.range for f in features]), axis_known)
         shape = np.zeros_like(size)
         bg_ll = np.zeros(len(features))
         if views is not None:
@@ -403,7 +418,8 @@ class ShapeModel:
 
     def fit_background_prior(self, features: list[ShapeFeatures], iterations: int = 20,
                              bounds: tuple[float, float] = (0.05, 0.95),
-                             views: list[list[ShapeFeatures]] | None = None) -> float:
+                             views: list[list[ShapeFeatures]] | None = None,
+                             axis_known: np.ndarray | None = None) -> float:
         """Return the share of background among a scene's clusters, fitted by EM on the clusters themselves.
 
         The share of clutter (walls, trees, poles) among LiDAR clusters differs between a sparse
@@ -415,7 +431,7 @@ class ShapeModel:
         if not features:
             return pi
         for _ in range(iterations):
-            new = float(np.clip(self.score(features, pi, views).background.mean(), *bounds))
+            new = float(np.clip(self.score(features, pi, views, axis_known).background.mean(), *bounds))
             if abs(new - pi) < 1e-4:
                 return new
             pi = new
