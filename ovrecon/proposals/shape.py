@@ -219,7 +219,8 @@ class ShapePrior:
 
         source = Path(path) if path is not None else DEFAULT_SHAPE_PRIOR_PATH
         try:
-            data = yaml.safe_load(source.read_text(encoding="utf-8"))
+            # libyaml's loader where installed: the pure-Python one takes 0.1 s on this file.
+            data = yaml.load(source.read_text(encoding="utf-8"), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
         except OSError as exc:
             raise ConfigError(f"{source}: cannot read shape prior ({exc.strerror or exc})") from None
         except yaml.YAMLError as exc:
@@ -276,11 +277,13 @@ class ShapeScores:
         class_log_likelihood: [N, C] log p(features | class), best orientation mixture.
         posterior: [N, C + 1] posterior over the classes and, last, background.
         swapped: [N, C] bool, True where the class fits better with the visible long side as its width.
+        background_log_likelihood: [N] log p(features | background).
     """
 
     class_log_likelihood: np.ndarray
     posterior: np.ndarray
     swapped: np.ndarray
+    background_log_likelihood: np.ndarray | None = None
 
     @property
     def background(self) -> np.ndarray:  # [N]
@@ -375,7 +378,7 @@ class ShapeModel:
         """
         C = len(self.vocab)
         if not features:
-            return ShapeScores(np.zeros((0, C)), np.zeros((0, C + 1)), np.zeros((0, C), bool))
+            return ShapeScores(np.zeros((0, C)), np.zeros((0, C + 1)), np.zeros((0, C), bool), np.zeros(0))
         p = self.prior
         lwh = np.array([f.visible_lwh for f in features], float)
         values = {"clearance": np.array([f.clearance for f in features]),
@@ -409,12 +412,14 @@ class ShapeModel:
         bg_ll += np.where(high, math.log(bg_share), math.log(1 - bg_share))
         class_ll = size + shape + high_obj[:, None]
         pi_bg = p.background_prior if background_prior is None else float(background_prior)
+        return ShapeScores(class_ll, self._posterior(class_ll, bg_ll, pi_bg), swapped, bg_ll)
+
+    def _posterior(self, class_ll: np.ndarray, bg_ll: np.ndarray, pi_bg: float) -> np.ndarray:
         joint = np.concatenate([class_ll + self.log_class_prior[None] + math.log(1 - pi_bg),
                                 (bg_ll + math.log(pi_bg))[:, None]], axis=1)
         joint -= joint.max(axis=1, keepdims=True)
         posterior = np.exp(joint)
-        posterior /= posterior.sum(axis=1, keepdims=True)
-        return ShapeScores(class_ll, posterior, swapped)
+        return posterior / posterior.sum(axis=1, keepdims=True)
 
     def fit_background_prior(self, features: list[ShapeFeatures], iterations: int = 20,
                              bounds: tuple[float, float] = (0.05, 0.95),
@@ -430,8 +435,10 @@ class ShapeModel:
         pi = self.prior.background_prior
         if not features:
             return pi
+        scores = self.score(features, pi, views, axis_known)
         for _ in range(iterations):
-            new = float(np.clip(self.score(features, pi, views, axis_known).background.mean(), *bounds))
+            posterior = self._posterior(scores.class_log_likelihood, scores.background_log_likelihood, pi)
+            new = float(np.clip(posterior[:, -1].mean(), *bounds))
             if abs(new - pi) < 1e-4:
                 return new
             pi = new

@@ -29,7 +29,10 @@ class GrabCutSegmenter(Segmenter):
     `min_side` pixels, where GrabCut has too little to learn from).
 
     Args:
-        iterations: GrabCut iterations (DESIGN.md: ~0.12 s for 1, ~0.23 s for 5 at 400x225).
+        iterations: GrabCut iterations (DESIGN.md: ~0.12 s for 1, ~0.23 s for 5 at 400x225). 1
+            (measured on data_samples' exact GT masks, GT boxes as prompts, keyframes 0/3/6/9, 155
+            instances): mean mask IoU 0.694 vs 0.686 with 2, segmentation 0.38 vs 0.55 s per keyframe:
+            the LiDAR point seeds already fix most labels, a second pass adds nothing.
         max_side: long side of the working crop, pixels. 160 (measured on data_samples' exact GT masks,
             GT boxes as prompts): mean mask IoU 0.678 vs 0.687 at 256, and the real keyframe labels in
             1.59 s instead of 2.85 s on one core (128: 0.669, 1.30 s).
@@ -41,7 +44,7 @@ class GrabCutSegmenter(Segmenter):
 
     name = "grabcut"
 
-    def __init__(self, iterations: int = 2, max_side: int = 160, context: float = 0.25, box_margin: int = 2,
+    def __init__(self, iterations: int = 1, max_side: int = 160, context: float = 0.25, box_margin: int = 2,
                  point_radius: int = 2, min_side: int = 6):
         if int(iterations) < 1:
             raise InvalidValueError(f"grabcut: iterations must be >= 1, got {iterations}")
