@@ -207,17 +207,16 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
             if (g.label in DETECTION_CLASSES or g.label in classes) and _countable(g, max_distance, min_visibility):
                 acc.gt_count[g.label] = acc.gt_count.get(g.label, 0) + 1
         for p, label in zip(s.predictions, pred_labels):
-            if float(np.hypot(*p.box.center[:2])) <= max_distance:
+            if _countable(p, max_distance, min_visibility):
                 acc.pred_count[label] = acc.pred_count.get(label, 0) + 1
     return _report(acc, split, labeled, len(samples), min_visibility, max_distance, min_points,
                    iou_threshold, distance_threshold)
 
 
-def _countable(g: EvalBox, max_distance: float, min_visibility: int) -> bool:
-    """Return whether a GT box counts in the instance statistics: within `max_distance`, and seen by
-    some sensor (a LiDAR point, or visibility >= `min_visibility` in the cameras)."""
-    seen = g.num_points != 0 or g.visibility >= min_visibility
-    return float(np.hypot(*g.box.center[:2])) <= max_distance and seen
+def _countable(b: EvalBox, max_distance: float, min_visibility: int) -> bool:
+    """Return whether a box counts in the instance statistics: within `max_distance` and with a
+    visibility token >= `min_visibility` (unknown, 0, counts): the same rule for GT and pseudo boxes."""
+    return float(np.hypot(*b.box.center[:2])) <= max_distance and (b.visibility == 0 or b.visibility >= min_visibility)
 
 
 def _box_counts(acc, s: SampleEval, labeled, max_distance, min_points, iou_threshold, distance_threshold):

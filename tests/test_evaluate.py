@@ -56,8 +56,8 @@ def test_proposal_only_ignores_non_vehicle_matches_and_far_objects():
     assert (veh["tp"], veh["fp"], veh["gt"]) == (2, 1, 2)  # ped and sparse car ignored, far car out of range
     obj = report["boxes"]["object"]["iou>=0.3"]
     assert (obj["tp"], obj["gt"]) == (3, 3)
-    # instance counts: within 50 m (the far prediction and the far car are out), GT seen by a sensor
-    # (the sparse car counts: 3 LiDAR points, visible in the cameras)
+    # instance counts: within 50 m (the far prediction and the far car are out), visibility >= 2 on
+    # both sides (the sparse car counts: few LiDAR points, but visible in the cameras)
     assert report["statistics"]["pseudo"] == {"object": 5}
     assert sum(report["statistics"]["gt"].values()) == 4
     assert 0 < report["vehicle_iou"] < 1
