@@ -59,3 +59,43 @@ def test_scene_proposals_on_data_samples_recall_vehicles_amodally(data_samples):
     assert report["boxes"]["vehicle"]["iou>=0.3"]["recall"] > 0.8
     moving = [p for ps in result.proposals.values() for p in ps if p.velocity is not None]
     assert moving and all(p.track_id is not None and p.features for p in moving)
+
+
+def test_split_at_steps_separates_a_car_in_a_trailers_shadow():
+    from ovrecon.proposals.cluster import split_at_steps
+
+    rng = np.random.default_rng(2)
+    trailer = rng.uniform([0, 0], [12.0, 2.9], (1200, 2))
+    car = rng.uniform([12.1, 0.4], [16.6, 2.3], (400, 2))  # bumper to bumper: no gap
+    xy = np.vstack([trailer, car])
+    height = np.r_[rng.uniform(1.2, 3.9, 1200), rng.uniform(0.3, 1.6, 400)]
+    parts = split_at_steps(np.arange(len(xy)), xy, height, min_step=1.5, min_length=1.5)
+    assert sorted(len(p) for p in parts) == [400, 1200]
+    # a truck's 0.5 m cab-to-box step stays one object
+    truck_h = np.where(xy[:, 0] > 12.0, 2.3, 2.8) + rng.uniform(-0.05, 0.05, len(xy))
+    assert len(split_at_steps(np.arange(len(xy)), xy, truck_h, 1.5, 1.5)) == 1
+
+
+def test_occluded_below_sees_a_pedestrian_behind_a_parked_car():
+    from ovrecon.proposals.cluster import occluded_below
+
+    rng = np.random.default_rng(3)
+    car = np.c_[rng.uniform(9.0, 9.3, 200), rng.uniform(-1, 1, 200), np.zeros(200)]  # at 9 m, straight ahead
+    car_h = rng.uniform(0.3, 1.4, 200)
+    assert occluded_below(car, car_h, np.array([12.0, 0.0]), lowest=1.2, half_angle_deg=2.0)
+    assert not occluded_below(car, car_h, np.array([0.0, 12.0]), lowest=1.2, half_angle_deg=2.0)  # other azimuth
+    assert not occluded_below(car, car_h, np.array([12.0, 0.0]), lowest=0.2, half_angle_deg=2.0)  # nothing lower
+
+
+def test_suppress_overlaps_keeps_the_better_of_two_completed_halves():
+    from ovrecon.geometry import Box3D
+    from ovrecon.proposals.complete import suppress_overlaps
+    from ovrecon.proposals.model import Proposal
+
+    front = Proposal(Box3D.from_yaw([10, 0, 0.8], [1.9, 4.6, 1.6], 0.0, "ego"), 0.9, num_points=300)
+    rear = Proposal(Box3D.from_yaw([11.5, 0, 0.8], [1.9, 4.6, 1.6], 0.0, "ego"), 0.5, num_points=80)
+    ped = Proposal(Box3D.from_yaw([10, 0, 0.9], [0.7, 0.7, 1.8], 0.0, "ego"), 0.4, num_points=30)  # inside the car
+    other = Proposal(Box3D.from_yaw([10, 5, 0.8], [1.9, 4.6, 1.6], 0.0, "ego"), 0.3, num_points=50)
+    kept = suppress_overlaps([rear, ped, other, front], max_iou=0.3, max_cover=0.6)
+    assert kept == [front, other]
+    assert suppress_overlaps([], 0.3, 0.6) == []

@@ -92,3 +92,23 @@ def test_edge_fit_tells_surfaces_from_volumes():
     f_v = shape_features(np.c_[filled, z], z, np.array([2.25, 0.95]), 0.0)
     assert f_l.edge_fit < 0.05
     assert f_v.edge_fit > 0.3
+
+
+def test_a_known_axis_rules_out_the_turned_footprint(model):
+    names = model.vocab.names
+    # A moving car seen from behind: 0.9 m along its motion, 1.9 m across. Turned, the
+    # footprint could be a bicycle's side; along its motion a bicycle is never 1.9 m wide.
+    f = [_f(0.9, 1.9, 1.3)]
+    free = model.score(f).posterior[0]
+    known = model.score(f, axis_known=np.array([True])).posterior[0]
+    assert known[names.index("bicycle")] < 0.2 * free[names.index("bicycle")] + 1e-9
+    assert names[int(np.argmax(known[:-1]))] == "car"
+
+
+def test_the_visible_height_is_the_true_height_less_a_beam_gap(model):
+    car, truck = model.vocab.names.index("car"), model.vocab.names.index("truck")
+    near = model.height_terms(np.array([1.7, 1.7]), np.array([5.0, 45.0]))
+    # at 45 m a beam gap is ~1 m, so a 1.7 m top is what a 2.7 m truck shows too
+    assert near[0, car] - near[0, truck] > near[1, car] - near[1, truck]
+    cut = model.height_terms(np.array([3.95]), np.array([10.0]))  # at the 4 m cut: censored
+    assert cut[0, model.vocab.names.index("trailer")] > cut[0, car]
