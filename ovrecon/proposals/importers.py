@@ -75,6 +75,9 @@ def import_mmdet3d_pkl(path: str | os.PathLike, samples: Sequence["Sample"]) -> 
     entries = {str(e.get("token")): e for e in data_list if isinstance(e, dict)}
     _check_overlap(path, entries.keys(), by_token)
     source = f"mmdet3d:{path.name}"
+    version = (infos.get("metainfo") or {}).get("info_version") if isinstance(infos.get("metainfo"), dict) else None
+    log.info("%s: mmdet3d infos (info_version %s): boxes read as [x, y, z, l, w, h, yaw] in the LiDAR frame",
+             path, version if version is not None else "not given")
 
     def to_proposal(sample, inst):
         box = Box3D.from_mmdet3d(np.asarray(inst["bbox_3d"], float), "lidar").transform(_as_lidar(sample.T_ego_lidar))
@@ -95,6 +98,8 @@ def import_nuscenes_results(path: str | os.PathLike, samples: Sequence["Sample"]
     by_token = {s.token: s for s in samples}
     _check_overlap(path, results.keys(), by_token)
     source = f"nuscenes-results:{path.name}"
+    log.info("%s: nuScenes detection results: boxes read in the global frame (translation, size wlh, rotation wxyz)",
+             path)
 
     def to_proposal(sample, rec):
         box = Box3D(np.asarray(rec["translation"], float), np.asarray(rec["size"], float),
@@ -111,8 +116,14 @@ def _convert(path: Path, records_by_token: dict, by_token: dict, to_proposal, wh
         sample = by_token.get(token)
         if sample is None:
             continue
+        if records is None:
+            records = []
+        if not isinstance(records, list):
+            raise CorruptFileError(path, f"sample {token}: expected a list of {what}s, got {type(records).__name__}")
         proposals = []
-        for j, record in enumerate(records or []):
+        for j, record in enumerate(records):
+            if not isinstance(record, dict):
+                raise CorruptFileError(path, f"sample {token}: {what} {j}: expected an object, got {type(record).__name__}")
             try:
                 proposals.append(to_proposal(sample, record))
             except (OvreconError, KeyError, TypeError, ValueError) as exc:
@@ -121,7 +132,21 @@ def _convert(path: Path, records_by_token: dict, by_token: dict, to_proposal, wh
         out[token] = proposals
     if skipped:
         log.warning("%s: skipped %d box(es) with invalid values (zero/negative size, NaN, ...)", path, skipped)
+    _check_frame(path, out)
     return out
+
+
+def _check_frame(path: Path, proposals: dict[str, list[Proposal]], max_median: float = 150.0) -> None:
+    """Refuse boxes that land far from the ego once converted: they were written in another frame.
+
+    A LiDAR or ego frame read as global (or the reverse) puts the boxes hundreds of metres or
+    kilometres away; real detections have a median distance of a few tens of metres.
+    """
+    distances = [float(np.hypot(*p.box.center[:2])) for ps in proposals.values() for p in ps]
+    if distances and float(np.median(distances)) > max_median:
+        raise InvalidValueError(
+            f"{path}: the boxes lie a median {np.median(distances):.0f} m from the ego after conversion "
+            f"(expected tens of metres): written in another frame than this format's?")
 
 
 def import_proposals_json(path: str | os.PathLike, samples: Sequence["Sample"]) -> dict[str, list[Proposal]]:

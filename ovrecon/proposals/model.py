@@ -120,8 +120,15 @@ class ProposalSet:
     def from_dict(cls, d: dict, origin: str = "proposals") -> "ProposalSet":
         if not isinstance(d, dict) or "sample_token" not in d or "proposals" not in d:
             raise InvalidValueError(f"{origin}: not an ovrecon proposals file (needs 'sample_token' and 'proposals')")
+        if d.get("format", PROPOSALS_FORMAT) != PROPOSALS_FORMAT or d.get("version", PROPOSALS_VERSION) != PROPOSALS_VERSION:
+            raise InvalidValueError(f"{origin}: unsupported format {d.get('format')!r} version {d.get('version')!r} "
+                                    f"(this ovrecon reads {PROPOSALS_FORMAT!r} version {PROPOSALS_VERSION})")
+        if not isinstance(d["proposals"], list):
+            raise InvalidValueError(f"{origin}: 'proposals' must be a list, got {type(d['proposals']).__name__}")
         proposals = []
         for i, record in enumerate(d["proposals"]):
+            if not isinstance(record, dict):
+                raise InvalidValueError(f"{origin}: proposal {i}: expected an object, got {type(record).__name__}")
             try:
                 proposals.append(Proposal.from_dict(record))
             except InvalidValueError as exc:

@@ -106,3 +106,32 @@ def test_mmdet3d_pickle_gt_boxes_land_in_the_ego_frame(real_pkl):
         np.testing.assert_allclose(p.box.center, a.box.center, atol=1e-6)
         np.testing.assert_allclose(p.box.wlh, a.box.wlh, atol=1e-6)
     assert proposals[0].source == f"mmdet3d:{real_pkl.name}"
+
+
+def test_import_refuses_records_that_are_not_objects_and_boxes_in_another_frame(tmp_path):
+    from ovrecon.proposals.importers import import_nuscenes_results
+
+    scene = make_scene(tmp_path, CARS, n_samples=1)
+    sample = scene.samples[0]
+    samples = [sample]
+    bad = tmp_path / "results.json"
+    bad.write_text(json.dumps({"results": {sample.token: [1, 2]}}))
+    with pytest.raises(CorruptFileError, match=rf"results.json: sample {sample.token}: result 0: expected an object, got int"):
+        import_nuscenes_results(bad, samples)
+    bad.write_text(json.dumps({"results": {sample.token: "boxes"}}))
+    with pytest.raises(CorruptFileError, match="expected a list of results, got str"):
+        import_nuscenes_results(bad, samples)
+    far = {"translation": [5000.0, 5000.0, 1.0], "size": [2, 4, 1.5], "rotation": [1, 0, 0, 0]}
+    bad.write_text(json.dumps({"results": {sample.token: [far] * 3}}))
+    with pytest.raises(InvalidValueError, match="median .* m from the ego after conversion"):
+        import_nuscenes_results(bad, samples)
+
+
+def test_proposals_file_of_another_version_is_refused(tmp_path):
+    f = tmp_path / "p.json"
+    f.write_text(json.dumps({"format": "ovrecon.proposals", "version": 7, "sample_token": "t", "proposals": []}))
+    with pytest.raises(CorruptFileError, match="unsupported format 'ovrecon.proposals' version 7"):
+        read_proposals(f)
+    f.write_text(json.dumps({"sample_token": "t", "proposals": [3]}))
+    with pytest.raises(CorruptFileError, match="proposal 0: expected an object, got int"):
+        read_proposals(f)

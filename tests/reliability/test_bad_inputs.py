@@ -370,14 +370,19 @@ def camera_sd_of(root):
     return lambda r: r["sample_token"] == first_sample and "CAM_FRONT/" in r["filename"] and r["is_key_frame"]
 
 
-def boxes_results_not_a_list(ws, mp):
-    """No reader check covers it (yet): the last-resort handler still gives one line, exit 1."""
-    from ovrecon.dataset import open_dataset
+def boxes_results(value):
+    """--boxes: a nuScenes results file whose first sample maps to `value`."""
+    def make(ws, mp):
+        from ovrecon.dataset import open_dataset
 
-    token = open_dataset(ws.data_samples()).scene(SCENE).samples[0].token
-    boxes = ws.tmp / "boxes.json"
-    boxes.write_text(json.dumps({"results": {token: 5}}))
-    return ["propose", SCENE, "--dataroot", ws.data_samples(), "--boxes", boxes, "--out", ws.out]
+        token = open_dataset(ws.data_samples()).scene(SCENE).samples[0].token
+        boxes = ws.tmp / "boxes.json"
+        boxes.write_text(json.dumps({"results": {token: value}}))
+        return ["propose", SCENE, "--dataroot", ws.data_samples(), "--boxes", boxes, "--out", ws.out]
+    return make
+
+
+boxes_results_not_a_list = boxes_results(5)
 
 
 def prev_to_itself(rows):
@@ -503,7 +508,12 @@ CASES = [
     Case("disk-full-during-label", disk_full_during_label, 1, ("cannot write", "No space left on device"), "none"),
     Case("run-of-another-scene", stale_run_of_other_scene, 1, ("holds scene 'scene-0999'",), "none"),
     Case("camera-image-30000x30000-in-label", huge_camera_image, 1, ("huge.png", "above the limit of 64,000,000"), "none"),
-    Case("boxes-results-not-a-list", boxes_results_not_a_list, 1, ("run with -v for the traceback",), "none"),
+    Case("boxes-results-not-a-list", boxes_results_not_a_list, 1, ("boxes.json", "expected a list of results, got int"), "none"),
+    Case("boxes-records-not-objects", boxes_results([1, "car"]), 1, ("boxes.json", "result 0: expected an object, got int"),
+         "none"),
+    Case("boxes-in-another-frame", boxes_results([{"translation": [3.0, 1.0, 1.0], "size": [2, 4, 1.5],
+                                                    "rotation": [1, 0, 0, 0]}] * 3), 1,
+         ("boxes.json", "from the ego after conversion", "another frame"), "none"),
     # 5. silent wrong results
     Case("dangling-scene-token", tiny_info(first("scene_token", "nope"), "sample", scene=None), 1,
          ("sample.json", "field 'scene_token'", "belongs to no scene")),
