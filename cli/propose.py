@@ -65,7 +65,7 @@ def _check_value_types(path: Path, values: dict, defaults) -> None:
               help="Import boxes instead of clustering: an mmdet3d info .pkl (e.g. UNION's), a nuScenes "
                    "detection-results JSON, or ovrecon proposals (a file or a proposals/ folder).")
 @click.option("--sweeps", type=click.IntRange(1, 20), default=None,
-              help="LiDAR sweeps aggregated per keyframe for clustering (default: the config's, 1).")
+              help="LiDAR sweeps aggregated per keyframe for clustering (default: the config's, 10; none older than 0.475 s).")
 @click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="YAML/JSON file of ClusterConfig fields (see docs/proposals.md).")
 @out_option()
