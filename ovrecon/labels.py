@@ -9,9 +9,10 @@ Convention:
                     "label": "car", "scores": {"car": 0.8, "truck": 0.1, ...},
                     "visibility": 1..4 (nuScenes token; 0 = unknown),
                     "source": "cluster" | "mmdet3d:..." | "gt" | ...,
-                    "score": float}, ...]}
+                    "score": float, "velocity": [vx, vy] (optional)}, ...]}
 
-    ``label`` is a class name (open vocabulary: any string); ``scores`` the classifier's
+    ``velocity`` (m/s, ego frame xy) is present for boxes of moving tracks only; a box without it
+    has no measured motion (parked, or unknown). ``label`` is a class name (open vocabulary: any string); ``scores`` the classifier's
     per-class scores (may be empty); ``score`` the box's confidence (proposal score times
     the class score, or whatever the writer documents).
 """
@@ -44,6 +45,7 @@ class LabeledBox:
     scores: dict = field(default_factory=dict)
     visibility: int = 0  # nuScenes token 1..4, 0 = unknown
     source: str = ""
+    velocity: tuple[float, float] | None = None  # m/s, ego frame xy; None = no measured motion
 
     def __post_init__(self):
         if not isinstance(self.box, Box3D):
@@ -62,10 +64,15 @@ class LabeledBox:
         object.__setattr__(self, "score", float(self.score))
         object.__setattr__(self, "scores", scores)
         object.__setattr__(self, "visibility", int(self.visibility))
+        if self.velocity is not None:
+            velocity = tuple(float(v) for v in self.velocity)
+            if len(velocity) != 2 or not all(math.isfinite(v) for v in velocity):
+                raise InvalidValueError(f"LabeledBox.velocity: expected 2 finite numbers, got {self.velocity!r}")
+            object.__setattr__(self, "velocity", velocity)
 
     def to_dict(self) -> dict:
         """Return the JSON record of this box (see the module's Convention)."""
-        return {
+        record = {
             **self.box.to_dict(include_frame=False),
             "label": self.label,
             "scores": dict(self.scores),
@@ -73,6 +80,9 @@ class LabeledBox:
             "source": self.source,
             "score": self.score,
         }
+        if self.velocity is not None:
+            record["velocity"] = [round(v, 4) for v in self.velocity]
+        return record
 
     @classmethod
     def from_dict(cls, d: dict) -> "LabeledBox":
@@ -84,7 +94,7 @@ class LabeledBox:
             raise InvalidValueError(f"box record lacks key {exc}") from None
         return cls(
             box, label, float(d.get("score", 1.0)), dict(d.get("scores") or {}),
-            int(d.get("visibility", 0)), str(d.get("source", "")),
+            int(d.get("visibility", 0)), str(d.get("source", "")), d.get("velocity"),
         )
 
 

@@ -230,8 +230,9 @@ def nuscenes_results(boxes_by_sample: Mapping[str, tuple[Sequence, RigidTransfor
                      meta: dict | None = None) -> dict:
     """Return a nuScenes detection-results dict of {token: (LabeledBoxes, T_global_ego)} (global frame).
 
-    ``detection_name`` is the box's label, ``detection_score`` its score, velocity (0, 0) and
-    ``attribute_name`` empty (pseudo-labels have neither).
+    ``detection_name`` is the box's label, ``detection_score`` its score, ``velocity`` the box's
+    (global frame, from its track's motion; (0, 0) for boxes without measured motion) and
+    ``attribute_name`` empty (pseudo-labels have none).
     """
     results = {}
     for token, (boxes, T_global_ego) in boxes_by_sample.items():
@@ -240,12 +241,20 @@ def nuscenes_results(boxes_by_sample: Mapping[str, tuple[Sequence, RigidTransfor
             g = b.box.transform(T_global_ego)
             records.append({
                 "sample_token": token, "translation": g.center.tolist(), "size": g.wlh.tolist(),
-                "rotation": matrix_to_quat(g.rotation).tolist(), "velocity": [0.0, 0.0],
+                "rotation": matrix_to_quat(g.rotation).tolist(), "velocity": _global_velocity(b, T_global_ego),
                 "detection_name": b.label, "detection_score": float(b.score), "attribute_name": "",
             })
         results[token] = records
     meta = meta or {"use_camera": True, "use_lidar": True, "use_radar": False, "use_map": False, "use_external": False}
     return {"meta": meta, "results": results}
+
+
+def _global_velocity(box, T_global_ego: RigidTransform) -> list[float]:
+    """Return a box's xy velocity in the global frame ([0, 0] when it has none)."""
+    velocity = getattr(box, "velocity", None)
+    if velocity is None:
+        return [0.0, 0.0]
+    return [float(v) for v in (T_global_ego.rotation[:2, :2] @ np.asarray(velocity, float))]
 
 
 def write_nuscenes_results(path: str | os.PathLike, boxes_by_sample: Mapping[str, tuple[Sequence, RigidTransform]],

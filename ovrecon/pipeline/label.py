@@ -194,7 +194,7 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
         labeled.append(LabeledBox(
             boxes[i], names[c], score=float(proposals[i].score * scores[c]),
             scores={n: round(float(s), 6) for n, s in zip(names, scores)},
-            visibility=visibility_token(fraction), source=proposals[i].source,
+            visibility=visibility_token(fraction), source=proposals[i].source, velocity=proposals[i].velocity,
         ))
         views.append(kept[i][0])
     masks = {ch: np.zeros((cam.height, cam.width), np.uint16) for ch, cam in zip(channels, cameras)}

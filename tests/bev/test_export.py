@@ -7,7 +7,7 @@ from ovrecon.bev.export import (
     CVT_CHANNELS, decode_cvt, encode_cvt, gaussianlss_boxes, preview_image, read_bev_npz, read_cvt_labels,
     read_gaussianlss_boxes, write_bev_npz, write_bev_preview, write_cvt_labels, write_gaussianlss_boxes,
 )
-from ovrecon.errors import CorruptFileError
+from ovrecon.errors import CorruptFileError, InvalidValueError
 from ovrecon.geometry import Box3D, RigidTransform, quat_to_matrix, yaw_to_quat
 from ovrecon.labels import LabeledBox, read_labeled_boxes, write_labeled_boxes
 
@@ -113,3 +113,20 @@ def test_export_sample_and_results_round_trip(tmp_path):
     imported = load_imported_proposals(export_results(run, scene), scene.samples)[sample.token]
     for a, p in zip(CARS, imported):
         np.testing.assert_allclose(p.box.center, a.center, atol=1e-9)
+
+
+def test_nuscenes_results_carry_track_velocities_in_the_global_frame(tmp_path):
+    from ovrecon.bev.export import nuscenes_results
+
+    yaw = 0.5
+    T_global_ego = RigidTransform.from_rt(quat_to_matrix(yaw_to_quat(yaw)), np.array([100.0, 50.0, 0.0]), "global", "ego")
+    moving = LabeledBox(BOXES[0], "car", velocity=(10.0, 0.0))
+    parked = LabeledBox(BOXES[1], "truck")
+    results = nuscenes_results({"t": ([moving, parked], T_global_ego)})["results"]["t"]
+    np.testing.assert_allclose(results[0]["velocity"], [10 * np.cos(yaw), 10 * np.sin(yaw)], atol=1e-9)
+    assert results[1]["velocity"] == [0.0, 0.0]
+    write_labeled_boxes(tmp_path / "t.json", "t", [moving, parked])
+    _, back = read_labeled_boxes(tmp_path / "t.json")
+    assert back[0].velocity == (10.0, 0.0) and back[1].velocity is None
+    with pytest.raises(InvalidValueError, match="LabeledBox.velocity: expected 2 finite numbers"):
+        LabeledBox(BOXES[0], "car", velocity=(1.0, float("nan")))
