@@ -15,8 +15,6 @@ inside the box (its own frame, bottom as ground).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ovrecon.classify.base import Classifier, CropItem, check_items

@@ -28,6 +28,7 @@ from ovrecon.proposals.model import Proposal
 
 if TYPE_CHECKING:
     from ovrecon.dataset.model import Sample
+    from ovrecon.proposals.shape import ShapeFeatures
 
 log = logging.getLogger(__name__)
 

@@ -97,11 +97,6 @@ def suppress_overlaps(proposals: list[Proposal], max_iou: float, max_cover: floa
     return kept
 
 
-def _rot2(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s], [s, c]])
-
-
 def _yaw_of(T) -> float:
     m = T.matrix
     return math.atan2(m[1, 0], m[0, 0])
