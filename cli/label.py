@@ -62,9 +62,12 @@ def _parse_classes(ctx, param, value):
 @click.option("--jobs", type=click.IntRange(1), default=1, show_default=True, help="Worker processes.")
 @click.option("--segmenter-option", "segmenter_options", multiple=True, callback=_parse_options,
               help="KEY=VALUE option of the segmenter (repeatable), e.g. iterations=3.")
+@click.option("--raster-rule", type=click.Choice(["centre", "polygon"]), default="centre", show_default=True,
+              help="BEV cells of a box: centre = cell centre in the footprint; polygon = CVT's and GaussianLSS's "
+                   "cv2.fillPoly on rounded vertices, boundary included.")
 @click.option("--force", is_flag=True, help="Redo keyframes already labeled.")
 def label(scene, dataroot, out, boxes, segmenter, sam_model, classifier, clip_model, vocab, classes, sweeps, every,
-          samples, batch_size, jobs, segmenter_options, force):
+          samples, batch_size, jobs, segmenter_options, raster_rule, force):
     """Label SCENE: proposals -> masks -> pruning -> open-vocabulary names -> BEV rasters.
 
     Without SCENE, the dataset's only scene (the bundled data_samples/ scene by default).
@@ -87,7 +90,8 @@ def label(scene, dataroot, out, boxes, segmenter, sam_model, classifier, clip_mo
     if sam_model:
         seg_options["model"] = sam_model
     config = LabelConfig(segmenter=segmenter, segmenter_options=seg_options, classifier=classifier,
-                         classifier_options={"model": clip_model} if clip_model else {}, batch_size=batch_size)
+                         classifier_options={"model": clip_model} if clip_model else {}, batch_size=batch_size,
+                         raster_rule=raster_rule)
     out = run_directory(out, scene, dataroot)
     summary = label_scene(dataset, scene, out, config, boxes=boxes, cluster_config=ClusterConfig(nsweeps=sweeps),
                           vocab_path=vocab, extra_classes=classes or (), every=every, samples=samples, jobs=jobs,

@@ -44,10 +44,20 @@ CVT_FROM_CLASS = {"car": "car", "truck": "truck", "bus": "bus", "trailer": "trai
                   "construction_vehicle": "construction", "pedestrian": "pedestrian",
                   "motorcycle": "motorcycle", "bicycle": "bicycle"}
 CVT_NO_OBJECT = 255
+# CVT's vehicle targets (``aux``, ``visibility``) cover nuScenes' ``vehicle.*`` categories.
+CVT_VEHICLE_CLASSES = ("car", "truck", "bus", "trailer", "construction_vehicle", "motorcycle", "bicycle",
+                       "emergency")
+# Channels of CVT's ``aux`` array [H, W, 8]: its ``get_dynamic_objects`` order.
+CVT_AUX_CHANNELS = ("segmentation", "center_score", "offset_u", "offset_v", "front_u", "front_v",
+                    "half_length", "half_width")
+CVT_CAMERAS = ("CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_LEFT", "CAM_BACK", "CAM_BACK_RIGHT")
 GAUSSIANLSS_CLASSES = ("car", "truck", "bus", "trailer", "construction", "pedestrian", "motorcycle", "bicycle",
                        "emergency")
+# GaussianLSS matches a category by its dotted tokens ("pedestrian" in human.pedestrian.stroller):
+# strollers and wheelchairs are pedestrians there (class 5).
 GAUSSIANLSS_FROM_CLASS = {"car": 0, "truck": 1, "bus": 2, "trailer": 3, "construction_vehicle": 4,
-                          "pedestrian": 5, "motorcycle": 6, "bicycle": 7, "emergency": 8}
+                          "pedestrian": 5, "stroller": 5, "wheelchair": 5, "motorcycle": 6, "bicycle": 7,
+                          "emergency": 8}
 # Colours of the preview (RGB), by class name; other classes get a hashed colour.
 PREVIEW_COLOURS = {
     "car": (0, 114, 189), "truck": (217, 83, 25), "trailer": (237, 177, 32), "bus": (126, 47, 142),
@@ -61,7 +71,8 @@ def write_bev_npz(path: str | os.PathLike, raster: BEVRaster) -> None:
     """Atomically write a raster as ovrecon's ``bev/<sample>.npz``."""
     grid = raster.grid.to_dict()
     write_npz(path, labels=raster.labels, instance=raster.instance, visibility=raster.visibility,
-              classes=np.array(raster.classes, dtype=str), grid=np.array(json.dumps(grid)))
+              classes=np.array(raster.classes, dtype=str), grid=np.array(json.dumps(grid)),
+              raster_rule=np.array(raster.rule))
 
 
 def read_bev_npz(path: str | os.PathLike) -> BEVRaster:
@@ -75,6 +86,7 @@ def read_bev_npz(path: str | os.PathLike) -> BEVRaster:
             if missing:
                 raise CorruptFileError(path, f"BEV npz lacks key(s) {', '.join(missing)}")
             arrays = {k: data[k] for k in ("labels", "instance", "visibility", "classes", "grid")}
+            rule = str(data["raster_rule"]) if "raster_rule" in data.files else "centre"  # older runs: centre
     except CorruptFileError:
         raise
     except (OSError, ValueError) as exc:
@@ -83,7 +95,8 @@ def read_bev_npz(path: str | os.PathLike) -> BEVRaster:
         grid = json.loads(str(arrays["grid"]))
         lo, hi = grid["extent"]
         return BEVRaster(arrays["labels"], arrays["instance"], arrays["visibility"],
-                         tuple(str(c) for c in arrays["classes"]), BEVGrid((hi - lo) / 2, grid["resolution"]))
+                         tuple(str(c) for c in arrays["classes"]), BEVGrid((hi - lo) / 2, grid["resolution"]),
+                         rule=rule)
     except KeyError as exc:
         raise CorruptFileError(path, f"grid: missing field {exc}") from None
     except (InvalidValueError, ValueError, TypeError, RecursionError) as exc:
@@ -155,16 +168,89 @@ def decode_cvt(image: np.ndarray, n: int = len(CVT_CHANNELS)) -> np.ndarray:
     return ((image[..., None] >> np.arange(n)) & 1).astype(np.uint8)
 
 
-def write_cvt_labels(folder: str | os.PathLike, sample_token: str, raster: BEVRaster) -> tuple[Path, Path]:
-    """Atomically write CVT's ``bev_<token>.png`` and ``visibility_<token>.png`` into `folder`; return both paths."""
+def cvt_view_matrix(grid: BEVGrid) -> np.ndarray:
+    """Return CVT's view matrix [3, 3] of `grid`: ego (x, y, 1) -> pixel (u, v, 1), forward up, left at column 0."""
+    H, W = grid.shape
+    s = 1.0 / grid.resolution
+    return np.array([[0.0, -s, W / 2.0], [-s, 0.0, H / 2.0], [0.0, 0.0, 1.0]])
+
+
+def _pixel_coords(xy: np.ndarray, grid: BEVGrid, rule: str) -> np.ndarray:
+    """Return (u, v) [..., 2] of ego xy [..., 2] in the raster's own index coordinates under `rule`.
+
+    ``"polygon"`` uses CVT's view matrix (pixel k at u = k); ``"centre"`` ovrecon's cell centres
+    (cell k's centre at u = k), half a cell apart.
+    """
+    shift = 0.0 if rule == "polygon" else 0.5
+    u = (grid.half_extent - xy[..., 1]) / grid.resolution - shift
+    v = (grid.half_extent - xy[..., 0]) / grid.resolution - shift
+    return np.stack([u, v], axis=-1)
+
+
+def cvt_vehicle_targets(boxes, grid: BEVGrid | None = None, rule: str = "centre") -> tuple[np.ndarray, np.ndarray]:
+    """Return CVT's vehicle targets (aux [H, W, 8] float32, visibility [H, W] uint8) of `LabeledBox` values.
+
+    Only boxes of `CVT_VEHICLE_CLASSES` count, drawn in order (a later box overwrites an earlier
+    one, as CVT's ``get_dynamic_objects`` does), each on the cells `rule` gives it. ``aux``
+    channels (`CVT_AUX_CHANNELS`), in pixel units of the raster's (u = column, v = row):
+    0 segmentation 255 / 0; 1 centre score ``exp(-|offset|^2)``; 2-3 offset from the cell to the
+    box centre (u, v); 4-5 unit vector from the centre to the front (u, v); 6 half length; 7 half
+    width. ``visibility`` is the box's token, `CVT_NO_OBJECT` (255) where no vehicle is.
+    """
+    from ovrecon.bev.rasterize import box_cells, footprints, require_raster_rule
+
+    require_raster_rule(rule)
+    grid = grid or BEVGrid()
+    H, W = grid.shape
+    aux = np.zeros((H, W, len(CVT_AUX_CHANNELS)), np.float32)
+    visibility = np.full((H, W), CVT_NO_OBJECT, np.uint8)
+    vehicles = [b for b in boxes if b.label in CVT_VEHICLE_CLASSES]
+    if not vehicles:
+        return aux, visibility
+    fp = footprints([b.box for b in vehicles])
+    k, rows, cols = box_cells(fp, grid, rule)
+    for i, b in enumerate(vehicles):
+        pick = k == i
+        if not pick.any():
+            continue
+        r, c = rows[pick], cols[pick]
+        w, l, _ = b.box.wlh
+        centre_xy = np.asarray(b.box.center[:2], float)
+        heading = np.array([np.cos(b.box.yaw), np.sin(b.box.yaw)])
+        centre, front = _pixel_coords(np.stack([centre_xy, centre_xy + heading * l / 2]), grid, rule)
+        offset = centre[None] - np.stack([c, r], axis=-1).astype(np.float64)
+        direction = (front - centre) / (np.linalg.norm(front - centre) + 1e-6)
+        aux[r, c, 0] = 255.0
+        aux[r, c, 1] = np.exp(-(offset ** 2).sum(-1))
+        aux[r, c, 2:4] = offset
+        aux[r, c, 4:6] = direction
+        aux[r, c, 6] = l / 2 / grid.resolution
+        aux[r, c, 7] = w / 2 / grid.resolution
+        visibility[r, c] = b.visibility
+    return aux, visibility
+
+
+def write_cvt_labels(folder: str | os.PathLike, sample_token: str, raster: BEVRaster,
+                     boxes=None) -> dict[str, Path]:
+    """Atomically write CVT's label files of one sample into `folder`; return {"bev", "visibility", "aux"?: path}.
+
+    ``bev_<token>.png`` (bit-packed channels), ``visibility_<token>.png`` and, when `boxes` (the
+    `LabeledBox` values of the raster) are given, ``aux_<token>.npz`` (key ``aux``): both from
+    `cvt_vehicle_targets` under the raster's rule. Without `boxes`, visibility is the raster's
+    on vehicle cells.
+    """
     folder = Path(folder)
-    bev_path = folder / f"bev_{sample_token}.png"
-    vis_path = folder / f"visibility_{sample_token}.png"
-    write_png(bev_path, encode_cvt(cvt_channels(raster)))
-    covered = cvt_channels(raster)[..., 4:].any(axis=-1)
-    vis = np.where(covered & (raster.visibility > 0), raster.visibility, CVT_NO_OBJECT).astype(np.uint8)
-    write_png(vis_path, vis)
-    return bev_path, vis_path
+    paths = {"bev": folder / f"bev_{sample_token}.png", "visibility": folder / f"visibility_{sample_token}.png"}
+    write_png(paths["bev"], encode_cvt(cvt_channels(raster)))
+    if boxes is None:
+        covered = raster.union(CVT_VEHICLE_CLASSES)
+        vis = np.where(covered & (raster.visibility > 0), raster.visibility, CVT_NO_OBJECT).astype(np.uint8)
+    else:
+        aux, vis = cvt_vehicle_targets(boxes, raster.grid, raster.rule)
+        paths["aux"] = folder / f"aux_{sample_token}.npz"
+        write_npz(paths["aux"], aux=aux)
+    write_png(paths["visibility"], vis)
+    return paths
 
 
 def read_cvt_labels(folder: str | os.PathLike, sample_token: str) -> tuple[np.ndarray, np.ndarray]:
@@ -177,6 +263,50 @@ def read_cvt_labels(folder: str | os.PathLike, sample_token: str) -> tuple[np.nd
         if not p.is_file():
             raise MissingFileError(p, "CVT label file not found")
     return decode_cvt(np.array(Image.open(bev_path))), np.array(Image.open(vis_path), np.uint8)
+
+
+def _camera_records(sample, T_ego_frame: np.ndarray, dataroot) -> dict:
+    """Return CVT's camera fields of a sample: cam_ids, cam_channels, images, intrinsics, extrinsics.
+
+    ``extrinsics`` are ``T_cam_frame`` [4, 4] for the frame that ``T_ego_frame`` maps into the ego
+    frame (identity: the ego frame itself); ``images`` paths relative to `dataroot` when inside it.
+    """
+    record = {"cam_ids": [], "cam_channels": [], "images": [], "intrinsics": [], "extrinsics": []}
+    for cam_id, channel in enumerate(CVT_CAMERAS):
+        image = sample.cameras.get(channel)
+        if image is None:
+            continue
+        path = Path(image.path)
+        try:
+            path = path.resolve().relative_to(Path(dataroot).resolve()) if dataroot is not None else path
+        except ValueError:
+            pass  # outside the dataroot: the absolute path, which pathlib's join keeps
+        record["cam_ids"].append(cam_id)
+        record["cam_channels"].append(channel)
+        record["images"].append(path.as_posix())
+        record["intrinsics"].append(np.asarray(image.camera.K, float).tolist())
+        record["extrinsics"].append((image.camera.T_cam_ego.matrix @ T_ego_frame).tolist())
+    return record
+
+
+def cvt_index_record(sample, raster_grid: BEVGrid | None = None, dataroot=None, aux: bool = True) -> dict:
+    """Return one entry of CVT's ``<scene>.json`` for a sample (the fields its ``Sample`` and loader read).
+
+    ``scene``, ``token``, ``pose`` (``T_global_ego`` [4, 4]) and ``pose_inverse``, the camera
+    fields of `_camera_records` (extrinsics ``T_cam_ego``: the frame of ovrecon's rasters), ``view``
+    (`cvt_view_matrix`), and the file names ``bev``, ``visibility`` and ``aux`` (when `aux`).
+    """
+    from ovrecon.paths import safe_name
+
+    token = safe_name(sample.token, "sample token")
+    T = sample.T_global_ego.matrix
+    record = {"scene": sample.scene_name, "token": sample.token, "pose": T.tolist(),
+              "pose_inverse": np.linalg.inv(T).tolist(), **_camera_records(sample, np.eye(4), dataroot),
+              "view": cvt_view_matrix(raster_grid or BEVGrid()).tolist(), "bev": f"bev_{token}.png",
+              "visibility": f"visibility_{token}.png"}
+    if aux:
+        record["aux"] = f"aux_{token}.npz"
+    return record
 
 
 # GaussianLSS ---------------------------------------------------------------------------------
@@ -225,6 +355,49 @@ def read_gaussianlss_boxes(path: str | os.PathLike) -> np.ndarray:
         return data["gt_box"]
 
 
+def gaussianlss_index_record(sample, raster_grid: BEVGrid | None = None, dataroot=None, map_name: str = "") -> dict:
+    """Return one entry of GaussianLSS's ``<scene>.json`` for a sample (the fields its ``Sample`` and loader read).
+
+    Everything is in the flat ego frame of ``gt_box``: ``pose`` = ``T_global_flat`` [4, 4],
+    ``pose_inverse``, ``lidar_record`` (the ego pose: ``translation``, ``rotation`` wxyz,
+    ``timestamp``), camera fields with extrinsics ``T_cam_flat``, ``view``, ``map_name`` (ovrecon
+    reads no map: only GaussianLSS's map layers use it) and the file name ``gt_box``.
+    """
+    from ovrecon.paths import safe_name
+
+    token = safe_name(sample.token, "sample token")
+    T_ego_flat = np.linalg.inv(flat_from_ego(sample.T_global_ego).matrix)
+    T_global_flat = sample.T_global_ego.matrix @ T_ego_flat
+    T_global_ego = sample.T_global_ego
+    lidar_record = {"token": "", "timestamp": int(sample.timestamp),
+                    "rotation": matrix_to_quat(T_global_ego.rotation).tolist(),
+                    "translation": np.asarray(T_global_ego.matrix[:3, 3], float).tolist()}
+    return {"scene": sample.scene_name, "map_name": map_name, "token": sample.token, "pose": T_global_flat.tolist(),
+            "pose_inverse": np.linalg.inv(T_global_flat).tolist(), "lidar_record": lidar_record,
+            **_camera_records(sample, T_ego_flat, dataroot), "view": cvt_view_matrix(raster_grid or BEVGrid()).tolist(),
+            "gt_box": f"gt_box_{token}.npz"}
+
+
+def export_scene_index(run, scene, dataroot=None, grid: BEVGrid | None = None) -> dict[str, Path]:
+    """Write ``export/cvt/<scene>.json`` and ``export/gaussianlss/<scene>.json``; return {"cvt", "gaussianlss": path}.
+
+    Lists the keyframes of `scene` that are done in `run` (``boxes/`` written), in scene order:
+    the per-scene index that CVT's and GaussianLSS's generated-dataset loaders open
+    (``labels_dir/<scene>.json`` beside the ``labels_dir/<scene>/`` folder of label files).
+    """
+    from ovrecon.paths import inside, safe_name
+
+    done = [s for s in scene.samples if run.is_done(s.token, "boxes")]
+    if not done:
+        raise InvalidValueError(f"{run.root}: no boxes/ for scene {scene.name} to index")
+    name = safe_name(scene.name, "scene name")
+    paths = {"cvt": inside(run.export_dir, "cvt", f"{name}.json", what="scene name"),
+             "gaussianlss": inside(run.export_dir, "gaussianlss", f"{name}.json", what="scene name")}
+    write_json(paths["cvt"], [cvt_index_record(s, grid, dataroot) for s in done])
+    write_json(paths["gaussianlss"], [gaussianlss_index_record(s, grid, dataroot) for s in done])
+    return paths
+
+
 # nuScenes detection results -------------------------------------------------------------------
 def nuscenes_results(boxes_by_sample: Mapping[str, tuple[Sequence, RigidTransform]],
                      meta: dict | None = None) -> dict:
@@ -264,21 +437,23 @@ def write_nuscenes_results(path: str | os.PathLike, boxes_by_sample: Mapping[str
 
 
 # One sample / one run -------------------------------------------------------------------------
-def export_sample(run, sample, boxes, classes: Sequence[str], grid: BEVGrid | None = None) -> BEVRaster:
-    """Rasterize a sample's `LabeledBox` values and write every per-sample output; return the raster.
+def export_sample(run, sample, boxes, classes: Sequence[str], grid: BEVGrid | None = None,
+                  raster_rule: str = "centre") -> BEVRaster:
+    """Rasterize a sample's `LabeledBox` values under `raster_rule` and write every per-sample output; return the raster.
 
-    Writes ``bev/<token>.npz`` and ``.png``, ``export/cvt/<scene>/`` and
-    ``export/gaussianlss/<scene>/`` files into the `ovrecon.run.RunDirectory` `run`.
+    Writes ``bev/<token>.npz`` and ``.png``, ``export/cvt/<scene>/`` (bev, visibility, aux) and
+    ``export/gaussianlss/<scene>/`` files into the `ovrecon.run.RunDirectory` `run`; the
+    per-scene index files are `export_scene_index`'s.
     """
     from ovrecon.bev.rasterize import rasterize_labeled_boxes
 
-    raster = rasterize_labeled_boxes(boxes, classes, grid)
+    raster = rasterize_labeled_boxes(boxes, classes, grid, raster_rule)
     write_bev_npz(run.bev_path(sample.token), raster)
     write_bev_preview(run.bev_path(sample.token).with_suffix(".png"), raster)
     from ovrecon.paths import inside, safe_name
 
     token = safe_name(sample.token, "sample token")
-    write_cvt_labels(inside(run.export_dir, "cvt", sample.scene_name, what="scene name"), token, raster)
+    write_cvt_labels(inside(run.export_dir, "cvt", sample.scene_name, what="scene name"), token, raster, boxes)
     write_gaussianlss_boxes(inside(run.export_dir, "gaussianlss", sample.scene_name, what="scene name"), token, boxes,
                             sample.T_global_ego)
     return raster

@@ -1,8 +1,16 @@
 """Boxes -> BEV rasters: per-class occupancy, instance ids and visibility on a `BEVGrid`.
 
 Convention:
-    A cell belongs to a box when the cell's centre lies inside (or on the edge of) the box's
-    footprint, the xy polygon of its bottom face (`Box3D.footprint`). Rasters are indexed
+    Two raster rules (``rule``):
+
+    - ``"centre"`` (the default): a cell belongs to a box when the cell's centre lies inside (or
+      on the edge of) the box's footprint, the xy polygon of its bottom face (`Box3D.footprint`).
+    - ``"polygon"``: CVT's and GaussianLSS's generator convention. The footprint's vertices are
+      mapped to pixel coordinates with their view matrix (``u = W/2 - y / res``,
+      ``v = H/2 - x / res``: pixel (v, u) = (row, col) sits at x = 50 - 0.5 v, y = 50 - 0.5 u,
+      half a cell from ovrecon's cell centres), rounded with ``np.round`` (half to even) and
+      filled with ``cv2.fillPoly`` (8-connected, boundary included).
+ Rasters are indexed
     ``[row, col]`` with the grid's axes (row 0 = front, col 0 = left, see `BEVGrid`).
     ``labels[c]`` is 1 where some box of class ``classes[c]`` covers the cell; ``instance`` is
     ``i + 1`` for the **highest** index i among the boxes covering the cell (later boxes are
@@ -23,6 +31,7 @@ from ovrecon.errors import FrameMismatchError, InvalidValueError, ShapeError
 from ovrecon.geometry import BEVGrid, Box3D
 
 log = logging.getLogger(__name__)
+RASTER_RULES = ("centre", "polygon")
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,6 +45,7 @@ class BEVRaster:
         classes: the channel names.
         grid: the BEV grid.
         empty_boxes: indices of boxes that were drawn but cover no cell centre (tiny, or outside the grid).
+        rule: the raster rule that drew it, one of `RASTER_RULES`.
     """
 
     labels: np.ndarray
@@ -44,8 +54,10 @@ class BEVRaster:
     classes: tuple[str, ...]
     grid: BEVGrid = field(default_factory=BEVGrid)
     empty_boxes: tuple[int, ...] = ()
+    rule: str = "centre"
 
     def __post_init__(self):
+        require_raster_rule(self.rule)
         H, W = self.grid.shape
         C = len(self.classes)
         for name, array, shape, dtype in (("labels", self.labels, (C, H, W), np.uint8),
@@ -67,6 +79,13 @@ class BEVRaster:
         if not picked:
             return np.zeros(self.grid.shape, bool)
         return self.labels[picked].any(axis=0)
+
+
+def require_raster_rule(rule: str) -> str:
+    """Return `rule` when it is one of `RASTER_RULES`; raise `InvalidValueError` naming it otherwise."""
+    if rule not in RASTER_RULES:
+        raise InvalidValueError(f"raster rule: expected one of {', '.join(RASTER_RULES)}, got {rule!r}")
+    return rule
 
 
 def footprints(boxes: Sequence[Box3D]) -> np.ndarray:
@@ -147,8 +166,48 @@ def footprint_cells(fp: np.ndarray, grid: BEVGrid) -> tuple[np.ndarray, np.ndarr
     return box[inside], rows[inside], cols[inside]
 
 
+def polygon_cells(fp: np.ndarray, grid: BEVGrid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return (box index [K], row [K], col [K]) of the cells ``cv2.fillPoly`` marks for each footprint.
+
+    Args:
+        fp: [B, 4, 2] footprints (ego xy).
+        grid: the BEV grid.
+
+    The ``"polygon"`` rule (CVT's generator): vertices in CVT's pixel coordinates (see the
+    module's Convention), rounded, filled 8-connected with the boundary included.
+    """
+    import cv2
+
+    H, W = grid.shape
+    fp = np.asarray(fp, float).reshape(-1, 4, 2)
+    u = (grid.half_extent - fp[..., 1]) / grid.resolution  # CVT's view matrix: u = W/2 - y / res
+    v = (grid.half_extent - fp[..., 0]) / grid.resolution
+    pixels = np.round(np.stack([u, v], axis=-1))  # [B, 4, (u, v)], half to even as numpy's round
+    buf = np.zeros((H, W), np.uint8)
+    parts_k, parts_r, parts_c = [], [], []
+    for b in range(len(fp)):
+        buf.fill(0)
+        cv2.fillPoly(buf, [pixels[b].astype(np.int32)], 1, cv2.LINE_8)
+        r, c = np.nonzero(buf)
+        parts_k.append(np.full(len(r), b, np.int64))
+        parts_r.append(r.astype(np.int64))
+        parts_c.append(c.astype(np.int64))
+    if not parts_k:
+        empty = np.zeros(0, np.int64)
+        return empty, empty, empty
+    return np.concatenate(parts_k), np.concatenate(parts_r), np.concatenate(parts_c)
+
+
+def box_cells(fp: np.ndarray, grid: BEVGrid, rule: str = "centre") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return (box index [K], row [K], col [K]) of the cells of footprints [B, 4, 2] under `rule`."""
+    if require_raster_rule(rule) == "polygon":
+        return polygon_cells(fp, grid)
+    return footprint_cells(fp, grid)
+
+
 def rasterize_boxes(boxes: Sequence[Box3D], labels: Sequence[str], classes: Sequence[str],
-                    grid: BEVGrid | None = None, visibility: Sequence[int] | None = None) -> BEVRaster:
+                    grid: BEVGrid | None = None, visibility: Sequence[int] | None = None,
+                    rule: str = "centre") -> BEVRaster:
     """Return the `BEVRaster` of boxes (ego frame) with one label each, on `grid`.
 
     Args:
@@ -157,7 +216,9 @@ def rasterize_boxes(boxes: Sequence[Box3D], labels: Sequence[str], classes: Sequ
         classes: the C channel names, in order.
         grid: the BEV grid (default 200 x 200 at 0.5 m).
         visibility: B visibility tokens 0..4 (0 = unknown), default all 0.
+        rule: ``"centre"`` (cell centre inside the footprint) or ``"polygon"`` (CVT's fillPoly).
     """
+    require_raster_rule(rule)
     grid = grid or BEVGrid()
     classes = tuple(classes)
     if len(set(classes)) != len(classes):
@@ -181,7 +242,7 @@ def rasterize_boxes(boxes: Sequence[Box3D], labels: Sequence[str], classes: Sequ
     instance = np.zeros((H, W), np.int32)
     visibility_map = np.zeros((H, W), np.uint8)
     fp = footprints([boxes[i] for i in kept])
-    k, rows, cols = footprint_cells(fp, grid)
+    k, rows, cols = box_cells(fp, grid, rule)
     box_index = kept[k]
     out_labels[cls[box_index], rows, cols] = 1
     flat = rows * W + cols
@@ -192,7 +253,7 @@ def rasterize_boxes(boxes: Sequence[Box3D], labels: Sequence[str], classes: Sequ
     empty = tuple(int(i) for i in kept[~covered])
     if empty:
         log.debug("rasterize: %d box(es) cover no cell centre (smaller than a cell, or outside the grid)", len(empty))
-    return BEVRaster(out_labels, instance, visibility_map, classes, grid, empty)
+    return BEVRaster(out_labels, instance, visibility_map, classes, grid, empty, rule)
 
 
 def rasterize_boxes_reference(boxes: Sequence[Box3D], labels: Sequence[str], classes: Sequence[str],
@@ -237,10 +298,11 @@ def points_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     return inside
 
 
-def rasterize_labeled_boxes(boxes, classes: Sequence[str], grid: BEVGrid | None = None) -> BEVRaster:
-    """Return the raster of `ovrecon.labels.LabeledBox` values (their label and visibility)."""
+def rasterize_labeled_boxes(boxes, classes: Sequence[str], grid: BEVGrid | None = None,
+                            rule: str = "centre") -> BEVRaster:
+    """Return the raster of `ovrecon.labels.LabeledBox` values (their label and visibility) under `rule`."""
     return rasterize_boxes([b.box for b in boxes], [b.label for b in boxes], classes, grid,
-                           [b.visibility for b in boxes])
+                           [b.visibility for b in boxes], rule)
 
 
 def rasterize_annotations(annotations, classes: Sequence[str], grid: BEVGrid | None = None) -> BEVRaster:

@@ -52,6 +52,9 @@ class LabelConfig:
         prune: mask-box agreement bounds.
         min_visibility_points: a view's box needs this many of its own LiDAR points in the camera
             to give foreground point prompts (fewer: the hull alone initialises the segmenter).
+        raster_rule: how boxes become BEV cells: "centre" (default: a cell whose centre lies in
+            the footprint) or "polygon" (CVT's and GaussianLSS's cv2.fillPoly on rounded
+            vertices, boundary included); see `ovrecon.bev.rasterize`.
     """
 
     segmenter: str = "grabcut"
@@ -63,8 +66,13 @@ class LabelConfig:
     views: ViewConfig = field(default_factory=ViewConfig)
     prune: PruneConfig = field(default_factory=PruneConfig)
     min_visibility_points: int = 3
+    raster_rule: str = "centre"
 
     def __post_init__(self):
+        from ovrecon.bev.rasterize import RASTER_RULES
+
+        if self.raster_rule not in RASTER_RULES:
+            raise ConfigError(f"raster_rule must be one of {', '.join(RASTER_RULES)}, got {self.raster_rule!r}")
         if self.batch_size < 1:
             raise ConfigError(f"batch_size must be >= 1, got {self.batch_size}")
         if self.nsweeps < 1:

@@ -2,7 +2,8 @@
 
 Per keyframe the files are written in a fixed order, each atomically: ``masks/<sample>/*.png``,
 ``bev/<sample>.npz`` and ``.png``, ``export/cvt/<scene>/``, ``export/gaussianlss/<scene>/``, ``stats/<sample>.json``
-and last ``boxes/<sample>.json``, which marks the keyframe done. A run killed at any moment
+and last ``boxes/<sample>.json``, which marks the keyframe done. The per-scene index files
+``export/cvt/<scene>.json`` and ``export/gaussianlss/<scene>.json`` are written after the keyframes. A run killed at any moment
 leaves whole files only; the re-run redoes the keyframes without ``boxes/`` and, since every
 step is deterministic, gives the same bytes as an uninterrupted run.
 """
@@ -113,7 +114,7 @@ def label_and_write(sample, run: RunDirectory, models, config: LabelConfig) -> d
     result = label_sample(sample, proposals, segmenter, classifier, vocab, config)
     for channel, mask in result.masks.items():
         write_png(run.sample_folder("masks", sample.token, f"{safe_name(channel, 'camera channel')}.png"), mask)
-    export_sample(run, sample, result.boxes, vocab.names)
+    export_sample(run, sample, result.boxes, vocab.names, raster_rule=config.raster_rule)
     stats = result.report()
     write_json(run.sample_folder("stats", f"{safe_name(sample.token, 'sample token')}.json"), stats)
     write_labeled_boxes(run.boxes_path(sample.token), sample.token, result.boxes)  # last: marks the keyframe done
@@ -155,7 +156,7 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     written to ``proposals/`` first (reused on re-runs). Keyframes already labeled are skipped
     unless `force`. A run directory of another scene is refused.
     """
-    from ovrecon.bev.export import export_results
+    from ovrecon.bev.export import export_results, export_scene_index
     from ovrecon.labels import read_labeled_boxes
     from ovrecon.progress import progress
     from ovrecon.proposals.scene import propose_scene
@@ -204,6 +205,7 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     seconds = time.perf_counter() - start
 
     export_results(run, subset)
+    export_scene_index(run, subset, dataroot=dataset.dataroot)
     evaluation = None
     if all(s.has_annotations for s in chosen):
         from ovrecon.evaluate import evaluate_run

@@ -29,7 +29,8 @@ def test_npz_round_trip(tmp_path):
         np.testing.assert_array_equal(getattr(back, name), getattr(r, name))
     assert back.classes == CLASSES and back.grid == r.grid
     with np.load(tmp_path / "s.npz") as data:
-        assert set(data.files) == {"labels", "instance", "visibility", "classes", "grid"}
+        assert set(data.files) == {"labels", "instance", "visibility", "classes", "grid", "raster_rule"}
+        assert str(data["raster_rule"]) == "centre"
 
 
 def test_npz_missing_key(tmp_path):
@@ -48,7 +49,8 @@ def test_preview_has_class_colours_legend_and_ego(tmp_path):
 
 def test_cvt_bits_round_trip(tmp_path):
     r = _raster()
-    bev_path, vis_path = write_cvt_labels(tmp_path, "tok", r)
+    paths = write_cvt_labels(tmp_path, "tok", r)
+    bev_path, vis_path = paths["bev"], paths["visibility"]
     assert bev_path.name == "bev_tok.png" and vis_path.name == "visibility_tok.png"
     channels, vis = read_cvt_labels(tmp_path, "tok")
     assert channels.shape == (200, 200, 12)
