@@ -113,3 +113,51 @@ def test_fast_path_matches_point_in_polygon_reference(specs):
         if diff.any():  # only cell centres exactly on an edge may differ between the two rules
             idx = np.nonzero(diff)
             assert _near_an_edge(boxes, grid, idx[-2], idx[-1]), name
+
+
+def test_polygon_rule_fills_cvt_pixels_boundary_included():
+    # Footprint x in [-1, 1], y in [-0.5, 0.5]: CVT pixels v = 100 - 2x in [98, 102], u = 100 - 2y in [99, 101].
+    box = Box3D.from_yaw([0.0, 0.0, 0.5], [1.0, 2.0, 1.0], 0.0, "ego")
+    poly = rasterize_boxes([box], ["car"], ["car"], rule="polygon")
+    rows, cols = np.nonzero(poly.channel("car"))
+    assert (rows.min(), rows.max(), cols.min(), cols.max()) == (98, 102, 99, 101) and len(rows) == 15
+    assert poly.rule == "polygon" and poly.instance[100, 100] == 1
+    centre = rasterize_boxes([box], ["car"], ["car"])
+    rows, cols = np.nonzero(centre.channel("car"))
+    assert (rows.min(), rows.max(), cols.min(), cols.max()) == (98, 101, 99, 100) and len(rows) == 8
+    assert centre.rule == "centre"
+
+
+def test_polygon_rule_rounds_vertices_half_to_even():
+    # A vertex at v = 98.5 rounds to 98 (even), at v = 101.5 to 102: numpy's round, as CVT's ``.round()``.
+    box = Box3D.from_yaw([0.0, 0.0, 0.5], [1.0, 1.5, 1.0], 0.0, "ego")  # x in [-0.75, 0.75]: v in [98.5, 101.5]
+    rows, _ = np.nonzero(rasterize_boxes([box], ["car"], ["car"], rule="polygon").channel("car"))
+    assert (rows.min(), rows.max()) == (98, 102)
+
+
+def test_polygon_rule_on_a_rotated_box_covers_its_centre_rule_cells():
+    box = Box3D.from_yaw([7.3, -4.1, 0.8], [1.9, 4.6, 1.6], 0.7, "ego")
+    poly = rasterize_boxes([box], ["car"], ["car"], rule="polygon").channel("car")
+    centre = rasterize_boxes([box], ["car"], ["car"]).channel("car")
+    assert poly.sum() > centre.sum() > 0
+    # CVT's pixels sit half a cell before ovrecon's (towards the front-left): shift to compare.
+    shifted = np.zeros_like(poly)
+    shifted[1:, 1:] = centre[:-1, :-1]
+    assert (poly[shifted > 0] > 0).mean() > 0.95
+
+
+def test_unknown_raster_rule_is_refused():
+    box = Box3D.from_yaw([0.0, 0.0, 0.5], [1.0, 2.0, 1.0], 0.0, "ego")
+    with pytest.raises(InvalidValueError, match="raster rule: expected one of centre, polygon, got 'fill'"):
+        rasterize_boxes([box], ["car"], ["car"], rule="fill")
+    from ovrecon.errors import ConfigError
+    from ovrecon.pipeline.config import LabelConfig
+
+    with pytest.raises(ConfigError, match="raster_rule must be one of centre, polygon"):
+        LabelConfig(raster_rule="fill")
+    assert LabelConfig.from_dict(LabelConfig(raster_rule="polygon").to_dict()).raster_rule == "polygon"
+
+
+def test_polygon_rule_with_no_boxes():
+    raster = rasterize_boxes([], [], ["car"], rule="polygon")
+    assert raster.labels.sum() == 0 and raster.rule == "polygon"
