@@ -9,17 +9,23 @@ Convention:
       ``decode(img, 12)`` in CVT's ``data/common.py``) in a 16-bit PNG; channel order
       ``lane, road_segment, road_divider, lane_divider, car, truck, bus, trailer, construction,
       pedestrian, motorcycle, bicycle``: the four map channels stay 0 (ovrecon draws no map);
-      ``visibility_<token>.png`` is uint8, the visibility token where an object is, 255 elsewhere
-      (CVT's "no object" value). CVT builds both in the yaw-only ("flat") ego frame with a
-      rounded-corner ``cv2.fillPoly``; ovrecon uses its own ego-frame cell-centre rasters,
-      which agree up to half a cell at box edges and the ego frame's pitch and roll.
+      ``visibility_<token>.png`` is uint8, the visibility token of the vehicle box drawn last at
+      a cell, 255 elsewhere (pedestrians included: CVT's ``get_dynamic_objects`` covers
+      ``vehicle.*`` only); ``aux_<token>.npz`` key ``aux`` float32 [H, W, 8] (`CVT_AUX_CHANNELS`,
+      CVT's loader reads ``aux[..., 1]`` as ``center``). ``<scene>.json`` beside the folder lists
+      the samples (`cvt_index_record`). The rasters are ovrecon's (ego frame, the run's raster
+      rule); the index's ``pose`` and ``extrinsics`` use that same ego frame, where CVT uses its
+      yaw-only ("flat") frame: labels and cameras agree, up to the ego's pitch and roll in what
+      "flat" means.
     - **GaussianLSS** (HCIS-Lab/GaussianLSS, ``get_gt_box``): ``gt_box_<token>.npz`` with key
       ``gt_box``, float (N, 9) rows ``[cx, cy, l, w, cz, h, yaw, cls, vis]`` in the flat ego frame
       (ego pose with its pitch and roll removed), yaw the nuScenes heading in that frame (CCW
       from +x; GaussianLSS's loader turns it into ``-yaw - pi/2`` for its own rotation matrix),
       ``cls`` the index in GaussianLSS's DYNAMIC list ``car, truck, bus, trailer, construction,
-      pedestrian, motorcycle, bicycle, emergency`` and ``vis`` the visibility token. Note that
+      pedestrian, motorcycle, bicycle, emergency`` (strollers and wheelchairs are pedestrians, as
+      its category-token match makes them) and ``vis`` the visibility token. Note that
       GaussianLSS's docstring says ``w, l`` but its code writes ``l, w``: we follow the code.
+      ``<scene>.json`` (`gaussianlss_index_record`) is in the flat frame too.
     - **nuScenes detection results** JSON of the boxes (global frame), readable by
       `ovrecon.proposals.importers.import_nuscenes_results` and the nuScenes devkit.
 """
