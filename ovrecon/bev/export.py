@@ -275,8 +275,13 @@ def _camera_records(sample, T_ego_frame: np.ndarray, dataroot) -> dict:
     """Return CVT's camera fields of a sample: cam_ids, cam_channels, images, intrinsics, extrinsics.
 
     ``extrinsics`` are ``T_cam_frame`` [4, 4] for the frame that ``T_ego_frame`` maps into the ego
-    frame (identity: the ego frame itself); ``images`` paths relative to `dataroot` when inside it.
+    frame (identity: the ego frame itself); ``images`` paths relative to `dataroot` (the folder of
+    an info ``.pkl``) when inside it, the trainers' ``dataset_dir``; absolute otherwise.
     """
+    root = None
+    if dataroot is not None:
+        root = Path(dataroot).resolve()
+        root = root.parent if root.is_file() else root
     record = {"cam_ids": [], "cam_channels": [], "images": [], "intrinsics": [], "extrinsics": []}
     for cam_id, channel in enumerate(CVT_CAMERAS):
         image = sample.cameras.get(channel)
@@ -284,7 +289,7 @@ def _camera_records(sample, T_ego_frame: np.ndarray, dataroot) -> dict:
             continue
         path = Path(image.path)
         try:
-            path = path.resolve().relative_to(Path(dataroot).resolve()) if dataroot is not None else path
+            path = path.resolve().relative_to(root) if root is not None else path
         except ValueError:
             pass  # outside the dataroot: the absolute path, which pathlib's join keeps
         record["cam_ids"].append(cam_id)
