@@ -201,7 +201,8 @@ def cvt_vehicle_targets(boxes, grid: BEVGrid | None = None, rule: str = "centre"
     channels (`CVT_AUX_CHANNELS`), in pixel units of the raster's (u = column, v = row):
     0 segmentation 255 / 0; 1 centre score ``exp(-|offset|^2)``; 2-3 offset from the cell to the
     box centre (u, v); 4-5 unit vector from the centre to the front (u, v); 6 half length; 7 half
-    width. ``visibility`` is the box's token, `CVT_NO_OBJECT` (255) where no vehicle is.
+    width. ``visibility`` is the box's token, `CVT_NO_OBJECT` (255) where no vehicle is and where
+    the box's visibility is unknown (0).
     """
     from ovrecon.bev.rasterize import box_cells, footprints, require_raster_rule
 
@@ -232,7 +233,8 @@ def cvt_vehicle_targets(boxes, grid: BEVGrid | None = None, rule: str = "centre"
         aux[r, c, 4:6] = direction
         aux[r, c, 6] = l / 2 / grid.resolution
         aux[r, c, 7] = w / 2 / grid.resolution
-        visibility[r, c] = b.visibility
+        # Unknown visibility (0) is CVT's "none" (255): its min_visibility filter keeps the cell.
+        visibility[r, c] = b.visibility if b.visibility > 0 else CVT_NO_OBJECT
     return aux, visibility
 
 

@@ -131,8 +131,9 @@ def test_cvt_aux_and_visibility_are_vehicle_targets(run):
         vehicle_cells = raster.union(sorted(VEHICLES))
         assert vehicle_cells.sum() > 0
         np.testing.assert_array_equal(aux[..., 0], 255.0 * vehicle_cells)
-        np.testing.assert_array_equal(vis == 255, ~vehicle_cells)  # 255 also on pedestrian-only cells
-        assert set(np.unique(vis[vehicle_cells])) <= {b.visibility for b in boxes if b.label in VEHICLES}
+        assert (vis[~vehicle_cells] == 255).all()  # 255 also on pedestrian-only cells
+        assert set(np.unique(vis[vehicle_cells])) <= {b.visibility or 255 for b in boxes if b.label in VEHICLES}
+        assert (vis[vehicle_cells] < 255).any()
         # Offsets point from each cell to the centre of a vehicle box in the raster's pixel coordinates;
         # CVT's loader feeds aux[..., 1] (exp(-|offset|^2)) to its centre loss.
         shift = 0.0 if rule == "polygon" else 0.5
@@ -188,6 +189,29 @@ def test_raster_rule_is_in_the_manifest_and_the_npz(run):
     for npz in (root / "bev").glob("*.npz"):
         with np.load(npz) as data:
             assert str(data["raster_rule"]) == rule
+
+
+def test_cvt_vehicle_targets_of_no_vehicle_and_unknown_visibility():
+    from ovrecon.bev.export import cvt_vehicle_targets
+
+    aux, vis = cvt_vehicle_targets([])
+    assert aux.shape == (200, 200, 8) and aux.sum() == 0 and (vis == 255).all()
+    walker = LabeledBox(Box3D.from_yaw([4.0, 1.0, 0.9], [0.7, 0.7, 1.8], 0.0, "ego"), "pedestrian", visibility=4)
+    car = LabeledBox(Box3D.from_yaw([10.0, -3.0, 0.8], [2.0, 4.5, 1.6], 0.4, "ego"), "car", visibility=0)
+    aux, vis = cvt_vehicle_targets([walker, car], rule="polygon")
+    assert (vis == 255).all() and aux[..., 0].sum() > 0
+    rows, cols = np.nonzero(aux[..., 0])
+    assert rows.mean() == pytest.approx(100 - 2 * 10.0, abs=1) and cols.mean() == pytest.approx(100 + 2 * 3.0, abs=1)
+    np.testing.assert_allclose(aux[rows, cols, 6:8].mean(axis=0), [4.5, 2.0], atol=1e-5)  # half l, w in pixels
+
+
+def test_scene_index_needs_labeled_keyframes(tmp_path, dataset):
+    from ovrecon.bev.export import export_scene_index
+    from ovrecon.errors import InvalidValueError
+    from ovrecon.run import RunDirectory
+
+    with pytest.raises(InvalidValueError, match=f"no boxes/ for scene {SCENE} to index"):
+        export_scene_index(RunDirectory(tmp_path / "run"), dataset.scene(SCENE))
 
 
 def test_gaussianlss_maps_strollers_and_wheelchairs_to_pedestrian():
