@@ -205,7 +205,7 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     seconds = time.perf_counter() - start
 
     export_results(run, subset)
-    export_scene_index(run, subset, dataroot=dataset.dataroot)
+    export_scene_index(run, scene, dataroot=dataset.dataroot)  # every keyframe labeled so far, not only this call's
     evaluation = None
     if all(s.has_annotations for s in chosen):
         from ovrecon.evaluate import evaluate_run

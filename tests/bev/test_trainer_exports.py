@@ -232,3 +232,13 @@ def test_cli_raster_rule_option(tmp_path):
     assert result.exit_code == 2 and "'fill' is not one of 'centre', 'polygon'" in result.output
     result = CliRunner().invoke(cli, ["label", "--help"])
     assert "--raster-rule [centre|polygon]" in result.output
+
+
+def test_scene_index_keeps_keyframes_of_earlier_calls(tmp_path, dataset):
+    root = tmp_path / "run"
+    label_scene(dataset, SCENE, root, LabelConfig(segmenter="box"), samples="0")
+    label_scene(dataset, SCENE, root, LabelConfig(segmenter="box"), samples="1")
+    scene = dataset.scene(SCENE)
+    for folder in ("cvt", "gaussianlss"):
+        entries = json.loads((root / "export" / folder / f"{SCENE}.json").read_text())
+        assert [e["token"] for e in entries] == [s.token for s in scene.samples[:2]]
