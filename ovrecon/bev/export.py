@@ -226,27 +226,103 @@ def read_gaussianlss_boxes(path: str | os.PathLike) -> np.ndarray:
 
 
 # nuScenes detection results -------------------------------------------------------------------
+# The devkit's DETECTION_NAMES, in its order: the only names its DetectionBox accepts.
+NUSCENES_DETECTION_NAMES = ("car", "truck", "bus", "trailer", "construction_vehicle", "pedestrian", "motorcycle",
+                            "bicycle", "traffic_cone", "barrier")
+# nuScenes categories that the detection challenge folds into one of its classes (the devkit's
+# category_to_detection_name), by full name and by last component. Every other category
+# (stroller, wheelchair, personal_mobility, emergency vehicles, animals, debris, ...) the challenge
+# ignores, so ovrecon's labels of them go to the open-vocabulary file, never to a parent class.
+_DETECTION_FROM_CATEGORY = {
+    "movable_object.barrier": "barrier", "vehicle.bicycle": "bicycle", "vehicle.bus.bendy": "bus",
+    "vehicle.bus.rigid": "bus", "vehicle.car": "car", "vehicle.construction": "construction_vehicle",
+    "vehicle.motorcycle": "motorcycle", "human.pedestrian.adult": "pedestrian", "human.pedestrian.child": "pedestrian",
+    "human.pedestrian.construction_worker": "pedestrian", "human.pedestrian.police_officer": "pedestrian",
+    "movable_object.trafficcone": "traffic_cone", "vehicle.trailer": "trailer", "vehicle.truck": "truck",
+    "adult": "pedestrian", "child": "pedestrian", "construction_worker": "pedestrian", "police_officer": "pedestrian",
+    "trafficcone": "traffic_cone", "construction": "construction_vehicle",
+}
+NUSCENES_VEHICLES = ("car", "truck", "bus", "trailer", "construction_vehicle")
+NUSCENES_CYCLES = ("bicycle", "motorcycle")
+MOVING_SPEED = 0.5  # m/s: above it a box's attribute is the moving one (the nuScenes baselines' threshold)
+NUSCENES_RESULTS = "nuscenes_results.json"
+OPEN_VOCABULARY_RESULTS = "open_vocabulary_results.json"
+_DEFAULT_META = {"use_camera": True, "use_lidar": True, "use_radar": False, "use_map": False, "use_external": False}
+
+
+def detection_name(label: str) -> str | None:
+    """Return the nuScenes detection class of a label, or None when the detection challenge has none.
+
+    The ten detection names map to themselves; nuScenes categories the challenge folds into a
+    class map to it (``human.pedestrian.child`` and ``child`` -> ``pedestrian``); anything else
+    (``stroller``, ``wheelchair``, ...) gives None: the challenge ignores those categories.
+    """
+    if label in NUSCENES_DETECTION_NAMES:
+        return label
+    return _DETECTION_FROM_CATEGORY.get(label)
+
+
+def default_attribute(name: str, velocity_xy: Sequence[float] | None) -> str:
+    """Return the nuScenes attribute the devkit expects for a detection class at a velocity (m/s, any frame).
+
+    Vehicles ``vehicle.moving`` / ``vehicle.parked``, pedestrians ``pedestrian.moving`` /
+    ``pedestrian.standing``, bicycles and motorcycles ``cycle.with_rider`` / ``cycle.without_rider``,
+    moving when the speed exceeds `MOVING_SPEED`; no velocity counts as standing still.
+    ``traffic_cone``, ``barrier`` and labels outside the ten classes have none (``""``).
+    """
+    speed = 0.0 if velocity_xy is None else float(np.hypot(*np.asarray(velocity_xy, float)[:2]))
+    moving = speed > MOVING_SPEED
+    if name in NUSCENES_VEHICLES:
+        return "vehicle.moving" if moving else "vehicle.parked"
+    if name == "pedestrian":
+        return "pedestrian.moving" if moving else "pedestrian.standing"
+    if name in NUSCENES_CYCLES:
+        return "cycle.with_rider" if moving else "cycle.without_rider"
+    return ""
+
+
+def _result_records(token: str, boxes: Sequence, T_global_ego: RigidTransform, open_vocabulary: bool) -> list[dict]:
+    """Return the result records of one sample: detection classes, or (`open_vocabulary`) the other labels."""
+    records = []
+    for b in boxes:
+        name = detection_name(b.label)
+        if (name is None) != open_vocabulary:
+            continue
+        g = b.box.transform(T_global_ego)
+        velocity = _global_velocity(b, T_global_ego)
+        records.append({
+            "sample_token": token, "translation": g.center.tolist(), "size": g.wlh.tolist(),
+            "rotation": matrix_to_quat(g.rotation).tolist(), "velocity": velocity,
+            "detection_name": b.label if open_vocabulary else name, "detection_score": float(b.score),
+            "attribute_name": "" if open_vocabulary else default_attribute(name, velocity),
+        })
+    return records
+
+
 def nuscenes_results(boxes_by_sample: Mapping[str, tuple[Sequence, RigidTransform]],
                      meta: dict | None = None) -> dict:
     """Return a nuScenes detection-results dict of {token: (LabeledBoxes, T_global_ego)} (global frame).
 
-    ``detection_name`` is the box's label, ``detection_score`` its score, ``velocity`` the box's
-    (global frame, from its track's motion; (0, 0) for boxes without measured motion) and
-    ``attribute_name`` empty (pseudo-labels have none).
+    Only boxes whose label has a detection class (`detection_name`) are written, under that class;
+    the others go to `open_vocabulary_results`. Every sample gets a list, empty when it has no box
+    (the devkit checks that the results cover the evaluated samples). ``detection_score`` is the
+    box's score, ``velocity`` the box's track velocity in the global frame ((0, 0) for boxes without
+    measured motion) and ``attribute_name`` the class's default attribute at that velocity
+    (`default_attribute`).
     """
-    results = {}
-    for token, (boxes, T_global_ego) in boxes_by_sample.items():
-        records = []
-        for b in boxes:
-            g = b.box.transform(T_global_ego)
-            records.append({
-                "sample_token": token, "translation": g.center.tolist(), "size": g.wlh.tolist(),
-                "rotation": matrix_to_quat(g.rotation).tolist(), "velocity": _global_velocity(b, T_global_ego),
-                "detection_name": b.label, "detection_score": float(b.score), "attribute_name": "",
-            })
-        results[token] = records
-    meta = meta or {"use_camera": True, "use_lidar": True, "use_radar": False, "use_map": False, "use_external": False}
-    return {"meta": meta, "results": results}
+    results = {token: _result_records(token, boxes, T, False) for token, (boxes, T) in boxes_by_sample.items()}
+    return {"meta": dict(meta or _DEFAULT_META), "results": results}
+
+
+def open_vocabulary_results(boxes_by_sample: Mapping[str, tuple[Sequence, RigidTransform]],
+                            meta: dict | None = None) -> dict:
+    """Return the results dict of the boxes `nuscenes_results` leaves out (labels without a detection class).
+
+    The record layout is the nuScenes one; ``detection_name`` is ovrecon's label (e.g.
+    ``stroller``) and ``attribute_name`` is empty. The devkit's `DetectionEval` refuses these names.
+    """
+    results = {token: _result_records(token, boxes, T, True) for token, (boxes, T) in boxes_by_sample.items()}
+    return {"meta": dict(meta or _DEFAULT_META), "results": results}
 
 
 def _global_velocity(box, T_global_ego: RigidTransform) -> list[float]:
@@ -259,8 +335,15 @@ def _global_velocity(box, T_global_ego: RigidTransform) -> list[float]:
 
 def write_nuscenes_results(path: str | os.PathLike, boxes_by_sample: Mapping[str, tuple[Sequence, RigidTransform]],
                            meta: dict | None = None) -> None:
-    """Atomically write `nuscenes_results` as JSON."""
+    """Atomically write `nuscenes_results` (the ten detection classes) as JSON."""
     write_json(path, nuscenes_results(boxes_by_sample, meta))
+
+
+def write_open_vocabulary_results(path: str | os.PathLike,
+                                  boxes_by_sample: Mapping[str, tuple[Sequence, RigidTransform]],
+                                  meta: dict | None = None) -> None:
+    """Atomically write `open_vocabulary_results` (labels outside the detection classes) as JSON."""
+    write_json(path, open_vocabulary_results(boxes_by_sample, meta))
 
 
 # One sample / one run -------------------------------------------------------------------------
@@ -285,13 +368,18 @@ def export_sample(run, sample, boxes, classes: Sequence[str], grid: BEVGrid | No
 
 
 def export_results(run, scene) -> Path:
-    """Write ``export/nuscenes_results.json`` of the run's ``boxes/`` for the samples of `scene`; return its path."""
+    """Write ``export/nuscenes_results.json`` of the run's ``boxes/`` for the samples of `scene`; return its path.
+
+    Boxes whose label is not a detection class go to ``export/open_vocabulary_results.json``
+    beside it (same layout, see `open_vocabulary_results`), written on every call, empty or not.
+    """
     from ovrecon.labels import read_labeled_boxes
 
     by_sample = {s.token: (read_labeled_boxes(run.boxes_path(s.token))[1], s.T_global_ego)
                  for s in scene.samples if run.is_done(s.token, "boxes")}
     if not by_sample:
         raise InvalidValueError(f"{run.root}: no boxes/ for scene {scene.name} to export")
-    path = run.export_dir / "nuscenes_results.json"
+    path = run.export_dir / NUSCENES_RESULTS
+    write_open_vocabulary_results(run.export_dir / OPEN_VOCABULARY_RESULTS, by_sample)
     write_nuscenes_results(path, by_sample)
     return path
