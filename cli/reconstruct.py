@@ -25,10 +25,13 @@ from ovrecon.cli.options import dataroot_option, out_option
               help="Render and compare images at this width.")
 @click.option("--checkpoint-every", type=click.IntRange(min=1), default=100, show_default=True,
               help="Steps between checkpoints (checkpoints/last.pt; a re-run resumes from it).")
+@click.option("--sh-degree", type=click.Choice(["0", "3"]), default="3", show_default=True,
+              help="SH degree of gaussians.ply: 3 = the standard 3DGS layout (45 f_rest_*, zero: BAGS fits "
+                   "colours only), 0 = colours only (smaller file).")
 @out_option(help_text="Output folder (default: RUN/recon).")
 @dataroot_option
 def reconstruct(scene, labels_dir, iters, ratio, no_bev, depth_prior, mono_model, device, render_width,
-                checkpoint_every, out, dataroot):
+                checkpoint_every, sh_degree, out, dataroot):
     """Optimise BAGS Gaussians of SCENE; write gaussians.ply, renders/, metrics.json and checkpoints."""
     from ovrecon.dataset import open_dataset
     from ovrecon.errors import ConfigError
@@ -41,7 +44,7 @@ def reconstruct(scene, labels_dir, iters, ratio, no_bev, depth_prior, mono_model
     try:
         config = ReconstructConfig(iters=iters, ratio=ratio, use_bev=not no_bev, depth_prior=depth_prior,
                                    mono_model=mono_model, device=device, render_width=render_width,
-                                   checkpoint_every=checkpoint_every)
+                                   checkpoint_every=checkpoint_every, sh_degree=int(sh_degree))
     except ConfigError as exc:
         raise click.UsageError(str(exc)) from None
     dataset = open_dataset(dataroot)

@@ -2,10 +2,13 @@
 
 Convention:
     Binary little-endian, one float32 vertex property each, in this order: ``x y z``,
-    ``nx ny nz`` (zeros), ``f_dc_0..2`` (SH degree-0 coefficients), optional ``f_rest_*``
-    (higher SH bands, channel-major: all of red's coefficients, then green's, then blue's),
-    ``opacity`` (a logit), ``scale_0..2`` (log standard deviations), ``rot_0..3`` (a wxyz
-    quaternion, scalar first). Extra ``f_*`` feature columns are not written.
+    ``nx ny nz`` (zeros), ``f_dc_0..2`` (SH degree-0 coefficients), ``f_rest_*`` (the higher SH
+    bands, channel-major: all of red's coefficients, then green's, then blue's; 3 ((d + 1)^2 - 1)
+    of them for SH degree d, 45 for the default d = 3, zeros where the cloud has fewer fitted
+    coefficients), ``opacity`` (a logit), ``scale_0..2`` (log standard deviations), ``rot_0..3``
+    (a wxyz quaternion, scalar first). Extra ``f_*`` feature columns are not written. Degree 3
+    is what the reference 3DGS loader (graphdeco-inria ``GaussianModel.load_ply``) expects by
+    default; degree 0 (no ``f_rest_*``) is the smallest file, for viewers that show colours only.
 """
 
 from __future__ import annotations
@@ -18,9 +21,18 @@ from pathlib import Path
 import numpy as np
 
 from ovrecon.atomic import write_bytes
-from ovrecon.errors import CorruptFileError, MissingFileError, ShapeError
+from ovrecon.errors import CorruptFileError, InvalidValueError, MissingFileError, ShapeError
 
 SH_C0 = 0.28209479177387814  # Y_0^0; colour = 0.5 + SH_C0 * f_dc
+SH_DEGREES = (0, 1, 2, 3)
+DEFAULT_SH_DEGREE = 3  # the reference 3DGS loader's default max_sh_degree
+
+
+def sh_rest_count(sh_degree: int) -> int:
+    """Return the number of higher-band SH coefficients per colour channel of an SH degree ((d + 1)^2 - 1)."""
+    if sh_degree not in SH_DEGREES:
+        raise InvalidValueError(f"sh_degree: expected one of {SH_DEGREES}, got {sh_degree!r}")
+    return (sh_degree + 1) ** 2 - 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,10 +76,21 @@ def _property_names(rest_count: int) -> list[str]:
     return names
 
 
-def write_ply(path: str | os.PathLike, cloud: GaussianCloud) -> None:
-    """Atomically write `cloud` as a binary little-endian 3DGS PLY at `path`."""
-    n, k = len(cloud), cloud.sh_rest.shape[1]
-    rest = cloud.sh_rest.transpose(0, 2, 1).reshape(n, 3 * k)  # channel-major
+def write_ply(path: str | os.PathLike, cloud: GaussianCloud, sh_degree: int = DEFAULT_SH_DEGREE) -> None:
+    """Atomically write `cloud` as a binary little-endian 3DGS PLY of SH degree `sh_degree` at `path`.
+
+    The cloud's higher SH bands (``sh_rest``, K coefficients per channel) are padded with zeros
+    to the degree's ``(d + 1)^2 - 1``; a cloud with more fitted coefficients than the degree holds
+    is refused rather than cut.
+    """
+    n, fitted = len(cloud), cloud.sh_rest.shape[1]
+    k = sh_rest_count(sh_degree)
+    if fitted > k:
+        raise InvalidValueError(f"sh_degree: {sh_degree} holds {k} higher SH coefficients per channel, "
+                                f"the cloud has {fitted}; write it with a higher sh_degree")
+    sh_rest = np.zeros((n, k, 3), np.float32)
+    sh_rest[:, :fitted] = cloud.sh_rest
+    rest = sh_rest.transpose(0, 2, 1).reshape(n, 3 * k)  # channel-major
     columns = [cloud.means, np.zeros((n, 3), np.float32), cloud.sh_dc, rest, cloud.opacity_logits[:, None],
                cloud.log_scales, cloud.quats]
     data = np.ascontiguousarray(np.concatenate(columns, axis=1), dtype="<f4")

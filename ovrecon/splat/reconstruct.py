@@ -51,6 +51,8 @@ class ReconstructConfig:
         nsweeps: LiDAR sweeps aggregated per keyframe.
         checkpoint_every: steps between checkpoints.
         seed: torch/numpy seed.
+        sh_degree: SH degree of the layout of ``gaussians.ply`` (0..3; 3 = the reference 3DGS
+            loader's default, its ``f_rest_*`` zero: BAGS fits colours only).
     """
 
     iters: int = 200
@@ -63,6 +65,7 @@ class ReconstructConfig:
     nsweeps: int = 3
     checkpoint_every: int = 100
     seed: int = 0
+    sh_degree: int = 3
     weights: LossWeights = field(default_factory=LossWeights)
     densify: DensifyConfig | None = None  # None = DensifyConfig().scaled_to(iters)
     init: InitConfig = field(default_factory=InitConfig)
@@ -82,6 +85,8 @@ class ReconstructConfig:
             raise ConfigError(f"render_width: must be >= 16, got {self.render_width}")
         if self.checkpoint_every < 1:
             raise ConfigError(f"checkpoint_every: must be >= 1, got {self.checkpoint_every}")
+        if self.sh_degree not in (0, 1, 2, 3) or isinstance(self.sh_degree, bool):
+            raise ConfigError(f"sh_degree: expected 0, 1, 2 or 3, got {self.sh_degree!r}")
 
     @property
     def density(self) -> DensifyConfig:
@@ -351,9 +356,10 @@ def evaluate(model, views, raster_config, out_dir: Path | None = None) -> dict:
 
 
 def _same_config(saved: dict, config: ReconstructConfig) -> bool:
-    """Return whether a checkpoint's config is `config` (the checkpoint interval may differ: it changes no result)."""
+    """Return whether a checkpoint's config is `config` (the checkpoint interval and the PLY's SH degree may
+    differ: they change no optimisation result)."""
     current = config.to_dict()
-    ignore = {"checkpoint_every"}
+    ignore = {"checkpoint_every", "sh_degree"}
     return {k: v for k, v in saved.items() if k not in ignore} == {k: v for k, v in current.items() if k not in ignore}
 
 
@@ -427,6 +433,6 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
     metrics = evaluate(model, views, raster_config, out_dir)
     metrics.update({"iters": config.iters, "keyframes": [v.token for v in views], "use_bev": config.use_bev,
                     "final_losses": last_terms, "wall_s": round(time.perf_counter() - t0, 1)})
-    write_ply(out_dir / "gaussians.ply", model.to_cloud())
+    write_ply(out_dir / "gaussians.ply", model.to_cloud(), config.sh_degree)
     write_json(out_dir / "metrics.json", metrics)
     return metrics

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ovrecon.errors import CorruptFileError, MissingFileError, ShapeError
-from ovrecon.splat.ply import GaussianCloud, read_ply, write_ply
+from ovrecon.errors import CorruptFileError, InvalidValueError, MissingFileError, ShapeError
+from ovrecon.splat.ply import GaussianCloud, read_ply, sh_rest_count, write_ply
 
 
 def _cloud(n=7, k=0, seed=0):
@@ -15,18 +15,39 @@ def _cloud(n=7, k=0, seed=0):
                          rng.normal(size=n), rng.normal(size=(n, 3)), rng.normal(size=(n, k, 3)) if k else None)
 
 
-@pytest.mark.parametrize("k", [0, 15])
-def test_round_trip_is_exact(tmp_path, k):
+@pytest.mark.parametrize("k, sh_degree", [(0, 0), (15, 3), (3, 1), (8, 2)])
+def test_round_trip_is_exact(tmp_path, k, sh_degree):
     cloud = _cloud(k=k)
-    write_ply(tmp_path / "g.ply", cloud)
+    write_ply(tmp_path / "g.ply", cloud, sh_degree=sh_degree)
     back = read_ply(tmp_path / "g.ply")
     for name in ("means", "quats", "log_scales", "opacity_logits", "sh_dc", "sh_rest"):
         np.testing.assert_array_equal(getattr(back, name), getattr(cloud, name), err_msg=name)
 
 
+@pytest.mark.parametrize("k", [0, 3])
+def test_default_is_sh_degree_3_with_zeros_where_not_fitted(tmp_path, k):
+    cloud = _cloud(k=k)
+    write_ply(tmp_path / "g.ply", cloud)
+    back = read_ply(tmp_path / "g.ply")
+    assert back.sh_rest.shape == (7, 15, 3)
+    np.testing.assert_array_equal(back.sh_rest[:, :k], cloud.sh_rest)
+    np.testing.assert_array_equal(back.sh_rest[:, k:], 0.0)
+    np.testing.assert_array_equal(back.sh_dc, cloud.sh_dc)
+
+
+def test_sh_degree_errors(tmp_path):
+    with pytest.raises(InvalidValueError, match=r"^sh_degree: expected one of \(0, 1, 2, 3\), got 4$"):
+        write_ply(tmp_path / "g.ply", _cloud(), sh_degree=4)
+    with pytest.raises(InvalidValueError, match=r"^sh_degree: 0 holds 0 higher SH coefficients per channel, "
+                                                r"the cloud has 15; write it with a higher sh_degree$"):
+        write_ply(tmp_path / "g.ply", _cloud(k=15), sh_degree=0)
+    assert not (tmp_path / "g.ply").exists()
+    assert [sh_rest_count(d) for d in (0, 1, 2, 3)] == [0, 3, 8, 15]
+
+
 def test_header_and_layout_are_the_standard_ones(tmp_path):
     cloud = _cloud(n=2, k=3)
-    write_ply(tmp_path / "g.ply", cloud)
+    write_ply(tmp_path / "g.ply", cloud, sh_degree=1)
     raw = (tmp_path / "g.ply").read_bytes()
     header, body = raw.split(b"end_header\n")
     lines = header.decode().splitlines()
@@ -60,7 +81,7 @@ def test_bad_files(tmp_path):
     (tmp_path / "a.ply").write_bytes(b"hello")
     with pytest.raises(CorruptFileError, match=r"a.ply: not a PLY file"):
         read_ply(tmp_path / "a.ply")
-    write_ply(tmp_path / "t.ply", _cloud())
+    write_ply(tmp_path / "t.ply", _cloud(), sh_degree=0)
     raw = (tmp_path / "t.ply").read_bytes()
     (tmp_path / "t.ply").write_bytes(raw[:-10])
     with pytest.raises(CorruptFileError, match=r"truncated: 7 vertices need 476 bytes, got 466"):
@@ -75,3 +96,61 @@ def test_gsplat_style_reader_loads_it(tmp_path):
     write_ply(tmp_path / "g.ply", _cloud())
     v = plyfile.PlyData.read(str(tmp_path / "g.ply"))["vertex"]
     assert len(v["x"]) == 7 and "rot_3" in v.data.dtype.names
+
+
+class _NotLoadable(Exception):
+    pass
+
+
+def _load_like_reference_3dgs(path, max_sh_degree=3):
+    """Read a PLY along the reference 3DGS loader's documented path (graphdeco-inria
+    gaussian-splatting, ``GaussianModel.load_ply``): the first element's x, y, z, opacity,
+    f_dc_0..2, exactly 3 (max_sh_degree + 1)^2 - 3 ``f_rest_*`` sorted by index and reshaped
+    channel-major to (N, 3, K) then transposed to (N, K, 3), and scale_* / rot* sorted by index."""
+    plyfile = pytest.importorskip("plyfile")
+    element = plyfile.PlyData.read(str(path)).elements[0]
+    names = [p.name for p in element.properties]
+    column = lambda name: np.asarray(element[name], np.float64)  # noqa: E731
+    by_index = lambda prefix: sorted((n for n in names if n.startswith(prefix)), key=lambda n: int(n.split("_")[-1]))  # noqa: E731
+    rest_names = by_index("f_rest_")
+    if len(rest_names) != 3 * (max_sh_degree + 1) ** 2 - 3:
+        raise _NotLoadable(f"{len(rest_names)} f_rest_* for max_sh_degree {max_sh_degree}")
+    n = len(element.data)
+    rest = np.stack([column(r) for r in rest_names], axis=1) if rest_names else np.zeros((n, 0))
+    return {
+        "xyz": np.stack([column(c) for c in ("x", "y", "z")], axis=1),
+        "opacity": column("opacity")[:, None],
+        "features_dc": np.stack([column(f"f_dc_{i}") for i in range(3)], axis=1)[:, None, :],  # (N, 1, 3)
+        "features_rest": rest.reshape(n, 3, (max_sh_degree + 1) ** 2 - 1).transpose(0, 2, 1),  # (N, K, 3)
+        "scales": np.stack([column(s) for s in by_index("scale_")], axis=1),
+        "rots": np.stack([column(r) for r in by_index("rot")], axis=1),
+    }
+
+
+def test_reference_3dgs_loader_reads_the_default_file_at_degree_3(tmp_path):
+    cloud = _cloud(n=5, k=3)  # degree-1 coefficients fitted, the rest of degree 3 zero
+    write_ply(tmp_path / "g.ply", cloud)
+    g = _load_like_reference_3dgs(tmp_path / "g.ply", max_sh_degree=3)
+    np.testing.assert_array_equal(g["xyz"], cloud.means)
+    np.testing.assert_array_equal(g["opacity"][:, 0], cloud.opacity_logits)
+    np.testing.assert_array_equal(g["features_dc"][:, 0], cloud.sh_dc)
+    assert g["features_rest"].shape == (5, 15, 3)
+    np.testing.assert_array_equal(g["features_rest"][:, :3], cloud.sh_rest)
+    np.testing.assert_array_equal(g["features_rest"][:, 3:], 0.0)
+    np.testing.assert_array_equal(g["scales"], cloud.log_scales)
+    np.testing.assert_array_equal(g["rots"], cloud.quats)  # 3DGS's rot_0 is the real part too
+    # The property order is the one 3DGS's own save_ply writes (construct_list_of_attributes).
+    header = (tmp_path / "g.ply").read_bytes().split(b"end_header\n")[0].decode().splitlines()
+    assert [line.split()[2] for line in header[3:]] == (
+        ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"] + [f"f_rest_{i}" for i in range(45)]
+        + ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"])
+
+
+def test_degree_0_file_loads_only_at_max_sh_degree_0(tmp_path):
+    cloud = _cloud(n=4)
+    write_ply(tmp_path / "g0.ply", cloud, sh_degree=0)
+    with pytest.raises(_NotLoadable, match="^0 f_rest_\\* for max_sh_degree 3$"):
+        _load_like_reference_3dgs(tmp_path / "g0.ply", max_sh_degree=3)
+    g = _load_like_reference_3dgs(tmp_path / "g0.ply", max_sh_degree=0)
+    assert g["features_rest"].shape == (4, 0, 3)
+    np.testing.assert_array_equal(g["features_dc"][:, 0], cloud.sh_dc)

@@ -60,9 +60,27 @@ def test_reconstruct_writes_outputs_and_resumes(scene_and_labels, tmp_path):
     assert (tmp_path / "renders" / f"{token}_CAM_FRONT_colour.png").is_file()
     assert (tmp_path / "renders" / f"{token}_bev_occupancy.png").is_file()
     assert torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=False)["step"] == 2
+    # the default PLY is the degree-3 layout, higher bands zero (BAGS fits colours only)
+    cloud = read_ply(tmp_path / "gaussians.ply")
+    assert cloud.sh_rest.shape == (metrics["gaussians"], 15, 3) and not cloud.sh_rest.any()
     # same config again: resumes at step 2 and runs nothing more
     again = recon.reconstruct(scene, labels, tmp_path, config)
     assert again["gaussians"] == metrics["gaussians"]
+    # another PLY degree changes no optimisation: it resumes too and only rewrites the PLY
+    degree0 = recon.reconstruct(scene, labels, tmp_path, ReconstructConfig(iters=2, sh_degree=0, **TINY))
+    assert degree0["gaussians"] == metrics["gaussians"]
+    cloud0 = read_ply(tmp_path / "gaussians.ply")
+    assert cloud0.sh_rest.shape == (metrics["gaussians"], 0, 3)
+    np.testing.assert_array_equal(cloud0.means, cloud.means)
+    assert json.loads((tmp_path / "config.json").read_text())["sh_degree"] == 0
+
+
+@pytest.mark.parametrize("value", [4, -1, True, "3"])
+def test_sh_degree_must_be_0_to_3(value):
+    from ovrecon.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=rf"^sh_degree: expected 0, 1, 2 or 3, got {value!r}$"):
+        ReconstructConfig(sh_degree=value)
 
 
 def test_labels_of_another_scene(scene_and_labels, tmp_path):
