@@ -88,16 +88,16 @@ def test_devkit_scores_the_gt_oracle_with_and_without_velocities(data_samples, n
     write_nuscenes_results(tmp_path / "without.json", _oracle(data_samples, nusc, with_velocity=False))
     with_v = _score(nusc, tmp_path / "with.json", tmp_path / "eval-with")
     without_v = _score(nusc, tmp_path / "without.json", tmp_path / "eval-without")
-    print(f"with velocities: mAP {with_v['mean_ap']:.4f} NDS {with_v['nd_score']:.4f} {with_v['tp_errors']}")
-    print(f"without velocities: mAP {without_v['mean_ap']:.4f} NDS {without_v['nd_score']:.4f} {without_v['tp_errors']}")
+    for what, m in (("with", with_v), ("without", without_v)):
+        print(f"{what} velocities: mAP {m['mean_ap']:.4f} NDS {m['nd_score']:.4f} {m['tp_errors']}")
 
     # The oracle's stroller and wheelchair are not in the detection file (the devkit would refuse
     # them) but in the open-vocabulary one.
-    names = {r["detection_name"] for rs in json.loads((tmp_path / "with.json").read_text())["results"].values()
-             for r in rs}
-    extras = {r["detection_name"] for rs in json.loads((tmp_path / OPEN_VOCABULARY_RESULTS).read_text())["results"].values()
-              for r in rs}
-    assert names <= set(NUSCENES_DETECTION_NAMES) and extras == {"stroller", "wheelchair"}
+    def names(path):
+        return {r["detection_name"] for rs in json.loads(path.read_text())["results"].values() for r in rs}
+
+    assert names(tmp_path / "with.json") <= set(NUSCENES_DETECTION_NAMES)
+    assert names(tmp_path / OPEN_VOCABULARY_RESULTS) == {"stroller", "wheelchair"}
 
     assert with_v["mean_ap"] == pytest.approx(1.0, abs=1e-9)
     for err in ("trans_err", "scale_err", "orient_err", "vel_err"):

@@ -111,7 +111,10 @@ def _load_like_reference_3dgs(path, max_sh_degree=3):
     element = plyfile.PlyData.read(str(path)).elements[0]
     names = [p.name for p in element.properties]
     column = lambda name: np.asarray(element[name], np.float64)  # noqa: E731
-    by_index = lambda prefix: sorted((n for n in names if n.startswith(prefix)), key=lambda n: int(n.split("_")[-1]))  # noqa: E731
+
+    def by_index(prefix):
+        return sorted((n for n in names if n.startswith(prefix)), key=lambda n: int(n.split("_")[-1]))
+
     rest_names = by_index("f_rest_")
     if len(rest_names) != 3 * (max_sh_degree + 1) ** 2 - 3:
         raise _NotLoadable(f"{len(rest_names)} f_rest_* for max_sh_degree {max_sh_degree}")
