@@ -244,7 +244,9 @@ _DETECTION_FROM_CATEGORY = {
 }
 NUSCENES_VEHICLES = ("car", "truck", "bus", "trailer", "construction_vehicle")
 NUSCENES_CYCLES = ("bicycle", "motorcycle")
-MOVING_SPEED = 0.5  # m/s: above it a box's attribute is the moving one (the nuScenes baselines' threshold)
+# m/s: above it a box's attribute is the moving one. mmdetection3d's nuScenes export uses 0.2 for
+# its network's velocities; 0.5 leaves a margin for the velocity noise of tracks of static objects.
+MOVING_SPEED = 0.5
 NUSCENES_RESULTS = "nuscenes_results.json"
 OPEN_VOCABULARY_RESULTS = "open_vocabulary_results.json"
 _DEFAULT_META = {"use_camera": True, "use_lidar": True, "use_radar": False, "use_map": False, "use_external": False}
