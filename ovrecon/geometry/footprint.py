@@ -39,10 +39,7 @@ def polygon_area(poly: np.ndarray) -> float:
 
 def bev_iou(a: Box3D, b: Box3D) -> float:
     """Return the IoU of two boxes' footprints (rotated rectangles in xy)."""
-    fa, fb = counter_clockwise(a.footprint()), counter_clockwise(b.footprint())
-    inter = polygon_area(clip_polygon(fa, fb))
-    union = polygon_area(fa) + polygon_area(fb) - inter
-    return inter / union if union > 0 else 0.0
+    return footprint_overlap(a, b)[0]
 
 
 def counter_clockwise(poly: np.ndarray) -> np.ndarray:

@@ -16,6 +16,7 @@ Convention:
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Sequence
 
@@ -303,6 +304,12 @@ class Detection:
         return 0.0 if self.occluded_below else float(self.height.min())
 
 
+def principal_coordinates(xy: np.ndarray) -> np.ndarray:
+    """Return each point's coordinate [N] along the principal axis of xy points [N, 2] (origin at their mean)."""
+    centred = xy - xy.mean(axis=0)
+    return centred @ np.linalg.svd(centred, full_matrices=False)[2][0]
+
+
 def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: ClusterConfig) -> np.ndarray:
     """Return the xy velocity [2] (m/s) of a cluster from the centroids of its sweeps, zeros if it looks static.
 
@@ -326,8 +333,7 @@ def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: 
     # A static object's centroid drifts with the viewpoint by up to a metre (other faces come
     # into view as the ego passes); a small one's hardly does, and a walking pedestrian's 0.6 m
     # over 0.45 s is motion.
-    centred = points[:, :2] - points[:, :2].mean(axis=0)
-    extent = float(np.ptp(centred @ np.linalg.svd(centred, full_matrices=False)[2][0])) if len(points) > 2 else 0.0
+    extent = float(np.ptp(principal_coordinates(points[:, :2]))) if len(points) > 2 else 0.0
     threshold = config.motion_min_shift if extent > config.motion_small_extent else config.motion_small_shift
     if shift < threshold:
         return np.zeros(2)
@@ -348,9 +354,7 @@ def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: f
     """
     if gap <= 0 or len(members) < 4:
         return [members]
-    centred = xy - xy.mean(axis=0)
-    axis = np.linalg.svd(centred, full_matrices=False)[2][0]
-    t = centred @ axis
+    t = principal_coordinates(xy)
     if np.ptp(t) < min_length:
         return [members]
     step = 0.1
@@ -388,8 +392,7 @@ def split_at_steps(members: np.ndarray, xy: np.ndarray, height: np.ndarray, min_
     """
     if min_step <= 0 or len(members) < 8:
         return [members]
-    centred = xy - xy.mean(axis=0)
-    t = centred @ np.linalg.svd(centred, full_matrices=False)[2][0]
+    t = principal_coordinates(xy)
     if np.ptp(t) < 2 * min_length:
         return [members]
     slices = np.floor((t - t.min()) / 0.5).astype(np.int64)
@@ -527,16 +530,28 @@ def propose_from_points(points_ego: np.ndarray, config: ClusterConfig | None = N
     return proposals
 
 
+def grow_away_from_sensor(center: np.ndarray, yaw: float, length: float, width: float, min_length: float,
+                          min_width: float, sensor_xy: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Return (centre [2], length, width) of a footprint rectangle grown to at least (min_length, min_width).
+
+    The rectangle is centred at `center` [2] with its length along `yaw`. Each side that grows
+    grows away from the sensor at `sensor_xy` [2]: a LiDAR sees only an object's near faces.
+    """
+    center = np.asarray(center, float)
+    e1 = np.array([math.cos(yaw), math.sin(yaw)])
+    e2 = np.array([-e1[1], e1[0]])
+    out_l, out_w = max(min_length, length), max(min_width, width)
+    for axis, extent, target in ((e1, length, out_l), (e2, width, out_w)):
+        away = 1.0 if float((center - sensor_xy) @ axis) >= 0 else -1.0
+        center = center + axis * away * (target - extent) / 2
+    return center, out_l, out_w
+
+
 def _box_from_detection(det: Detection, config: ClusterConfig, source: str) -> Proposal | None:
     """Return the proposal of one detection's visible footprint, or None when UNION's filters reject it."""
     fit = det.fit
-    length, width, center = fit.length, fit.width, np.asarray(fit.center, float)
-    heading = np.array([np.cos(fit.yaw), np.sin(fit.yaw)])
-    for axis, extent in ((heading, length), (np.array([-heading[1], heading[0]]), width)):
-        if extent < config.min_extent:  # grow on the unseen side, away from the sensor
-            away = 1.0 if float(center @ axis) >= 0 else -1.0
-            center = center + axis * away * (config.min_extent - extent) / 2
-    length, width = max(length, config.min_extent), max(width, config.min_extent)
+    center, length, width = grow_away_from_sensor(fit.center, fit.yaw, fit.length, fit.width, config.min_extent,
+                                                  config.min_extent, np.zeros(2))
     box_height = det.top - det.bottom
     if not passes_filters(length, width, box_height, det.lowest, float(np.hypot(*center)), config):
         return None

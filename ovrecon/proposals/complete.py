@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from ovrecon.geometry import Box3D
-from ovrecon.proposals.cluster import Detection, detect_clusters, passes_filters, sweep_count
+from ovrecon.proposals.cluster import Detection, detect_clusters, grow_away_from_sensor, passes_filters, sweep_count
 from ovrecon.proposals.config import ClusterConfig
 from ovrecon.proposals.model import Proposal
 from ovrecon.proposals.shape import ShapeFeatures, ShapeModel, ShapePrior
@@ -102,13 +102,13 @@ def _yaw_of(T) -> float:
     return math.atan2(m[1, 0], m[0, 0])
 
 
-def _extents(points_xy: np.ndarray, yaw: float) -> tuple[np.ndarray, float, float, float, float]:
-    """Return (centre [2] of the points' rectangle along yaw, lo1, hi1, lo2, hi2 offsets from it)."""
+def _extents(points_xy: np.ndarray, yaw: float) -> tuple[np.ndarray, float, float]:
+    """Return (centre [2], length, width) of the rectangle along `yaw` enclosing points [N, 2]."""
     e1 = np.array([math.cos(yaw), math.sin(yaw)])
     e2 = np.array([-e1[1], e1[0]])
     c1, c2 = points_xy @ e1, points_xy @ e2
-    m1, m2 = (c1.max() + c1.min()) / 2, (c2.max() + c2.min()) / 2
-    return e1 * m1 + e2 * m2, float(np.ptp(c1)), float(np.ptp(c2)), m1, m2
+    center = e1 * (c1.max() + c1.min()) / 2 + e2 * (c2.max() + c2.min()) / 2
+    return center, float(np.ptp(c1)), float(np.ptp(c2))
 
 
 def _robust_max(values: list[float]) -> float:
@@ -123,14 +123,8 @@ def amodal_footprint(points_xy: np.ndarray, yaw: float, length: float, width: fl
     The points' rectangle along (yaw, yaw + 90 deg) grows to at least (length, width); each
     side grows away from the sensor, which sees only the near faces.
     """
-    center, vis_l, vis_w, _, _ = _extents(points_xy, yaw)
-    e1 = np.array([math.cos(yaw), math.sin(yaw)])
-    e2 = np.array([-e1[1], e1[0]])
-    out_l, out_w = max(length, vis_l), max(width, vis_w)
-    for axis, extent, target in ((e1, vis_l, out_l), (e2, vis_w, out_w)):
-        away = 1.0 if float((center - sensor_xy) @ axis) >= 0 else -1.0
-        center = center + axis * away * (target - extent) / 2
-    return center, out_l, out_w
+    center, vis_l, vis_w = _extents(points_xy, yaw)
+    return grow_away_from_sensor(center, yaw, vis_l, vis_w, length, width, sensor_xy)
 
 
 def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | None = None, vocab=None,
@@ -168,8 +162,6 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
     times = [(s.timestamp - samples[0].timestamp) / 1e6 for s in samples] if samples else []
     tracks = track_detections(frames, times, track_config)
     out: dict[str, list[Proposal]] = {s.token: [] for s in samples}
-    # With several sweeps per keyframe, motion is measured within each keyframe (sweep velocities);
-    # the drift of a visible box's centre as the ego passes a parked trailer is not motion.
     summaries = [_summarise_track(tr, samples, detections, track_config) for tr in tracks]
     features = [s.features for s in summaries]
     views = [[detections[k][i].features for k, i in tr.hits] for tr in tracks]
@@ -237,8 +229,8 @@ class _TrackSummary:
 
 def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> _TrackSummary:
     hits = [(k, detections[k][i]) for k, i in track.hits]
-    best_k, best = max(hits, key=lambda h: len(h[1].points))
-    best_index = track.hits[[d is best for _, d in hits].index(True)]
+    best_j = max(range(len(hits)), key=lambda j: len(hits[j][1].points))
+    best_k, best = hits[best_j]
     moving = _is_moving(track, hits, samples, config)
     velocity = track.mean_velocity() if moving else np.zeros(2)
     if moving:
@@ -248,7 +240,7 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     along, across, tops = [], [], []
     for k, det in hits:
         yaw_ego = yaw_global - _yaw_of(samples[k].T_global_ego)
-        _, l, w, _, _ = _extents(det.points[:, :2], yaw_ego)
+        _, l, w = _extents(det.points[:, :2], yaw_ego)
         along.append(l)
         across.append(w)
         tops.append(det.features.visible_lwh[2])
@@ -257,10 +249,9 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     ml, mw = float(np.median(along)), float(np.median(across))
     consistent = [a <= 2 * ml + 1.0 and b <= 2 * mw + 1.0 for a, b in zip(along, across)]
     keep = [j for j, ok in enumerate(consistent) if ok]
-    if best is not hits[keep[0]][1] and not consistent[[d is best for _, d in hits].index(True)]:
-        j = max(keep, key=lambda j: len(hits[j][1].points))
-        best_k, best = hits[j]
-        best_index = track.hits[j]
+    if not consistent[best_j]:  # the best view of the features is the fullest consistent one
+        best_j = max(keep, key=lambda j: len(hits[j][1].points))
+        best_k, best = hits[best_j]
     along, across, tops = [along[j] for j in keep], [across[j] for j in keep], [tops[j] for j in keep]
     f = best.features
     lwh = (max(_robust_max(along), 0.05), max(_robust_max(across), 0.05), _robust_max(tops))
@@ -270,7 +261,7 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
         features = features.replace(visible_lwh=(lwh[1], lwh[0], lwh[2]))
         yaw_global += math.pi / 2
     placeable = frozenset(track.hits[j][0] for j in keep)
-    return _TrackSummary(features, yaw_global, moving, moving, velocity, best_index, placeable)
+    return _TrackSummary(features, yaw_global, moving, moving, velocity, track.hits[best_j], placeable)
 
 
 def _is_moving(track: Track, hits, samples, config: TrackConfig) -> bool:

@@ -89,10 +89,11 @@ def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, y
     e1 = np.array([math.cos(yaw), math.sin(yaw)])
     e2 = np.array([-e1[1], e1[0]])
     local = xyz[:, :2] - center_xy
-    c1, c2 = local @ e1, local @ e2
-    length, width = float(np.ptp(c1)), float(np.ptp(c2))
+    q1, q2 = local @ e1, local @ e2  # along the fitted long side and across it
+    length, width = float(np.ptp(q1)), float(np.ptp(q2))
+    c1 = q1
     if width > length:
-        length, width, c1 = width, length, c2
+        length, width, c1 = width, length, q2
     top = float(np.percentile(height, 98))
     slices = np.floor((c1 - c1.min()) / _SLICE).astype(np.int64)
     order = np.argsort(slices, kind="stable")
@@ -107,14 +108,12 @@ def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, y
     high = 0
     if high_xy is not None and len(high_xy):
         hl = high_xy - center_xy
-        p1, p2 = local @ e1, local @ e2
         h1, h2 = hl @ e1, hl @ e2
-        high = int(((h1 >= p1.min() - high_margin) & (h1 <= p1.max() + high_margin)
-                    & (h2 >= p2.min() - high_margin) & (h2 <= p2.max() + high_margin)).sum())
+        high = int(((h1 >= q1.min() - high_margin) & (h1 <= q1.max() + high_margin)
+                    & (h2 >= q2.min() - high_margin) & (h2 <= q2.max() + high_margin)).sum())
     rng = float(np.hypot(*np.asarray(center_xy, float)))
     # Surfaces vs volumes: a vehicle's returns lie on the faces turned to the sensor (near the
     # footprint's edges), a tree's or a bush's fill its outline.
-    q1, q2 = local @ e1, local @ e2
     d1 = np.minimum(q1 - q1.min(), q1.max() - q1)
     d2 = np.minimum(q2 - q2.min(), q2.max() - q2)
     half = max(min(np.ptp(q1), np.ptp(q2)) / 2, 0.05)
