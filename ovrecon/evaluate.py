@@ -213,14 +213,19 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
                    iou_threshold, distance_threshold)
 
 
+def _within(b: EvalBox, max_distance: float) -> bool:
+    """Return whether a box's centre lies within `max_distance` (xy) of the ego origin."""
+    return float(np.hypot(*b.box.center[:2])) <= max_distance
+
+
 def _countable(b: EvalBox, max_distance: float, min_visibility: int) -> bool:
     """Return whether a box counts in the instance statistics: within `max_distance` and with a
     visibility token >= `min_visibility` (unknown, 0, counts): the same rule for GT and pseudo boxes."""
-    return float(np.hypot(*b.box.center[:2])) <= max_distance and (b.visibility == 0 or b.visibility >= min_visibility)
+    return _within(b, max_distance) and (b.visibility == 0 or b.visibility >= min_visibility)
 
 
 def _box_counts(acc, s: SampleEval, labeled, max_distance, min_points, iou_threshold, distance_threshold):
-    near = lambda b: float(np.hypot(*b.box.center[:2])) <= max_distance  # noqa: E731
+    near = lambda b: _within(b, max_distance)  # noqa: E731
     gts = [g for g in s.gt if near(g)]
     eligible = [g.num_points < 0 or g.num_points >= min_points for g in gts]
     is_vehicle = [g.label in VEHICLE_CLASSES for g in gts]
@@ -313,7 +318,7 @@ def gt_visibility(sample) -> list[int]:
 
     Unknown tokens get the same LiDAR depth test across the six cameras as pseudo boxes
     (`ovrecon.bev.visibility.estimate_visibility`), so the ``min_visibility`` filter means the
-    same for both; a warning says so once per sample.
+    same for both; an info line per sample says so.
     """
     from ovrecon.dataset.model import VISIBILITY_UNKNOWN
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ovrecon.classify.base import Classifier, CropItem, check_items
+from ovrecon.classify.base import Classifier, CropItem, check_items, softmax
 from ovrecon.errors import InvalidValueError
 from ovrecon.vocab import Vocabulary
 
@@ -72,7 +72,8 @@ class ShapePriorClassifier(Classifier):
     def _model(self, vocab: Vocabulary):
         from ovrecon.proposals.shape import ShapeModel
 
-        key = vocab.cache_key() + (tuple(map(tuple, vocab.size_priors()[0])), tuple(map(tuple, vocab.size_priors()[1])))
+        mean, std = vocab.size_priors()
+        key = vocab.cache_key() + (tuple(map(tuple, mean)), tuple(map(tuple, std)))
         if key not in self._models:
             self._models[key] = ShapeModel(vocab, self.shape_prior)
         return self._models[key]
@@ -84,31 +85,29 @@ class ShapePriorClassifier(Classifier):
         items = check_items(items)
         if not items:
             return np.zeros((0, len(vocab)))
-        rows: dict[int, np.ndarray] = {}
-        features = []
+        posterior = np.zeros((len(items), len(vocab)))
+        to_score, features = [], []
         for n, item in enumerate(items):
-            posterior = (item.features or {}).get("class_posterior")
-            if isinstance(posterior, dict) and set(posterior) >= set(vocab.names):
-                # Named at the proposal stage from the whole track (every view), with the scene's
-                # fitted background share: the box was completed for this class, keep it.
-                row = np.array([float(posterior[c]) for c in vocab.names])
-                if np.all(np.isfinite(row)) and row.sum() > 0:
-                    rows[n] = row / row.sum()
             if item.features is not None:
                 try:
-                    features.append(ShapeFeatures.from_dict(item.features))
-                    continue
+                    f = ShapeFeatures.from_dict(item.features)
                 except (KeyError, TypeError, ValueError) as exc:
                     raise InvalidValueError(f"shape-prior: malformed proposal features: {exc}") from None
-            features.append(features_from_box(item))
-        scores = self._model(vocab).score(features)
-        posterior = scores.posterior[:, :-1].copy()
-        for n, row in rows.items():
-            posterior[n] = row
-        logp = np.log(np.maximum(posterior, 1e-300)) / self.temperature
-        logp -= logp.max(axis=1, keepdims=True)
-        p = np.exp(logp)
-        return p / p.sum(axis=1, keepdims=True)
+            else:
+                f = features_from_box(item)
+            stored = (item.features or {}).get("class_posterior")
+            if isinstance(stored, dict) and set(stored) >= set(vocab.names):
+                # Named at the proposal stage from the whole track (every view), with the scene's
+                # fitted background share: the box was completed for this class, keep it.
+                row = np.array([float(stored[c]) for c in vocab.names])
+                if np.all(np.isfinite(row)) and row.sum() > 0:
+                    posterior[n] = row / row.sum()
+                    continue
+            to_score.append(n)
+            features.append(f)
+        if to_score:
+            posterior[to_score] = self._model(vocab).score(features).posterior[:, :-1]
+        return softmax(np.log(np.maximum(posterior, 1e-300)) / self.temperature, axis=1)
 
 
 __all__ = ["ShapePriorClassifier", "features_from_box"]

@@ -6,13 +6,8 @@ import numpy as np
 
 from ovrecon.classify.base import Classifier, CropItem, check_items, softmax
 from ovrecon.errors import InvalidValueError
+from ovrecon.proposals.shape import gaussian_log_pdf
 from ovrecon.vocab import Vocabulary
-
-_LOG_SQRT_2PI = 0.5 * np.log(2 * np.pi)
-
-
-def _gauss_logpdf(x: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
-    return -0.5 * ((x - mean) / std) ** 2 - np.log(std) - _LOG_SQRT_2PI
 
 
 class SizePriorClassifier(Classifier):
@@ -65,8 +60,8 @@ class SizePriorClassifier(Classifier):
         """Return log p(w, l, h | class) [N, C] for sizes [N, 3] under priors mean/std [C, 3]."""
         x = wlh[:, None, :]  # [N, 1, 3]
         swapped = x[..., [1, 0, 2]]
-        as_is = _gauss_logpdf(x, mean[None], std[None]).sum(-1)
-        turned = _gauss_logpdf(swapped, mean[None], std[None]).sum(-1)
+        as_is = gaussian_log_pdf(x, mean[None], std[None]).sum(-1)
+        turned = gaussian_log_pdf(swapped, mean[None], std[None]).sum(-1)
         return np.logaddexp(as_is, turned) - np.log(2.0)
 
     def _height_term(self, items: list[CropItem], mean: np.ndarray, std: np.ndarray) -> np.ndarray:
@@ -79,7 +74,7 @@ class SizePriorClassifier(Classifier):
                 continue
             bottom = item.box.center[2] - item.box.wlh[2] / 2.0
             observed = float(np.percentile(item.points[:, 2], 98)) - bottom
-            term[n] = _gauss_logpdf(observed, mean[:, 2], sigma)
+            term[n] = gaussian_log_pdf(observed, mean[:, 2], sigma)
         return term
 
     def classify(self, items: list[CropItem], vocab: Vocabulary) -> np.ndarray:

@@ -122,7 +122,8 @@ def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, y
                          edge_fit)
 
 
-def _gauss_logpdf(x, mean, std):
+def gaussian_log_pdf(x, mean, std):
+    """Return log N(x; mean, std) elementwise (broadcasting)."""
     return -0.5 * ((x - mean) / std) ** 2 - np.log(std) - _LOG_SQRT_2PI
 
 
@@ -313,7 +314,7 @@ class ShapeModel:
     def _dim_terms(self, v: np.ndarray, mean: np.ndarray, std: np.ndarray, noise: float):
         """Return log densities [N, C] of visible extents v [N] being the full extent, and being cut short."""
         sd = np.sqrt(std ** 2 + noise ** 2)
-        full = _gauss_logpdf(v[:, None], mean[None], sd[None])
+        full = gaussian_log_pdf(v[:, None], mean[None], sd[None])
         cut = _log_norm_cdf((mean[None] - v[:, None]) / std[None]) - np.log(mean[None])
         return full, cut
 
@@ -330,7 +331,7 @@ class ShapeModel:
         sd = np.sqrt(self.std_lwh[None, :, 2] ** 2 + (gap[:, None] ** 2) / 12 + p.measurement_std[1] ** 2)
         at_cut = h >= p.height_cut - 0.1
         full = np.where(at_cut[:, None], _log_norm_cdf((mean - (p.height_cut - 0.1)) / sd),
-                        _gauss_logpdf(h[:, None], mean, sd))
+                        gaussian_log_pdf(h[:, None], mean, sd))
         _, cut = self._dim_terms(h, self.mean_lwh[:, 2], self.std_lwh[:, 2], p.measurement_std[1])
         model = np.logaddexp(math.log(p.full_height) + full, math.log(1 - p.full_height) + cut)
         # Where the fitting data saw a class often enough, its measured visible heights (glass that
@@ -451,6 +452,8 @@ class ShapeModel:
         extent (E[s | s >= v]), weighted by how likely each case is.
         `swapped` says the visible long side is the object's width.
         """
+        from scipy.special import ndtr
+
         v = np.asarray(visible_lwh, float)
         along = np.array([v[1], v[0], v[2]]) if swapped else v
         out = []
@@ -463,8 +466,6 @@ class ShapeModel:
             lf, lc = math.log(q[d]) + float(full[0, 0]), math.log(1 - q[d]) + float(cut[0, 0])
             r = 1.0 / (1.0 + math.exp(min(50.0, lc - lf)))
             alpha = (x - mu) / sd
-            from scipy.special import ndtr
-
             tail = max(1.0 - float(ndtr(alpha)), 1e-12)
             truncated = mu + sd * math.exp(-0.5 * alpha * alpha - _LOG_SQRT_2PI) / tail
             out.append(max(x, r * x + (1 - r) * max(truncated, x)))
