@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ovrecon.cli.options import dataroot_option, out_option, run_directory
+from ovrecon.cli.options import dataroot_option, out_option, run_directory, scale_options
 
 
 def _parse_options(ctx, param, values):
@@ -66,22 +66,28 @@ def _parse_classes(ctx, param, value):
               help="BEV cells of a box: centre = cell centre in the footprint; polygon = CVT's and GaussianLSS's "
                    "cv2.fillPoly on rounded vertices, boundary included.")
 @click.option("--force", is_flag=True, help="Redo keyframes already labeled.")
+@scale_options
+@click.option("--dry-run", is_flag=True, help="With --scenes: print the plan (`ovrecon plan`) and stop.")
 def label(scene, dataroot, out, boxes, segmenter, sam_model, classifier, clip_model, vocab, classes, sweeps, every,
-          samples, batch_size, jobs, segmenter_options, raster_rule, force):
+          samples, batch_size, jobs, segmenter_options, raster_rule, force, dry_run, scale):
     """Label SCENE: proposals -> masks -> pruning -> open-vocabulary names -> BEV rasters.
 
     Without SCENE, the dataset's only scene (the bundled data_samples/ scene by default).
-    Re-running skips finished keyframes; --force redoes them.
+    Re-running skips finished keyframes; --force redoes them. With --scenes, many scenes into
+    --out ROOT (ROOT/<scene>/ each), on --engine local (--jobs workers) or ray; exit code 3 when
+    some scenes failed (see ROOT/summary.md).
     """
     import sys
 
+    from ovrecon.cli.options import check_scale_usage
     from ovrecon.dataset import open_dataset
     from ovrecon.pipeline.config import LabelConfig
     from ovrecon.pipeline.scene import label_scene
     from ovrecon.proposals.config import ClusterConfig
 
+    check_scale_usage(scale, scene, out, {"--samples": samples})
     dataset = open_dataset(dataroot)
-    scene = scene or dataset.default_scene()
+    scene = scene or (dataset.default_scene() if scale["scenes"] is None else None)
     if segmenter == "sam" and not sam_model:
         raise click.UsageError("--segmenter sam needs --sam-model PATH|ID (weights are never downloaded)")
     if "clip" in classifier and not clip_model:
@@ -92,6 +98,14 @@ def label(scene, dataroot, out, boxes, segmenter, sam_model, classifier, clip_mo
     config = LabelConfig(segmenter=segmenter, segmenter_options=seg_options, classifier=classifier,
                          classifier_options={"model": clip_model} if clip_model else {}, batch_size=batch_size,
                          raster_rule=raster_rule)
+    if scale["scenes"] is not None:
+        from ovrecon.cli.many import label_many
+
+        return label_many(dataset, scale, out, config, dry_run=dry_run, boxes=boxes,
+                          cluster_config=ClusterConfig(nsweeps=sweeps), vocab_path=vocab, extra_classes=classes or (),
+                          every=every, jobs=jobs, force=force, command=" ".join(["ovrecon", *sys.argv[1:]]))
+    if dry_run:
+        raise click.UsageError("--dry-run needs --scenes (see also `ovrecon plan`)")
     out = run_directory(out, scene, dataroot)
     summary = label_scene(dataset, scene, out, config, boxes=boxes, cluster_config=ClusterConfig(nsweeps=sweeps),
                           vocab_path=vocab, extra_classes=classes or (), every=every, samples=samples, jobs=jobs,

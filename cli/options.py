@@ -70,3 +70,62 @@ def run_directory(out: Path | None, scene: str, dataroot: Path | None = None) ->
     if out is None:
         return inside("runs", scene, what="scene name")
     return check_output_root(out, dataroot)
+
+
+# Multi-scene runs (`ovrecon label --scenes ...`, `ovrecon reconstruct --scenes ...`) ----------------
+
+SCALE_KEYS = ("scenes", "split", "engine", "address", "max_retries", "gpus_per_worker")
+
+
+def scale_options(function):
+    """Add --scenes/--split/--engine/--address/--max-retries/--gpus-per-worker and pass them as one `scale` dict.
+
+    The wrapped command receives ``scale={"scenes": None | str, ...}``; ``scale["scenes"]`` is
+    None for a single-scene call, so the command's single-scene path stays as it was.
+    """
+    import functools
+
+    @functools.wraps(function)
+    def wrapper(*args, **kwargs):
+        scale = {key: kwargs.pop(key) for key in SCALE_KEYS}
+        return function(*args, scale=scale, **kwargs)
+
+    options = [
+        click.option("--scenes", default=None, metavar="all|NAME,NAME|@FILE",
+                     help="Run over many scenes: all, a comma list, or @file.txt (one name a line); "
+                          "writes ROOT/<scene>/, ROOT/dataset.json and ROOT/summary.md."),
+        click.option("--split", default=None, metavar="NAME",
+                     help="With --scenes: keep the scenes of this nuScenes split (train, val, mini_train...; "
+                          "the devkit's lists)."),
+        click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+                     help="With --scenes: a process pool on this machine (--jobs workers), or Ray."),
+        click.option("--address", default=None,
+                     help="With --engine ray: the cluster (auto, HOST:6379, ray://HOST:10001); default a local one."),
+        click.option("--max-retries", type=click.IntRange(0), default=2, show_default=True,
+                     help="With --scenes: retries of a scene whose worker died (killed, out of memory)."),
+        click.option("--gpus-per-worker", type=click.FloatRange(0), default=0.0, show_default=True,
+                     help="With --engine ray: GPUs each worker holds (models load once per worker)."),
+    ]
+    for option in reversed(options):
+        wrapper = option(wrapper)
+    return wrapper
+
+
+def check_scale_usage(scale: dict, scene: str | None, out, extra: dict | None = None) -> None:
+    """Refuse option mixes that make no sense for a multi-scene (or single-scene) call, as click usage errors."""
+    if scale["scenes"] is None:
+        given = [f"--{k.replace('_', '-')}" for k in ("split", "address") if scale[k] is not None]
+        if scale["engine"] != "local":
+            given.append("--engine")
+        if given:
+            raise click.UsageError(f"{', '.join(given)} need(s) --scenes (a multi-scene run)")
+        return
+    if scene:
+        raise click.UsageError("give SCENE or --scenes, not both")
+    if out is None:
+        raise click.UsageError("--scenes needs --out ROOT (one run directory per scene is written inside)")
+    for name, value in (extra or {}).items():
+        if value:
+            raise click.UsageError(f"{name} applies to a single scene; it cannot be combined with --scenes")
+    if scale["engine"] != "ray" and (scale["address"] or scale["gpus_per_worker"]):
+        raise click.UsageError("--address and --gpus-per-worker apply to --engine ray")

@@ -149,12 +149,14 @@ def _records_failure(function):
 @_records_failure
 def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelConfig(), boxes=None,
                 cluster_config=None, vocab_path=None, extra_classes=(), every: int = 1, samples: str | None = None,
-                jobs: int = 1, force: bool = False, command: str | None = None) -> LabelSummary:
+                jobs: int = 1, force: bool = False, command: str | None = None, models=None) -> LabelSummary:
     """Label the keyframes of a scene into the run directory `run_root`; return a summary.
 
     Proposals come from `boxes` (imported) or LiDAR clustering with `cluster_config`; they are
     written to ``proposals/`` first (reused on re-runs). Keyframes already labeled are skipped
-    unless `force`. A run directory of another scene is refused.
+    unless `force`. A run directory of another scene is refused. `models` is the
+    (segmenter, classifier, vocabulary) triple of `build_models` when the caller already built
+    it for this config and vocabulary (a multi-scene worker's cache); default: built here.
     """
     from ovrecon.bev.export import export_results, export_scene_index
     from ovrecon.labels import read_labeled_boxes
@@ -177,7 +179,8 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     check_camera_images(chosen)
     run.check_folders()
     subset = replace(scene, samples=tuple(chosen))
-    models = build_models(config, vocab_path, extra_classes)  # bad options fail before the first write
+    if models is None:
+        models = build_models(config, vocab_path, extra_classes)  # bad options fail before the first write
     propose_scene(subset, run, cluster_config, boxes=boxes, dataroot=dataset.dataroot, force=force, command=command,
                   vocab=models[2])
 

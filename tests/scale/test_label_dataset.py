@@ -1,0 +1,112 @@
+"""`ovrecon label --scenes` on the local engine: per-scene run directories, summary, failures, resume, SIGKILL."""
+
+import json
+import os
+import signal
+import threading
+import time
+
+from click.testing import CliRunner
+
+from support.scale_runs import CORRUPT_SCENE, assert_same_labels, label_files
+from ovrecon.cli.main import cli
+
+BOX = ("--segmenter", "box")
+
+
+def run(*args):
+    return CliRunner().invoke(cli, list(map(str, args)))
+
+
+def test_one_corrupt_scene_fails_alone_and_the_exit_code_says_so(local_root):
+    root, result = local_root
+    assert result.exit_code == 3, result.output
+    assert result.stdout.strip() == str(root)
+    assert "label: 2 of 3 scene(s) done (0 finished before), 1 failed" in result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.startswith("Error:")]
+    assert len(lines) == 1 and f"first {CORRUPT_SCENE}:" in lines[0] and ".pcd.bin" in lines[0]
+    summary = json.loads((root / "summary.json").read_text())["stages"]["label"]
+    assert summary["totals"]["done"] == 2 and summary["totals"]["failed"] == 1
+    assert summary["totals"]["keyframes_done"] == 4
+    bad = summary["scenes"][CORRUPT_SCENE]
+    assert bad["status"] == "failed" and bad["attempts"] == 1 and "LIDAR_TOP" in bad["error"]
+    good = summary["scenes"]["synth-0001"]
+    assert good["status"] == "done" and good["result"]["keyframes"] == 2 and good["result"]["labeled"] == 2
+    assert good["result"]["evaluation"]["iou_all"] is not None  # synthetic GT: evaluated
+    assert len(list((root / "synth-0001" / "boxes").glob("*.json"))) == 2
+    assert f"| {CORRUPT_SCENE} | failed | 1 |" in (root / "summary.md").read_text()
+    manifest = json.loads((root / "dataset.json").read_text())
+    assert manifest["stages"]["label"]["engine"]["engine"] == "local"
+
+
+def test_each_scene_is_what_the_single_scene_command_writes(local_root, three_scenes, tmp_path):
+    root, _ = local_root
+    single = tmp_path / "single"
+    result = run("label", "synth-0002", "--dataroot", three_scenes, "--out", single, *BOX)
+    assert result.exit_code == 0, result.output
+    assert_same_labels(root / "synth-0002", single)
+    assert label_files(root / "synth-0001").keys() != label_files(single).keys()  # scenes do differ
+
+
+def test_rerun_skips_finished_scenes_and_retries_the_failed_one(local_root, three_scenes):
+    root, _ = local_root
+    before = {p: p.stat().st_mtime_ns for p in (root / "synth-0001").rglob("*.json")}
+    again = run("label", "--dataroot", three_scenes, "--scenes", "all", "--jobs", 2, "--out", root, *BOX)
+    assert again.exit_code == 3
+    assert "2 of 3 scene(s) done (2 finished before), 1 failed" in again.stderr
+    scenes = json.loads((root / "summary.json").read_text())["stages"]["label"]["scenes"]
+    assert scenes["synth-0001"]["this_run"] == "skipped" and scenes[CORRUPT_SCENE]["this_run"] == "failed"
+    assert {p: p.stat().st_mtime_ns for p in (root / "synth-0001").rglob("*.json")} == before
+
+
+def test_a_worker_killed_mid_scene_is_retried_with_the_same_bytes(local_root, three_scenes, tmp_path):
+    from ovrecon.dataset import open_dataset
+    from ovrecon.pipeline.config import LabelConfig
+    from ovrecon.scale.engine import LocalEngine
+    from ovrecon.scale.stages import label_dataset
+
+    reference, _ = local_root
+    root = tmp_path / "killed"
+    engine = LocalEngine(jobs=1, max_retries=2)
+    done = {}
+    thread = threading.Thread(target=lambda: done.update(run=label_dataset(
+        open_dataset(three_scenes), ["synth-0001"], root, LabelConfig(segmenter="box"), engine)))
+    thread.start()
+    killed = None
+    deadline = time.monotonic() + 120
+    while killed is None and thread.is_alive() and time.monotonic() < deadline:
+        pid = engine.busy().get("synth-0001")
+        if pid and any((root / "synth-0001" / "boxes").glob("*.json")):  # one keyframe done, more to go
+            os.kill(pid, signal.SIGKILL)
+            killed = pid
+        time.sleep(0.01)
+    thread.join(180)
+    assert killed is not None, "the scene finished before the worker could be killed"
+    entry = done["run"].scenes["synth-0001"]
+    assert entry["status"] == "done" and entry["attempts"] == 2
+    assert not list(root.rglob(".*.tmp"))
+    assert_same_labels(root / "synth-0001", reference / "synth-0001")
+
+
+def test_usage_errors(three_scenes, tmp_path):
+    result = run("label", "synth-0001", "--scenes", "all", "--dataroot", three_scenes, "--out", tmp_path)
+    assert result.exit_code == 2 and "give SCENE or --scenes, not both" in result.output
+    result = run("label", "--scenes", "all", "--dataroot", three_scenes)
+    assert result.exit_code == 2 and "--scenes needs --out ROOT" in result.output
+    result = run("label", "--scenes", "all", "--samples", "0", "--dataroot", three_scenes, "--out", tmp_path)
+    assert result.exit_code == 2 and "--samples applies to a single scene" in result.output
+    result = run("label", "synth-0001", "--engine", "ray", "--dataroot", three_scenes)
+    assert result.exit_code == 2 and "--engine need(s) --scenes" in result.output
+    result = run("label", "--scenes", "synth-0001,scene-9", "--dataroot", three_scenes, "--out", tmp_path / "r")
+    assert result.exit_code == 1 and f"{three_scenes}: no scene scene-9" in result.stderr
+    result = run("label", "--scenes", "@" + str(tmp_path / "none.txt"), "--dataroot", three_scenes, "--out", tmp_path)
+    assert result.exit_code == 1 and "none.txt: no such scene list file" in result.stderr
+
+
+def test_dry_run_prints_the_plan(three_scenes, tmp_path):
+    (tmp_path / "list.txt").write_text("# two scenes\nsynth-0002\n\nsynth-0001  # first\n")
+    result = run("label", "--scenes", "@" + str(tmp_path / "list.txt"), "--dataroot", three_scenes,
+                 "--out", tmp_path / "r", "--dry-run", "--jobs", 2)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.startswith("2 scene(s), 4 keyframe(s), 2 worker(s)")
+    assert not (tmp_path / "r").exists()
