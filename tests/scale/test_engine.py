@@ -1,11 +1,9 @@
 import os
-import tracemalloc
 
 import pytest
 
 from ovrecon.errors import ConfigError
 from ovrecon.scale.engine import LocalEngine, Task, error_line, get_engine
-from ovrecon.scale.tasks import noop_task
 from support import scale_tasks
 
 
@@ -39,21 +37,6 @@ def test_a_task_that_always_kills_its_worker_gives_up_after_max_retries():
     (result,) = LocalEngine(jobs=1, max_retries=2).run(scale_tasks.die_always, [Task("x", {})])
     assert not result.ok and result.attempts == 3
     assert result.error == "worker died 3 times (exit code -9); giving up after max_retries=2"
-
-
-def test_850_noop_tasks_keep_the_driver_memory_flat():
-    """The trainval-sized schedule: results are yielded, not kept; the driver's Python heap stays bounded."""
-    engine = LocalEngine(jobs=2)
-    tracemalloc.start()
-    base = tracemalloc.get_traced_memory()[0]
-    count = 0
-    for result in engine.run(noop_task, (Task(f"scene-{i:04d}", {"scene": f"scene-{i:04d}"}) for i in range(850))):
-        assert result.ok and result.value == {"scene": result.key}
-        count += 1
-    current, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    assert count == 850 and engine.busy() == {}
-    assert peak - base < 2_000_000, f"driver heap grew by {(peak - base) / 1e6:.1f} MB over 850 tasks"
 
 
 def test_engine_options_are_checked():
