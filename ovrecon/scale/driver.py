@@ -44,7 +44,7 @@ class StageRun:
 
     root: Path
     stage: str
-    scenes: dict  # name -> {"status", "attempts", "seconds", "error", "result", "this_run"}
+    scenes: dict  # name -> {"status", "attempts", "seconds", "error", "result", "this_run"}, the selected scenes
     seconds: float
 
     def names(self, status: str) -> list[str]:
@@ -101,9 +101,11 @@ def run_stage(stage: str, root: str | Path, tasks: list[Task], function: Callabl
         manifest.update({"format": 1, "dataroot": dataroot})
         previous = manifest.get("stages", {}).get(stage, {})
         old = previous.get("scenes", {}) if previous.get("config_key") == key else {}
-        entries: dict = {}
+        entries: dict = dict(old)  # scenes of earlier runs under the same config stay in the record
+        selected: list[str] = []
         todo = []
         for task in tasks:
+            selected.append(task.key)
             entry = old.get(task.key)
             if (not force and entry and entry.get("status") == "done"
                     and (finished is None or finished(task.key))):
@@ -136,7 +138,7 @@ def run_stage(stage: str, root: str | Path, tasks: list[Task], function: Callabl
         seconds = time.perf_counter() - start
         stage_entry["seconds"] = round(seconds, 3)
         write_json(root / MANIFEST_NAME, manifest)
-        run = StageRun(root, stage, entries, seconds)
+        run = StageRun(root, stage, {name: entries[name] for name in selected}, seconds)
         write_summary(root, manifest)
     return run
 

@@ -74,7 +74,7 @@ def reconstruct_task(payload: dict) -> dict:
     dataset = _dataset(payload["dataroot"])
     metrics = reconstruct(dataset.scene(payload["scene"]), Path(payload["labels"]), Path(payload["out"]),
                           payload["config"])
-    keep = ("psnr", "bev_iou", "num_gaussians", "wall_s", "iters")
+    keep = ("psnr", "bev_iou", "gaussians", "wall_s", "iters")
     return {"keyframes": len(metrics.get("keyframes", [])), **{k: metrics[k] for k in keep if k in metrics}}
 
 

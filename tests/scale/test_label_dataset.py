@@ -110,3 +110,21 @@ def test_dry_run_prints_the_plan(three_scenes, tmp_path):
     assert result.exit_code == 0, result.output
     assert result.stdout.startswith("2 scene(s), 4 keyframe(s), 2 worker(s)")
     assert not (tmp_path / "r").exists()
+
+
+def test_reconstruct_many_scenes_from_a_label_root(local_root, three_scenes):
+    root, _ = local_root
+    args = ("reconstruct", "--labels", root, "--dataroot", three_scenes, "--iters", 2, "--render-width", 32,
+            "--sh-degree", 0)
+    result = run(*args, "--scenes", f"synth-0002,{CORRUPT_SCENE}")
+    assert result.exit_code == 3, result.output  # the corrupt scene's label run failed: no masks to fit
+    assert "reconstruct: 1 of 2 scene(s) done (0 finished before), 1 failed" in result.stderr
+    metrics = json.loads((root / "synth-0002" / "recon" / "metrics.json").read_text())
+    assert metrics["iters"] == 2 and (root / "synth-0002" / "recon" / "gaussians.ply").is_file()
+    scenes = json.loads((root / "summary.json").read_text())["stages"]["reconstruct"]["scenes"]
+    assert scenes["synth-0002"]["result"]["iters"] == 2 and "instance mask not found" in scenes[CORRUPT_SCENE]["error"]
+    again = run(*args, "--scenes", "synth-0002")
+    assert again.exit_code == 0 and "1 of 1 scene(s) done (1 finished before)" in again.stderr
+    summary = json.loads((root / "summary.json").read_text())["stages"]
+    assert sorted(summary["reconstruct"]["scenes"]) == ["synth-0002", CORRUPT_SCENE]  # earlier selections kept
+    assert summary["label"]["totals"]["done"] == 2  # the label stage's record is untouched
