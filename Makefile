@@ -25,7 +25,7 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 	touch $@
 
 $(TEST_STAMP): $(STAMP)
-	$(PIP) -e '.[models,test]'
+	$(PIP) -e '.[models,test,distributed]'
 	# The devkit is a test oracle only: it declares numpy<2, but the readers we use work on numpy 2.
 	$(PIP) --no-deps nuscenes-devkit==1.2.0
 	touch $@
