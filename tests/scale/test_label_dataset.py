@@ -128,3 +128,27 @@ def test_reconstruct_many_scenes_from_a_label_root(local_root, three_scenes):
     summary = json.loads((root / "summary.json").read_text())["stages"]
     assert sorted(summary["reconstruct"]["scenes"]) == ["synth-0002", CORRUPT_SCENE]  # earlier selections kept
     assert summary["label"]["totals"]["done"] == 2  # the label stage's record is untouched
+
+
+def test_a_driver_killed_mid_run_resumes_from_disk(local_root, three_scenes, tmp_path):
+    """SIGKILL the driver while its worker labels a scene: the worker exits with it, the re-run finishes the same bytes."""
+    import subprocess
+    import sys
+
+    reference, _ = local_root
+    root = tmp_path / "crashed"
+    command = [sys.executable, "-m", "ovrecon.cli.main", "-q", "label", "--dataroot", str(three_scenes), "--scenes",
+               "synth-0001", "--out", str(root), "--segmenter", "box"]
+    driver = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while driver.poll() is None and not any((root / "synth-0001" / "boxes").glob("*.json")):
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    driver.kill()
+    driver.wait()
+    assert len(list((root / "synth-0001" / "boxes").glob("*.json"))) < 2, "the run ended before the kill"
+    again = run("label", "--dataroot", three_scenes, "--scenes", "synth-0001", "--out", root, *BOX)
+    assert again.exit_code == 0, again.output
+    assert "1 of 1 scene(s) done (0 finished before)" in again.stderr
+    assert not list(root.rglob(".*.tmp"))
+    assert_same_labels(root / "synth-0001", reference / "synth-0001")
