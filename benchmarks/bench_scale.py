@@ -1,8 +1,8 @@
 """Multi-scene throughput: keyframes per hour on 1 and 2 local workers, local vs Ray, and the 850-scene no-op schedule.
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_scale.py [--scenes 4 --samples 4] [--repeats 1] [--trainval PATH]``.
+Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_scale.py [--scenes 4 --samples 8 --width 640] [--repeats 1] [--trainval PATH]``.
 
-1. A synthetic dataset (``--scenes`` x ``--samples`` keyframes, 320x180 cameras, seed 11) is
+1. A synthetic dataset (``--scenes`` x ``--samples`` keyframes, 640x360 cameras, seed 11) is
    labeled (grabcut + shape-prior, the defaults) four ways, each into a fresh root: the
    reference, a plain in-process loop of `label_scene` over the scenes (what a shell loop of
    ``ovrecon label SCENE`` does, minus the interpreter start-ups); ``--engine local --jobs 1``;
@@ -92,20 +92,32 @@ def label_runs(data: Path, work: Path, repeats: int, segmenter: str, with_ray: b
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
         print(f"ray.init (local cluster, 2 CPUs): {time.perf_counter() - t:.1f} s (not counted below)")
         ways["ray --jobs 2"] = lambda root: label_dataset(dataset, names, root, config, RayEngine(jobs=2))
-    seconds, outputs = {}, {}
+    import resource
+
+    def cpu_seconds():  # this process and its finished children (local pool workers; Ray's workers are not ours)
+        own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+        return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+    seconds, cpu, outputs = {}, {}, {}
+    load = [os.getloadavg()[0]]
     for way, function in ways.items():
-        times = []
+        times, cpus = [], []
         for r in range(repeats):
             root = work / f"{way.split(':')[0].replace(' ', '_')}-{r}"
-            t = time.perf_counter()
+            t, c = time.perf_counter(), cpu_seconds()
             function(root)
             times.append(time.perf_counter() - t)
+            cpus.append(cpu_seconds() - c)
             outputs[way] = label_bytes(root, names)
-        seconds[way] = statistics.median(times)
+        seconds[way], cpu[way] = statistics.median(times), statistics.median(cpus)
+        load.append(os.getloadavg()[0])
     reference = seconds[next(iter(ways))]
-    print(f"\nlabel ({segmenter} + shape-prior), {len(names)} scenes, {keyframes} keyframes, median of {repeats}:")
+    print(f"\nlabel ({segmenter} + shape-prior), {len(names)} scenes, {keyframes} keyframes, median of {repeats}; "
+          f"1-min load average {min(load):.1f}-{max(load):.1f} on {os.cpu_count()} CPUs:")
     for way, s in seconds.items():
-        print(f"  {way:45s} {s:7.1f} s  {keyframes * 3600 / s:8.0f} keyframes/hour  x{reference / s:.2f} vs reference")
+        used = "" if way.startswith("ray") else f", CPU {cpu[way] / keyframes:.2f} s/keyframe"
+        print(f"  {way:45s} {s:7.1f} s  {keyframes * 3600 / s:8.0f} keyframes/hour  x{reference / s:.2f} vs reference"
+              + used)
     if with_ray:
         print(f"  Ray overhead at 2 workers: ray / local time = {seconds['ray --jobs 2'] / seconds['local --jobs 2']:.2f}")
     first = next(iter(outputs.values()))
@@ -145,7 +157,8 @@ def noop_schedule(trainval: Path | None, work: Path, with_ray: bool) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=4)
-    parser.add_argument("--samples", type=int, default=4)
+    parser.add_argument("--samples", type=int, default=8)
+    parser.add_argument("--width", type=int, default=640, help="camera width (height 9/16 of it)")
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--segmenter", default="grabcut")
     parser.add_argument("--trainval", type=Path, default=None, help="an existing 850-scene table set")
@@ -164,8 +177,8 @@ def main(argv=None) -> int:
             from ovrecon.synth import SynthConfig, generate_dataset
 
             data = work / "data"
-            generate_dataset(data, SynthConfig(scenes=args.scenes, samples=args.samples, sweeps=1, image_width=320,
-                                               image_height=180, seed=11), show_progress=False)
+            generate_dataset(data, SynthConfig(scenes=args.scenes, samples=args.samples, sweeps=1, image_width=args.width,
+                                               image_height=args.width * 9 // 16, seed=11), show_progress=False)
             label_runs(data, work, args.repeats, args.segmenter, with_ray)
         noop_schedule(args.trainval, work, with_ray)
     finally:
