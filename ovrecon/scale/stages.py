@@ -28,7 +28,10 @@ def label_dataset(dataset, scenes: list[str], root: str | Path, config, engine: 
     """Label every scene of `scenes` into ``root/<scene>/`` (the single-scene layout) on `engine`; return the run."""
     from ovrecon.proposals.config import ClusterConfig
 
-    root = Path(root)
+    # Absolute paths in payloads: Ray workers run in their own working directory (on other nodes, too).
+    root = Path(root).absolute()
+    boxes = Path(boxes).absolute() if boxes else None
+    vocab_path = Path(vocab_path).absolute() if vocab_path else None
     cluster_config = cluster_config or ClusterConfig()
     dataroot = os.fspath(Path(dataset.dataroot).resolve())
     stage_config = {"pipeline": config.to_dict(), "cluster": cluster_config.to_dict(),
@@ -50,8 +53,8 @@ def reconstruct_dataset(dataset, scenes: list[str], labels_root: str | Path, con
     """Reconstruct every scene from ``labels_root/<scene>/`` into ``out_root/<scene>/`` (default the label run's ``recon/``)."""
     from ovrecon.scale.tasks import reconstruct_task
 
-    labels_root = Path(labels_root)
-    root = Path(out_root) if out_root is not None else labels_root
+    labels_root = Path(labels_root).absolute()  # absolute for workers in other working directories
+    root = Path(out_root).absolute() if out_root is not None else labels_root
 
     def out_of(scene: str) -> Path:
         return inside(labels_root, scene, "recon") if out_root is None else inside(root, scene, what="scene name")

@@ -31,14 +31,16 @@ def local_reference(local_root):
     return local_root[0]
 
 
-def test_ray_gives_the_local_bytes_and_reports_the_corrupt_scene(cluster, three_scenes, local_reference, tmp_path):
+def test_ray_gives_the_local_bytes_and_reports_the_corrupt_scene(cluster, three_scenes, local_reference, tmp_path,
+                                                                 monkeypatch):
     from click.testing import CliRunner
 
     from ovrecon.cli.main import cli
 
+    monkeypatch.chdir(tmp_path)  # a relative --out: Ray's workers run in another working directory
     root = tmp_path / "ray"
     result = CliRunner().invoke(cli, ["label", "--dataroot", str(three_scenes), "--scenes", "all", "--engine", "ray",
-                                      "--jobs", "2", "--out", str(root), "--segmenter", "box"])
+                                      "--jobs", "2", "--out", "ray", "--segmenter", "box"])
     assert result.exit_code == 3, result.output
     scenes = json.loads((root / "summary.json").read_text())["stages"]["label"]["scenes"]
     assert {n: e["status"] for n, e in scenes.items()} == {"synth-0001": "done", "synth-0002": "done",
