@@ -64,8 +64,9 @@ def label_many(dataset, scale: dict, out, config, dry_run: bool, boxes, cluster_
     from ovrecon.vocab import Vocabulary
 
     names = resolve_scenes(dataset, scale)
-    if dry_run:
-        return echo_plan(dataset, names, every, jobs, ("label",))
+    if dry_run:  # an earlier (partial) run into the same ROOT measured the costs
+        earlier = [out] if (out / "dataset.json").is_file() else []
+        return echo_plan(dataset, names, every, jobs, ("label",), costs_from=earlier)
     Vocabulary.load(vocab_path, extra_classes=tuple(extra_classes))  # a bad class fails once, here, not per scene
     root = check_output_root(out, dataset.dataroot)
     engine = make_engine(scale, jobs)

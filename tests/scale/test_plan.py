@@ -43,7 +43,7 @@ def test_plan_per_keyframe_and_per_scene_costs():
     assert unmeasured.makespan_s is None and "not measured" in unmeasured.source
 
 
-def test_costs_are_measured_from_a_dataset_run(local_root):
+def test_costs_are_measured_from_a_dataset_run(local_root, three_scenes):
     root, _ = local_root
     manifest = json.loads((root / "dataset.json").read_text())
     per = sorted(e["result"]["seconds_per_keyframe"] for e in manifest["stages"]["label"]["scenes"].values()
@@ -53,6 +53,8 @@ def test_costs_are_measured_from_a_dataset_run(local_root):
     assert measured_costs(root / "synth-0001")["label"][0] > 0  # one scene's run directory: its report.json
     with pytest.raises(MissingFileError, match="no dataset.json, report.json or recon/metrics.json"):
         measured_costs(root / "synth-0001" / "boxes")
+    dry = run("label", "--scenes", "all", "--dataroot", three_scenes, "--out", root, "--dry-run", "--jobs", 2)
+    assert dry.exit_code == 0 and f"| label | {round(cost, 4):g} s/keyframe |" in dry.stdout and "median of 2 scene(s)" in dry.stdout
 
 
 def test_plan_command_bad_costs(three_scenes):
