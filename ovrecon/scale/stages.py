@@ -50,7 +50,7 @@ def label_dataset(dataset, scenes: list[str], root: str | Path, config, engine: 
 def reconstruct_dataset(dataset, scenes: list[str], labels_root: str | Path, config, engine: Engine,
                         out_root: str | Path | None = None, force: bool = False,
                         command: str | None = None) -> StageRun:
-    """Reconstruct every scene from ``labels_root/<scene>/`` into ``out_root/<scene>/`` (default the label run's ``recon/``)."""
+    """Reconstruct every scene of ``labels_root/<scene>/`` into ``out_root/<scene>/`` (default: its ``recon/``)."""
     from ovrecon.scale.tasks import reconstruct_task
 
     labels_root = Path(labels_root).absolute()  # absolute for workers in other working directories

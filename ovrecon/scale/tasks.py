@@ -59,7 +59,7 @@ def label_task(payload: dict) -> dict:
 
 
 def headline_evaluation(report: dict) -> dict | None:
-    """Return the evaluation figures a dataset summary shows per scene (BEV IoU base, novel, all, vehicle), or None without GT."""
+    """Return the per-scene evaluation figures of a summary (BEV IoU base, novel, all, vehicle); None without GT."""
     iou = report.get("iou") if isinstance(report, dict) else None
     if not isinstance(iou, dict):
         return None

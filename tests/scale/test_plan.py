@@ -54,7 +54,8 @@ def test_costs_are_measured_from_a_dataset_run(local_root, three_scenes):
     with pytest.raises(MissingFileError, match="no dataset.json, report.json or recon/metrics.json"):
         measured_costs(root / "synth-0001" / "boxes")
     dry = run("label", "--scenes", "all", "--dataroot", three_scenes, "--out", root, "--dry-run", "--jobs", 2)
-    assert dry.exit_code == 0 and f"| label | {round(cost, 4):g} s/keyframe |" in dry.stdout and "median of 2 scene(s)" in dry.stdout
+    assert dry.exit_code == 0 and "median of 2 scene(s)" in dry.stdout
+    assert f"| label | {round(cost, 4):g} s/keyframe |" in dry.stdout
 
 
 def test_plan_command_bad_costs(three_scenes):

@@ -1,4 +1,4 @@
-"""--engine ray on a local two-CPU cluster started here: same bytes as local, a killed actor retried, a corrupt scene reported."""
+"""--engine ray on a local two-CPU cluster started here: the local bytes, a killed actor retried, a corrupt scene."""
 
 import json
 import os
