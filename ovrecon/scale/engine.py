@@ -150,6 +150,7 @@ class Engine:
 def _local_worker_main(conn, parent_pid: int) -> None:
     """A pool worker: receive (function, payload), send back (ok, value), until told to stop or the pipe closes."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ["OVRECON_NO_PROGRESS"] = "1"  # the driver's bar over scenes is the progress; N workers' bars would interleave
     from ovrecon.workers import exit_with_parent
 
     exit_with_parent(parent_pid)
@@ -278,7 +279,8 @@ class RayEngine(Engine):
         ray = import_ray()
         if not ray.is_initialized():
             ray.init(address=self.address, log_to_driver=False, include_dashboard=False,
-                     runtime_env={"env_vars": {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}})
+                     runtime_env={"env_vars": {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"),
+                                               "OVRECON_NO_PROGRESS": "1"}})
         jobs = self._placeable_workers(ray.cluster_resources())
         actor_class = ray.remote(_RayWorkerBody)
         function_ref = ray.put(function)
