@@ -28,13 +28,19 @@ from ovrecon.cli.options import dataroot_option, out_option
 @click.option("--sh-degree", type=click.Choice(["0", "3"]), default="3", show_default=True,
               help="SH degree of gaussians.ply: 3 = the standard 3DGS layout (45 f_rest_*, zero: BAGS fits "
                    "colours only), 0 = colours only (smaller file).")
+@click.option("--language", is_flag=True,
+              help="Lang-BAGS: learn a language latent per Gaussian from the run's instance embeddings "
+                   "(label with --classifier clip first); adds lang_* to gaussians.ply, enables `ovrecon query`.")
+@click.option("--latent-dim", type=click.IntRange(1, 256), default=3, show_default=True,
+              help="Size of the language latent (--language; LangSplat's 3).")
 @out_option(help_text="Output folder (default: RUN/recon).")
 @dataroot_option
 def reconstruct(scene, labels_dir, iters, ratio, no_bev, depth_prior, mono_model, device, render_width,
-                checkpoint_every, sh_degree, out, dataroot):
+                checkpoint_every, sh_degree, language, latent_dim, out, dataroot):
     """Optimise BAGS Gaussians of SCENE; write gaussians.ply, renders/, metrics.json and checkpoints."""
     from ovrecon.dataset import open_dataset
     from ovrecon.errors import ConfigError
+    from ovrecon.language.autoencoder import AutoencoderConfig
     from ovrecon.paths import check_output_root
     from ovrecon.splat.reconstruct import ReconstructConfig
     from ovrecon.splat.reconstruct import reconstruct as run
@@ -44,7 +50,8 @@ def reconstruct(scene, labels_dir, iters, ratio, no_bev, depth_prior, mono_model
     try:
         config = ReconstructConfig(iters=iters, ratio=ratio, use_bev=not no_bev, depth_prior=depth_prior,
                                    mono_model=mono_model, device=device, render_width=render_width,
-                                   checkpoint_every=checkpoint_every, sh_degree=int(sh_degree))
+                                   checkpoint_every=checkpoint_every, sh_degree=int(sh_degree), language=language,
+                                   autoencoder=AutoencoderConfig(latent_dim=latent_dim))
     except ConfigError as exc:
         raise click.UsageError(str(exc)) from None
     dataset = open_dataset(dataroot)

@@ -50,6 +50,7 @@ class ClipClassifier(Classifier):
         self.model, self.processor = load_pretrained(CLIPModel, CLIPProcessor, model, "--clip-model")
         self.model.to(self.device)
         self._text_cache: dict[tuple, np.ndarray] = {}
+        self._kept_embeddings: dict = {}  # item key -> image embedding [D], for `take_embeddings`
 
     def config(self) -> dict:
         return {"name": self.name, "model": self.model_source, "device": self.device, "batch_size": self.batch_size}
@@ -93,6 +94,14 @@ class ClipClassifier(Classifier):
         dim = self.model.config.projection_dim
         return np.concatenate(out).astype(np.float32) if out else np.zeros((0, dim), np.float32)
 
+    def take_embeddings(self) -> dict:
+        """Return {item key: unit image embedding [D]} of the crops classified since the last call, and forget them.
+
+        Labeling stores them per kept instance (Lang-BAGS learns its language features from them).
+        """
+        out, self._kept_embeddings = self._kept_embeddings, {}
+        return out
+
     def classify(self, items: list[CropItem], vocab: Vocabulary) -> np.ndarray:
         """Return CLIP class probabilities [N, C] (uniform rows for items without a crop)."""
         items = check_items(items)
@@ -101,6 +110,9 @@ class ClipClassifier(Classifier):
         with_crop = [k for k, it in enumerate(items) if it.crop is not None]
         if with_crop:
             images = self.image_embeddings([items[k].crop for k in with_crop])
+            for k, emb in zip(with_crop, images):
+                if items[k].key is not None:
+                    self._kept_embeddings[items[k].key] = emb
             logits = self.logit_scale * (images.astype(np.float64) @ text.T.astype(np.float64))
             scores[with_crop] = softmax(logits, axis=1)
         return scores

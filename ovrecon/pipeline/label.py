@@ -53,6 +53,7 @@ class SampleLabels:
         masks: {channel: uint16 [H, W] instance ids}, id k + 1 = boxes[k]; every camera present.
         counts: proposals, kept, and one count per pruning reason.
         seconds: wall time per step (views, segment, classify, total).
+        embeddings: {k: unit image embedding [D]} of kept box k, when the classifier yields them (clip).
     """
 
     sample_token: str
@@ -62,6 +63,7 @@ class SampleLabels:
     masks: dict[str, np.ndarray]
     counts: dict[str, int]
     seconds: dict[str, float] = field(default_factory=dict)
+    embeddings: dict = field(default_factory=dict)
 
     def report(self) -> dict:
         return {
@@ -182,6 +184,10 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
         return scores
 
     score_of = dict(zip(produced, run_pipelined(produce(), consume, config.batch_size)))
+    from ovrecon.language.embeddings import clip_backend
+
+    backend = clip_backend(classifier)
+    image_embeddings = backend.take_embeddings() if backend is not None else {}
     names = vocab.names
 
     # 3. Labeled boxes in proposal order, visibility tokens, instance masks near-over-far.
@@ -210,4 +216,5 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
     seconds["views"] = t_views - t_start
     seconds["total"] = time.perf_counter() - t_start
     return SampleLabels(sample.token, labeled, order, views, masks, dict(counts),
-                        {k: round(v, 4) for k, v in seconds.items()})
+                        {k: round(v, 4) for k, v in seconds.items()},
+                        {k: image_embeddings[i] for k, i in enumerate(order) if i in image_embeddings})

@@ -1,8 +1,8 @@
 """Label a whole scene into a run directory: resumable, atomic, optionally in worker processes.
 
 Per keyframe the files are written in a fixed order, each atomically: ``masks/<sample>/*.png``,
-``bev/<sample>.npz`` and ``.png``, ``export/cvt/<scene>/``, ``export/gaussianlss/<scene>/``, ``stats/<sample>.json``
-and last ``boxes/<sample>.json``, which marks the keyframe done. The per-scene index files
+``bev/<sample>.npz`` and ``.png``, ``export/cvt/<scene>/``, ``export/gaussianlss/<scene>/``, ``stats/<sample>.json``,
+``embeddings/<sample>.npz`` (clip classifiers only) and last ``boxes/<sample>.json``, which marks the keyframe done. The per-scene index files
 ``export/cvt/<scene>.json`` and ``export/gaussianlss/<scene>.json`` are written after the keyframes. A run killed at any moment
 leaves whole files only; the re-run redoes the keyframes without ``boxes/`` and, since every
 step is deterministic, gives the same bytes as an uninterrupted run.
@@ -17,6 +17,8 @@ import time
 from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
+
+import numpy as np
 
 from ovrecon.atomic import write_json, write_png
 from ovrecon.errors import InvalidValueError, RunDirectoryError, SceneNotFoundError
@@ -117,8 +119,23 @@ def label_and_write(sample, run: RunDirectory, models, config: LabelConfig) -> d
     export_sample(run, sample, result.boxes, vocab.names, raster_rule=config.raster_rule)
     stats = result.report()
     write_json(run.sample_folder("stats", f"{safe_name(sample.token, 'sample token')}.json"), stats)
+    _write_embeddings(run, sample.token, result, classifier, vocab)
     write_labeled_boxes(run.boxes_path(sample.token), sample.token, result.boxes)  # last: marks the keyframe done
     return stats
+
+
+def _write_embeddings(run: RunDirectory, token: str, result, classifier, vocab) -> None:
+    """Write ``embeddings/<sample>.npz`` (Lang-BAGS' instance features) when the classifier gave image embeddings."""
+    from ovrecon.language.embeddings import EMBEDDINGS_FOLDER, clip_backend, write_instance_embeddings
+
+    backend = clip_backend(classifier)
+    if backend is None:
+        return
+    index = sorted(result.embeddings)
+    dim = backend.model.config.projection_dim
+    embedding = np.stack([result.embeddings[k] for k in index]) if index else np.zeros((0, dim), np.float32)
+    write_instance_embeddings(run.sample_folder(EMBEDDINGS_FOLDER, f"{safe_name(token, 'sample token')}.npz"), index,
+                              embedding, backend.text_embeddings(vocab), vocab.names)
 
 
 def _records_failure(function):

@@ -3,6 +3,8 @@
 Convention:
     Images are [H, W, 3] float in [0, 1]; masks are [H, W] bool/float; depth maps [H, W] in
     metres with 0 = no prior. Every masked mean divides by the mask's sum (0 when empty).
+    Lang-BAGS' language term is an L1 between rendered latents and alpha x target latents
+    (LangSplat supervises its rendered language features with L1).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ class LossWeights:
     Attributes:
         ssim_lambda: (1 - l) L1 + l D-SSIM (3DGS: 0.2).
         rgb, depth, occupancy_image, occupancy_bev: term weights.
+        language: weight of the language-latent terms (image and BEV), used with ``--language``.
     """
 
     ssim_lambda: float = 0.2
@@ -24,6 +27,7 @@ class LossWeights:
     depth: float = 1.0
     occupancy_image: float = 1.0
     occupancy_bev: float = 1.0
+    language: float = 1.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -84,6 +88,15 @@ def occupancy_loss(occupancy, target, valid=None):
     if valid is None:
         return per.mean()
     return masked_mean(per, valid) if bool(valid.any()) else per.sum() * 0 + torch.zeros((), dtype=per.dtype)
+
+
+def language_loss(rendered, alpha, target, valid):
+    """Return the mean L1 between rendered latents [H, W, k] and alpha [H, W] x target latents [H, W, k] over `valid`.
+
+    Alpha is not differentiated: the term moves the latents (and not the opacities) so that
+    rendered / alpha, the blend a query decodes, approaches the target.
+    """
+    return masked_mean((rendered - alpha.detach()[..., None] * target).abs(), valid)
 
 
 def psnr(render, target, mask=None) -> float:

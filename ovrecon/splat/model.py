@@ -6,7 +6,9 @@ Convention:
     ``opacity_logits`` [N], ``sh_dc`` [N, 3] (colour = 0.5 + SH_C0 sh_dc). ``is_object`` [N]
     bool marks Gaussians seeded inside a labeled box (children inherit it): the occupancy
     losses and BEV metrics are about those splats, so the road and buildings keep their
-    opacity in the images while object splats are tied to the masks.
+    opacity in the images while object splats are tied to the masks. With ``lang_dim`` > 0
+    (Lang-BAGS) every Gaussian also has a language latent ``lang`` [N, lang_dim], zero at
+    first (as LangSplat), rendered and densified like the colour.
 """
 
 from __future__ import annotations
@@ -77,6 +79,7 @@ class InitConfig:
 
 LR = {"means": 1.6e-4, "log_scales": 5e-3, "quats": 1e-3, "opacity_logits": 5e-2, "sh_dc": 2.5e-3}
 PARAM_NAMES = tuple(LR)
+LANG_LR = 2.5e-3  # LangSplat's language_feature_lr
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -120,7 +123,7 @@ class GaussianModel:
     """Gaussians as torch parameters with their Adam optimiser and density-control statistics."""
 
     def __init__(self, means, quats, log_scales, opacity_logits, sh_dc, is_object, scene_scale: float = 1.0,
-                 device="cpu"):
+                 device="cpu", lang=None):
         import torch
 
         self.device = torch.device(device)
@@ -129,19 +132,24 @@ class GaussianModel:
             "means": as_param(means), "quats": as_param(quats), "log_scales": as_param(log_scales),
             "opacity_logits": as_param(opacity_logits), "sh_dc": as_param(sh_dc),
         }
+        rates = dict(LR)
+        if lang is not None:
+            self.params["lang"] = as_param(lang)
+            rates["lang"] = LANG_LR
         self.is_object = torch.as_tensor(np.asarray(is_object, bool), device=self.device)
         self.scene_scale = float(scene_scale)
         self.optimizer = torch.optim.Adam(
-            [{"params": [self.params[k]], "lr": LR[k] * (self.scene_scale if k == "means" else 1.0), "name": k, "eps": 1e-15}
-             for k in PARAM_NAMES]
+            [{"params": [self.params[k]], "lr": rates[k] * (self.scene_scale if k == "means" else 1.0), "name": k, "eps": 1e-15}
+             for k in rates]
         )
         self.reset_stats()
 
     # construction ---------------------------------------------------------------------------
     @classmethod
     def from_points(cls, points_ego: np.ndarray, colours: np.ndarray, boxes=(), config: InitConfig = InitConfig(),
-                    device="cpu") -> "GaussianModel":
-        """Return a model seeded from LiDAR points [N, 3] and their colours [N, 3], denser inside `boxes`."""
+                    device="cpu", lang_dim: int = 0) -> "GaussianModel":
+        """Return a model seeded from LiDAR points [N, 3] and their colours [N, 3], denser inside `boxes`
+        (with zero language latents [N, lang_dim] when `lang_dim` > 0)."""
         from scipy.spatial import cKDTree
 
         points_ego = np.asarray(points_ego, np.float64)
@@ -166,7 +174,8 @@ class GaussianModel:
         scene_scale = float(np.percentile(extent, 90)) * 1.1 if len(pts) > 1 else 1.0
         is_object = np.zeros(len(pts), bool)
         is_object[: len(obj_idx)] = True
-        return cls(pts, quats, log_scales, np.full(len(pts), logit), sh_dc, is_object, scene_scale, device)
+        lang = np.zeros((len(pts), int(lang_dim)), np.float32) if lang_dim else None
+        return cls(pts, quats, log_scales, np.full(len(pts), logit), sh_dc, is_object, scene_scale, device, lang)
 
     def __len__(self) -> int:
         return int(self.params["means"].shape[0])
@@ -174,6 +183,11 @@ class GaussianModel:
     def colours(self):
         """Return the SH-0 RGB colours [N, 3] (differentiable)."""
         return 0.5 + SH_C0 * self.params["sh_dc"]
+
+    @property
+    def lang_dim(self) -> int:
+        """Return the size of the language latents (0 without them)."""
+        return int(self.params["lang"].shape[1]) if "lang" in self.params else 0
 
     def tensors(self):
         """Return (means, quats, log_scales, opacity_logits) for the rasterizer."""
@@ -184,7 +198,7 @@ class GaussianModel:
         """Return the Gaussians as numpy arrays for the PLY writer."""
         p = {k: v.detach().cpu().numpy() for k, v in self.params.items()}
         quats = p["quats"] / np.linalg.norm(p["quats"], axis=1, keepdims=True)
-        return GaussianCloud(p["means"], quats, p["log_scales"], p["opacity_logits"], p["sh_dc"])
+        return GaussianCloud(p["means"], quats, p["log_scales"], p["opacity_logits"], p["sh_dc"], lang=p.get("lang"))
 
     def state_dict(self) -> dict:
         return {"params": {k: v.detach().cpu() for k, v in self.params.items()}, "is_object": self.is_object.cpu(),
@@ -194,7 +208,8 @@ class GaussianModel:
     def from_state_dict(cls, state: dict, device="cpu") -> "GaussianModel":
         p = state["params"]
         model = cls(p["means"].numpy(), p["quats"].numpy(), p["log_scales"].numpy(), p["opacity_logits"].numpy(),
-                    p["sh_dc"].numpy(), state["is_object"].numpy(), state["scene_scale"], device)
+                    p["sh_dc"].numpy(), state["is_object"].numpy(), state["scene_scale"], device,
+                    p["lang"].numpy() if "lang" in p else None)
         model.optimizer.load_state_dict(state["optimizer"])
         return model
 

@@ -6,7 +6,8 @@ Convention:
     bands, channel-major: all of red's coefficients, then green's, then blue's; 3 ((d + 1)^2 - 1)
     of them for SH degree d, 45 for the default d = 3, zeros where the cloud has fewer fitted
     coefficients), ``opacity`` (a logit), ``scale_0..2`` (log standard deviations), ``rot_0..3``
-    (a wxyz quaternion, scalar first). Extra ``f_*`` feature columns are not written. Degree 3
+    (a wxyz quaternion, scalar first), then Lang-BAGS' language latents ``lang_0..k-1`` when the
+    cloud has them (viewers ignore properties they do not know). Extra ``f_*`` feature columns are not written. Degree 3
     is what the reference 3DGS loader (graphdeco-inria ``GaussianModel.load_ply``) expects by
     default; degree 0 (no ``f_rest_*``) is the smallest file, for viewers that show colours only.
 """
@@ -38,7 +39,8 @@ def sh_rest_count(sh_degree: int) -> int:
 @dataclass(frozen=True, eq=False)
 class GaussianCloud:
     """Gaussians as arrays: means [N, 3], quats [N, 4] wxyz, log_scales [N, 3], opacity_logits [N],
-    sh_dc [N, 3], sh_rest [N, K, 3] (K = 0 for SH degree 0), all float32."""
+    sh_dc [N, 3], sh_rest [N, K, 3] (K = 0 for SH degree 0), lang [N, L] (L = 0 without language
+    latents), all float32."""
 
     means: np.ndarray
     quats: np.ndarray
@@ -46,6 +48,7 @@ class GaussianCloud:
     opacity_logits: np.ndarray
     sh_dc: np.ndarray
     sh_rest: np.ndarray | None = None
+    lang: np.ndarray | None = None
 
     def __post_init__(self):
         n = len(self.means)
@@ -59,6 +62,10 @@ class GaussianCloud:
         if rest.ndim != 3 or rest.shape[0] != n or rest.shape[2] != 3:
             raise ShapeError(f"sh_rest: expected shape ({n}, K, 3), got {rest.shape}")
         object.__setattr__(self, "sh_rest", rest)
+        lang = np.zeros((n, 0), np.float32) if self.lang is None else np.asarray(self.lang, np.float32)
+        if lang.ndim != 2 or lang.shape[0] != n:
+            raise ShapeError(f"lang: expected shape ({n}, L), got {lang.shape}")
+        object.__setattr__(self, "lang", lang)
 
     def __len__(self) -> int:
         return len(self.means)
@@ -69,10 +76,11 @@ class GaussianCloud:
         return 0.5 + SH_C0 * self.sh_dc
 
 
-def _property_names(rest_count: int) -> list[str]:
+def _property_names(rest_count: int, lang_count: int = 0) -> list[str]:
     names = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
     names += [f"f_rest_{i}" for i in range(rest_count)]
     names += ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+    names += [f"lang_{i}" for i in range(lang_count)]
     return names
 
 
@@ -92,9 +100,9 @@ def write_ply(path: str | os.PathLike, cloud: GaussianCloud, sh_degree: int = DE
     sh_rest[:, :fitted] = cloud.sh_rest
     rest = sh_rest.transpose(0, 2, 1).reshape(n, 3 * k)  # channel-major
     columns = [cloud.means, np.zeros((n, 3), np.float32), cloud.sh_dc, rest, cloud.opacity_logits[:, None],
-               cloud.log_scales, cloud.quats]
+               cloud.log_scales, cloud.quats, cloud.lang]
     data = np.ascontiguousarray(np.concatenate(columns, axis=1), dtype="<f4")
-    names = _property_names(3 * k)
+    names = _property_names(3 * k, cloud.lang.shape[1])
     header = ["ply", "format binary_little_endian 1.0", f"element vertex {n}"]
     header += [f"property float {name}" for name in names] + ["end_header"]
     write_bytes(path, ("\n".join(header) + "\n").encode("ascii") + data.tobytes())
@@ -146,6 +154,9 @@ def read_ply(path: str | os.PathLike) -> GaussianCloud:
     if len(rest_keys) % 3:
         raise CorruptFileError(path, f"{len(rest_keys)} f_rest_* properties is not a multiple of 3")
     rest = stack(rest_keys).reshape(count, 3, -1).transpose(0, 2, 1) if rest_keys else None
+    lang_keys = sorted((k for k in names if re.fullmatch(r"lang_\d+", k)), key=lambda k: int(k[5:]))
+    if lang_keys != [f"lang_{i}" for i in range(len(lang_keys))]:
+        raise CorruptFileError(path, f"language properties {lang_keys} are not lang_0..lang_{len(lang_keys) - 1}")
     return GaussianCloud(
         means=stack(["x", "y", "z"]),
         quats=stack(["rot_0", "rot_1", "rot_2", "rot_3"]),
@@ -153,4 +164,5 @@ def read_ply(path: str | os.PathLike) -> GaussianCloud:
         opacity_logits=v["opacity"].astype(np.float32),
         sh_dc=stack(["f_dc_0", "f_dc_1", "f_dc_2"]),
         sh_rest=rest,
+        lang=stack(lang_keys) if lang_keys else None,
     )

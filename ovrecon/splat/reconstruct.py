@@ -7,7 +7,10 @@ Convention:
     (cycling) at ``render_width`` and, unless ``use_bev`` is off, the BEV occupancy of the
     object Gaussians in that keyframe's own ego frame, against its BEV mask.
     Outputs in ``out``: gaussians.ply, renders/*.png, metrics.json, config.json,
-    checkpoints/last.pt (resumed from when the config matches).
+    checkpoints/last.pt (resumed from when the config matches). With ``language`` (Lang-BAGS)
+    every Gaussian also carries a language latent, rendered into the cameras and the BEV
+    through the same rasterizer call as the colour (`ovrecon.splat.language`); the PLY gets
+    ``lang_*`` properties and ``lang/`` holds the autoencoder and what queries need.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from ovrecon.geometry import RigidTransform
 from ovrecon.lock import holding_lock
 from ovrecon.paths import check_scene_names, safe_name
 from ovrecon.splat.depth_prior import DEPTH_PRIORS
+from ovrecon.language.autoencoder import AutoencoderConfig
 from ovrecon.splat.losses import LossWeights
 from ovrecon.splat.model import DensifyConfig, InitConfig
 
@@ -53,6 +57,9 @@ class ReconstructConfig:
         seed: torch/numpy seed.
         sh_degree: SH degree of the layout of ``gaussians.ply`` (0..3; 3 = the reference 3DGS
             loader's default, its ``f_rest_*`` zero: BAGS fits colours only).
+        language: Lang-BAGS: learn a language latent per Gaussian from the labels run's instance
+            embeddings (``embeddings/``, written by ``ovrecon label --classifier clip``).
+        autoencoder: the language autoencoder's config (its latent_dim is the latent size).
     """
 
     iters: int = 200
@@ -69,6 +76,8 @@ class ReconstructConfig:
     weights: LossWeights = field(default_factory=LossWeights)
     densify: DensifyConfig | None = None  # None = DensifyConfig().scaled_to(iters)
     init: InitConfig = field(default_factory=InitConfig)
+    language: bool = False
+    autoencoder: AutoencoderConfig = field(default_factory=AutoencoderConfig)
 
     def __post_init__(self):
         if self.iters < 1:
@@ -121,6 +130,7 @@ class _View:
     bev_mask: "object"  # [S, S] bool tensor
     boxes_ref: list  # Box3D in the reference frame
     T_k_ref: np.ndarray  # 4x4 reference ego -> this keyframe's ego
+    lang: "object" = None  # LanguageTargets with config.language
 
 
 def _load_image(path, width: int, height: int) -> np.ndarray:
@@ -210,19 +220,22 @@ def _render_step(model, view: _View, config: ReconstructConfig, raster_config, w
     from ovrecon.splat.rasterize import rasterize_bev, rasterize_views
 
     means, quats, log_scales, logits = model.tensors()
-    feats = torch.cat([model.colours(), model.is_object[:, None].float()], dim=1)
+    channels = [model.colours(), model.is_object[:, None].float()]
+    if model.lang_dim:
+        channels.append(model.params["lang"])  # features [..., 4:]: the language latents
+    feats = torch.cat(channels, dim=1)
     out = rasterize_views(means, quats, log_scales, logits, feats, view.cameras, raster_config)
     bev = None
     if with_bev and bool(model.is_object.any()):
         obj = model.is_object
         m_k, q_k = _to_frame(means[obj], quats[obj], view.T_k_ref)
-        bev = rasterize_bev(m_k, q_k, log_scales[obj], logits[obj], torch.ones(int(obj.sum()), 1, device=means.device),
-                            BEVCamera(), raster_config)
+        bev_feats = model.params["lang"][obj] if model.lang_dim else torch.ones(int(obj.sum()), 1, device=means.device)
+        bev = rasterize_bev(m_k, q_k, log_scales[obj], logits[obj], bev_feats, BEVCamera(), raster_config)
     return out, bev
 
 
 def _losses(out, bev, view: _View, weights: LossWeights, use_bev: bool) -> dict:
-    from ovrecon.splat.losses import depth_loss, occupancy_loss, photometric_loss
+    from ovrecon.splat.losses import depth_loss, language_loss, occupancy_loss, photometric_loss
 
     terms = {"rgb": 0.0, "depth": 0.0, "occ": 0.0}
     for i in range(len(view.cameras)):
@@ -232,12 +245,21 @@ def _losses(out, bev, view: _View, weights: LossWeights, use_bev: bool) -> dict:
         terms["depth"] = terms["depth"] + depth_loss(out.depth[i], out.alpha[i], view.priors[i])
         terms["occ"] = terms["occ"] + occupancy_loss(out.features[i, ..., 3], view.masks[i])
     V = len(view.cameras)
+    lang = view.lang if out.features.shape[-1] > 4 else None
+    if lang is not None:
+        terms["lang"] = sum(language_loss(out.features[i, ..., 4:], out.alpha[i], lang.latents[i], lang.valid[i])
+                            for i in range(len(view.cameras)))
     terms = {k: v / V for k, v in terms.items()}
     if use_bev and bev is not None:
         terms["bev"] = occupancy_loss(bev.alpha, view.bev_mask)
+        if lang is not None:
+            terms["bev_lang"] = language_loss(bev.features, bev.alpha, lang.bev_latents, lang.bev_valid)
     total = weights.rgb * terms["rgb"] + weights.depth * terms["depth"] + weights.occupancy_image * terms["occ"]
     if "bev" in terms:
         total = total + weights.occupancy_bev * terms["bev"]
+    for key in ("lang", "bev_lang"):
+        if key in terms:
+            total = total + weights.language * terms[key]
     terms["total"] = total
     return terms
 
@@ -318,10 +340,16 @@ def evaluate(model, views, raster_config, out_dir: Path | None = None) -> dict:
 
     from ovrecon.splat.losses import psnr
 
-    ps, ps_masked, mae, ious, shares = [], [], [], [], []
+    ps, ps_masked, mae, ious, shares, lang_l1 = [], [], [], [], [], []
     with torch.no_grad():
         for view in views:
             out, bev = _render_step(model, view, None, raster_config, True)
+            if view.lang is not None and model.lang_dim:
+                from ovrecon.splat.losses import language_loss
+
+                lang_l1 += [float(language_loss(out.features[i, ..., 4:], out.alpha[i], view.lang.latents[i],
+                                                view.lang.valid[i])) for i in range(len(view.cameras))
+                            if bool(view.lang.valid[i].any())]
             for i, cam in enumerate(view.cameras):
                 colour = out.features[i, ..., :3].clamp(0, 1)
                 ps.append(psnr(colour, view.images[i]))
@@ -352,7 +380,7 @@ def evaluate(model, views, raster_config, out_dir: Path | None = None) -> dict:
     mean = lambda xs: float(np.mean(xs)) if xs else None  # noqa: E731
     return {"psnr": mean(ps), "psnr_masked": mean(ps_masked), "depth_mae_m": mean(mae), "bev_iou": mean(ious),
             "bev_mass_in_boxes": mean(shares), "gaussians": len(model),
-            "object_gaussians": int(model.is_object.sum())}
+            "object_gaussians": int(model.is_object.sum()), **({"language_l1": mean(lang_l1)} if model.lang_dim else {})}
 
 
 def _same_config(saved: dict, config: ReconstructConfig) -> bool:
@@ -385,6 +413,12 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
     t0 = time.perf_counter()
     mono = MonoDepth(config.mono_model, config.device) if config.depth_prior == "mono" else None
     views, points, colours = _prepare(scene, labels_dir, config, mono)
+    lang_dim = 0
+    if config.language:
+        from ovrecon.splat.language import attach_language
+
+        attach_language(views, labels_dir, out_dir, config.autoencoder)
+        lang_dim = config.autoencoder.latent_dim
     raster_config = RasterConfig(backend="auto")
     ckpt = out_dir / "checkpoints" / "last.pt"
     start = 0
@@ -397,9 +431,9 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
             log.info("resuming from %s at step %d", ckpt, start)
         else:
             log.warning("%s was made with another config; starting over", ckpt)
-            model = GaussianModel.from_points(points, colours, boxes, config.init, config.device)
+            model = GaussianModel.from_points(points, colours, boxes, config.init, config.device, lang_dim)
     else:
-        model = GaussianModel.from_points(points, colours, boxes, config.init, config.device)
+        model = GaussianModel.from_points(points, colours, boxes, config.init, config.device, lang_dim)
     write_json(out_dir / "config.json", config.to_dict())
     dens = config.density
     bar = progress(range(start, config.iters), desc="reconstruct", total=config.iters - start)
@@ -434,5 +468,9 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
     metrics.update({"iters": config.iters, "keyframes": [v.token for v in views], "use_bev": config.use_bev,
                     "final_losses": last_terms, "wall_s": round(time.perf_counter() - t0, 1)})
     write_ply(out_dir / "gaussians.ply", model.to_cloud(), config.sh_degree)
+    if config.language:
+        from ovrecon.splat.language import write_scene_files
+
+        write_scene_files(out_dir, views, model.is_object.cpu().numpy())
     write_json(out_dir / "metrics.json", metrics)
     return metrics
