@@ -55,12 +55,13 @@ def resize_ids(ids: np.ndarray, width: int, height: int) -> np.ndarray:
 
 def _lookup(ids: np.ndarray, table: np.ndarray, has: np.ndarray):
     """Return (table[ids - 1], valid) for ids [...] (0 = none), table [M, k], has [M] bool."""
+    if not len(table):
+        return np.zeros((*ids.shape, table.shape[1]), np.float32), np.zeros(ids.shape, bool)
     idx = ids - 1
     inside = (idx >= 0) & (idx < len(table))
     safe = np.where(inside, idx, 0)
-    valid = inside & has[safe] if len(table) else np.zeros(ids.shape, bool)
-    values = np.where(valid[..., None], table[safe] if len(table) else 0.0, 0.0).astype(np.float32)
-    return values, valid
+    valid = inside & has[safe]
+    return np.where(valid[..., None], table[safe], 0.0).astype(np.float32), valid
 
 
 def _digest(embeddings: dict) -> str:
