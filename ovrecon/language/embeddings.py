@@ -59,8 +59,7 @@ def write_instance_embeddings(path, box_index, embedding, text_embedding, classe
     """Atomically write one keyframe's instance embeddings (see the module's convention)."""
     from ovrecon.atomic import write_npz
 
-    emb = InstanceEmbeddings(np.asarray(box_index, np.int32).reshape(-1),
-                             np.asarray(embedding, np.float32).reshape(len(box_index), -1),
+    emb = InstanceEmbeddings(np.asarray(box_index, np.int32).reshape(-1), np.asarray(embedding, np.float32),
                              np.asarray(text_embedding, np.float32), tuple(str(c) for c in classes))
     write_npz(path, box_index=emb.box_index, embedding=emb.embedding, text_embedding=emb.text_embedding,
               classes=np.asarray(emb.classes, dtype=str))

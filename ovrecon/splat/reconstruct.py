@@ -411,6 +411,10 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
     torch.manual_seed(config.seed)
     np.random.seed(config.seed)
     t0 = time.perf_counter()
+    if config.language:  # fail before the slow preparation when the run has no instance embeddings
+        from ovrecon.language.embeddings import read_run_embeddings
+
+        read_run_embeddings(labels_dir)
     mono = MonoDepth(config.mono_model, config.device) if config.depth_prior == "mono" else None
     views, points, colours = _prepare(scene, labels_dir, config, mono)
     lang_dim = 0

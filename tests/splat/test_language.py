@@ -88,7 +88,7 @@ def test_language_loss_closed_form_and_alpha_not_differentiated():
     target = torch.tensor([[[1.0, 0.0]], [[0.0, 1.0]]])
     valid = torch.tensor([[True], [False]])
     loss = language_loss(rendered, alpha, target, valid)
-    assert float(loss) == pytest.approx(0.0)  # 0.5 = alpha x 1 exactly; the invalid pixel is ignored
+    assert float(loss.detach()) == pytest.approx(0.0)  # 0.5 = alpha x 1 exactly; the invalid pixel is ignored
     rendered2 = rendered.detach().clone().requires_grad_(True)
     language_loss(rendered2 + 0.1, alpha, target, valid).backward()
     assert alpha.grad is None and rendered2.grad is not None
