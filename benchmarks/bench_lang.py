@@ -112,6 +112,11 @@ def main(argv=None) -> int:
     x_train, x_held = encoder.encode(train.texts), encoder.encode(held.texts)
     encode_s = time.perf_counter() - t0
     teacher_acc = float(np.mean(zero_shot_classes(x_held, W) == np.asarray(held.labels)))
+    # How entangled each held-out row is: the teacher's cosine margin between its top two classes.
+    top2 = np.sort(x_held.astype(np.float64) @ W.T.astype(np.float64), axis=1)[:, -2:]
+    margin = top2[:, 1] - top2[:, 0]
+    edges = np.quantile(margin, [0.25, 0.5, 0.75])
+    bins = np.searchsorted(edges, margin)
     results = {}
     for spec in args.configs.split(","):
         weight, tau = (float(v) for v in spec.split(":"))
@@ -124,13 +129,17 @@ def main(argv=None) -> int:
             model = trained.model
             h = hit_rate(x_held, model.decode_numpy(model.encode_numpy(x_held)), W, VEHICLE_CLASSES)
             h_train = hit_rate(x_train, model.decode_numpy(model.encode_numpy(x_train)), W, VEHICLE_CLASSES)
+            hits = h.teacher == h.student
+            by_margin = [float(hits[bins == b].mean()) for b in range(4)]
             runs.append({"heldout": h.to_dict(), "train_overall": h_train.overall, "best_epoch": trained.best_epoch,
-                         "train_s": round(time.perf_counter() - t, 1)})
+                         "by_margin_quartile": by_margin, "train_s": round(time.perf_counter() - t, 1)})
         per_class = {c: float(np.mean([r["heldout"]["per_class"][c] for r in runs])) for c in VEHICLE_CLASSES}
         results[spec] = {"overall": float(np.mean([r["heldout"]["overall"] for r in runs])),
                            "overall_runs": [r["heldout"]["overall"] for r in runs],
                            "train_overall": float(np.mean([r["train_overall"] for r in runs])),
-                           "per_class": per_class, "counts": runs[0]["heldout"]["counts"], "runs": runs}
+                           "per_class": per_class, "counts": runs[0]["heldout"]["counts"],
+                           "by_margin_quartile": np.mean([r["by_margin_quartile"] for r in runs], axis=0).tolist(),
+                           "runs": runs}
     times = timings()
 
     weights = list(results)
@@ -146,6 +155,10 @@ def main(argv=None) -> int:
                                         " | ".join(f"**{100 * results[w]['overall']:.1f} %**" for w in weights)))
     print("| (train split) | {} | {} |".format(len(train.texts),
                                              " | ".join(f"{100 * results[w]['train_overall']:.1f} %" for w in weights)))
+    print("| by teacher margin (quartiles of top-1 minus top-2 cosine: "
+          + ", ".join(f"{e:.3f}" for e in edges) + f") | {len(held.texts) // 4} each | "
+          + " | ".join("/".join(f"{100 * v:.0f}" for v in results[w]["by_margin_quartile"]) + " %" for w in weights)
+          + " |")
     print(f"\nKL term, 256 x 384 vs 7 classes: {times['kl_ms']:.2f} ms, reference loop {times['kl_reference_ms']:.0f} ms, "
           f"ratio {times['kl_reference_ms'] / times['kl_ms']:.0f}x; relevancy of 200 x 200 cells: "
           f"{times['relevancy_ms']:.1f} ms, reference loop {times['relevancy_reference_ms']:.0f} ms, ratio "
@@ -153,7 +166,7 @@ def main(argv=None) -> int:
           f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']})")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"teacher_accuracy": teacher_acc, "results": {str(k): v for k, v in results.items()},
+            json.dump({"teacher_accuracy": teacher_acc, "margin_quartile_edges": edges.tolist(), "results": {str(k): v for k, v in results.items()},
                        "timings": times, "args": vars(args)}, f, indent=2)
     return 0
 

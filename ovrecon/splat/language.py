@@ -38,12 +38,17 @@ class LanguageTargets:
         latents: [V, H, W, k] the latent of each pixel's instance (0 where none).
         valid: [V, H, W] bool, pixels with a target.
         bev_latents: [S, S, k]; bev_valid: [S, S] bool (BEV cells of boxes with an embedding).
+        teacher_class: [V, H, W] long and bev_teacher_class [S, S] long: the zero-shot class of the
+            instance's own embedding against the class text embeddings (-1 where no target), for
+            the rendered hit rate (None when not computed).
     """
 
     latents: object
     valid: object
     bev_latents: object
     bev_valid: object
+    teacher_class: object = None
+    bev_teacher_class: object = None
 
 
 def resize_ids(ids: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -139,38 +144,67 @@ def language_targets(labels_dir: Path, token: str, channels, width: int, height:
     from ovrecon.paths import inside
     from ovrecon.splat.supervision import read_mask
 
+    from ovrecon.language.hitrate import zero_shot_classes
+
     k = model.latent_dim
     if embedding is not None and len(embedding.box_index):
         size = int(embedding.box_index.max()) + 1
-        table = np.zeros((size, k), np.float32)
+        table = np.zeros((size, k + 1), np.float32)  # latent, then the teacher's class
         has = np.zeros(size, bool)
-        table[embedding.box_index] = model.encode_numpy(embedding.embedding)
+        table[embedding.box_index, :k] = model.encode_numpy(embedding.embedding)
+        table[embedding.box_index, k] = zero_shot_classes(embedding.embedding, embedding.text_embedding)
         has[embedding.box_index] = True
     else:
-        table, has = np.zeros((0, k), np.float32), np.zeros(0, bool)
-    latents, valid = [], []
+        table, has = np.zeros((0, k + 1), np.float32), np.zeros(0, bool)
+    latents, valid, teacher = [], [], []
     for ch in channels:
         ids = resize_ids(read_mask(inside(labels_dir, "masks", token, f"{ch}.png", what="camera channel")), width, height)
         values, ok = _lookup(ids, table, has)
-        latents.append(values)
+        latents.append(values[..., :k])
+        teacher.append(np.where(ok, values[..., k], -1))
         valid.append(ok)
     bev_path = inside(labels_dir, "bev", f"{token}.npz", what="sample token")
     if not bev_path.is_file():
         raise MissingFileError(bev_path, "BEV raster not found")
     bev_values, bev_ok = _lookup(read_bev_npz(bev_path).instance.astype(np.int64), table, has)
     as_t = lambda a, dt=torch.float32: torch.as_tensor(np.asarray(a), dtype=dt, device=device)  # noqa: E731
-    return LanguageTargets(as_t(np.stack(latents)), as_t(np.stack(valid), torch.bool), as_t(bev_values),
-                           as_t(bev_ok, torch.bool))
+    return LanguageTargets(as_t(np.stack(latents)), as_t(np.stack(valid), torch.bool), as_t(bev_values[..., :k]),
+                           as_t(bev_ok, torch.bool), as_t(np.stack(teacher), torch.long),
+                           as_t(np.where(bev_ok, bev_values[..., k], -1), torch.long))
 
 
-def attach_language(views, labels_dir: Path, out_dir: Path, config) -> object:
-    """Train (or reuse) the autoencoder and set ``view.lang`` (`LanguageTargets`) on every reconstruction view; return the model."""
+def rendered_hit_rate(features, alpha, teacher_class, decoder, W, min_alpha: float = 0.5) -> tuple[int, int]:
+    """Return (hits, pixels): supervised pixels (alpha >= min_alpha) whose decoded rendered latent picks its instance's
+    teacher class against the class embeddings W [C, D].
+
+    Args:
+        features: [..., k] rendered latents; alpha: [...]; teacher_class: [...] long (-1 = not supervised).
+    """
+    import torch
+
+    from ovrecon.language.hitrate import zero_shot_classes
+
+    sel = (teacher_class >= 0) & (alpha >= min_alpha)
+    if not bool(sel.any()):
+        return 0, 0
+    with torch.no_grad():
+        decoded = decoder.decode((features[sel] / alpha[sel][:, None]).float().cpu()).numpy()
+    picked = zero_shot_classes(decoded, W)
+    return int((picked == teacher_class[sel].cpu().numpy()).sum()), int(sel.sum())
+
+
+def attach_language(views, labels_dir: Path, out_dir: Path, config):
+    """Train (or reuse) the autoencoder and set ``view.lang`` (`LanguageTargets`) on every reconstruction view.
+
+    Returns:
+        (autoencoder, class text embeddings W [C, D]).
+    """
     model, embeddings = fit_autoencoder(Path(labels_dir), Path(out_dir), config)
     for view in views:
         cam = view.cameras[0]
         view.lang = language_targets(Path(labels_dir), view.token, [c.name for c in view.cameras], cam.width, cam.height,
                                      model, embeddings.get(view.token), str(view.images.device))
-    return model
+    return model, next(iter(embeddings.values())).text_embedding
 
 
 def write_scene_files(out_dir: Path, views, is_object) -> None:

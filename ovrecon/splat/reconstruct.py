@@ -334,13 +334,17 @@ def _colourise(values: np.ndarray, vmax: float) -> np.ndarray:
     return (cmap(np.clip(values / max(vmax, 1e-6), 0, 1))[..., :3] * 255).astype(np.uint8)
 
 
-def evaluate(model, views, raster_config, out_dir: Path | None = None) -> dict:
-    """Return the metrics of a model on the views (and write renders to ``out_dir/renders`` when given)."""
+def evaluate(model, views, raster_config, out_dir: Path | None = None, language=None) -> dict:
+    """Return the metrics of a model on the views (and write renders to ``out_dir/renders`` when given).
+
+    `language` = (autoencoder, class text embeddings W) adds the rendered hit rates of Lang-BAGS.
+    """
     import torch
 
     from ovrecon.splat.losses import psnr
 
     ps, ps_masked, mae, ious, shares, lang_l1 = [], [], [], [], [], []
+    hits = {"image": [0, 0], "bev": [0, 0]}
     with torch.no_grad():
         for view in views:
             out, bev = _render_step(model, view, None, raster_config, True)
@@ -350,6 +354,14 @@ def evaluate(model, views, raster_config, out_dir: Path | None = None) -> dict:
                 lang_l1 += [float(language_loss(out.features[i, ..., 4:], out.alpha[i], view.lang.latents[i],
                                                 view.lang.valid[i])) for i in range(len(view.cameras))
                             if bool(view.lang.valid[i].any())]
+                if language is not None:
+                    from ovrecon.splat.language import rendered_hit_rate
+
+                    h, n = rendered_hit_rate(out.features[..., 4:], out.alpha, view.lang.teacher_class, *language)
+                    hits["image"] = [hits["image"][0] + h, hits["image"][1] + n]
+                    if bev is not None:
+                        h, n = rendered_hit_rate(bev.features, bev.alpha, view.lang.bev_teacher_class, *language)
+                        hits["bev"] = [hits["bev"][0] + h, hits["bev"][1] + n]
             for i, cam in enumerate(view.cameras):
                 colour = out.features[i, ..., :3].clamp(0, 1)
                 ps.append(psnr(colour, view.images[i]))
@@ -380,7 +392,8 @@ def evaluate(model, views, raster_config, out_dir: Path | None = None) -> dict:
     mean = lambda xs: float(np.mean(xs)) if xs else None  # noqa: E731
     return {"psnr": mean(ps), "psnr_masked": mean(ps_masked), "depth_mae_m": mean(mae), "bev_iou": mean(ious),
             "bev_mass_in_boxes": mean(shares), "gaussians": len(model),
-            "object_gaussians": int(model.is_object.sum()), **({"language_l1": mean(lang_l1)} if model.lang_dim else {})}
+            "object_gaussians": int(model.is_object.sum()), **({"language_l1": mean(lang_l1)} if model.lang_dim else {}),
+            **({f"language_hit_rate_{k}": (h / n if n else None) for k, (h, n) in hits.items()} if language else {})}
 
 
 def _same_config(saved: dict, config: ReconstructConfig) -> bool:
@@ -417,11 +430,11 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
         read_run_embeddings(labels_dir)
     mono = MonoDepth(config.mono_model, config.device) if config.depth_prior == "mono" else None
     views, points, colours = _prepare(scene, labels_dir, config, mono)
-    lang_dim = 0
+    lang_dim, language = 0, None
     if config.language:
         from ovrecon.splat.language import attach_language
 
-        attach_language(views, labels_dir, out_dir, config.autoencoder)
+        language = attach_language(views, labels_dir, out_dir, config.autoencoder)
         lang_dim = config.autoencoder.latent_dim
     raster_config = RasterConfig(backend="auto")
     ckpt = out_dir / "checkpoints" / "last.pt"
@@ -468,7 +481,7 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
         bar.set_postfix(**last_terms, n=len(model))
         if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.iters:
             _save_checkpoint(ckpt, model, step + 1, config, last_terms)
-    metrics = evaluate(model, views, raster_config, out_dir)
+    metrics = evaluate(model, views, raster_config, out_dir, language)
     metrics.update({"iters": config.iters, "keyframes": [v.token for v in views], "use_bev": config.use_bev,
                     "final_losses": last_terms, "wall_s": round(time.perf_counter() - t0, 1)})
     write_ply(out_dir / "gaussians.ply", model.to_cloud(), config.sh_degree)

@@ -75,6 +75,7 @@ def test_reconstruct_language_writes_latents_and_autoencoder(lang_recon):
     clip, _, recon, metrics = lang_recon
     losses = metrics["final_losses"]
     assert np.isfinite(losses["lang"]) and np.isfinite(losses["bev_lang"]) and metrics["language_l1"] is not None
+    assert 0 <= metrics["language_hit_rate_image"] <= 1 and 0 <= metrics["language_hit_rate_bev"] <= 1
     cloud = read_ply(recon / "gaussians.ply")
     assert cloud.lang.shape == (metrics["gaussians"], 3) and np.abs(cloud.lang).max() > 0  # the latents moved from 0
     model, config, extra = load_autoencoder(recon / "lang" / "autoencoder.pt")

@@ -186,3 +186,19 @@ def test_ply_with_gapped_language_properties_is_refused(tmp_path):
     with pytest.raises(CorruptFileError, match=r"g\.ply: language properties \['lang_0', 'lang_2', 'lang_7'\] are not "
                                                r"lang_0\.\.lang_2"):
         read_ply(tmp_path / "g.ply")
+
+
+class _IdentityDecoder:
+    def decode(self, z):
+        return torch.nn.functional.normalize(z, dim=-1)
+
+
+def test_rendered_hit_rate_decodes_blends_divided_by_alpha():
+    from ovrecon.splat.language import rendered_hit_rate
+
+    W = np.eye(3)
+    alpha = torch.tensor([[0.9, 0.6, 0.2, 1.0]])
+    latents = torch.tensor([[[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [0.2, 0.1, 0.9]]]) * alpha[..., None]
+    teacher = torch.tensor([[0, 0, 2, 2]])  # pixel 1 decodes to class 1 (a miss); pixel 2 is below min_alpha
+    assert rendered_hit_rate(latents, alpha, teacher, _IdentityDecoder(), W) == (2, 3)
+    assert rendered_hit_rate(latents, alpha, torch.full((1, 4), -1), _IdentityDecoder(), W) == (0, 0)
