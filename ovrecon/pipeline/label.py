@@ -183,10 +183,12 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
         seconds["classify"] += time.perf_counter() - t0
         return scores
 
-    score_of = dict(zip(produced, run_pipelined(produce(), consume, config.batch_size)))
     from ovrecon.language.embeddings import clip_backend
 
     backend = clip_backend(classifier)
+    if backend is not None:
+        backend.take_embeddings()  # nothing left over from an earlier, interrupted keyframe
+    score_of = dict(zip(produced, run_pipelined(produce(), consume, config.batch_size)))
     image_embeddings = backend.take_embeddings() if backend is not None else {}
     names = vocab.names
 

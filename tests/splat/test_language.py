@@ -101,7 +101,8 @@ def test_losses_add_image_and_bev_language_terms_with_their_weight():
     lang = LanguageTargets(torch.randn(1, 40, 48, 3, generator=g), torch.ones(1, 40, 48, dtype=torch.bool),
                            torch.randn(200, 200, 3, generator=g), torch.rand(200, 200, generator=g) > 0.5)
     view = _view([cam], lang)
-    out, bev = recon._render_step(model, view, None, RasterConfig(), True)
+    with torch.no_grad():
+        out, bev = recon._render_step(model, view, None, RasterConfig(), True)
     on = recon._losses(out, bev, view, LossWeights(), True)
     off = recon._losses(out, bev, view, LossWeights(language=0.0), True)
     expected_img = language_loss(out.features[0, ..., 4:], out.alpha[0], lang.latents[0], lang.valid[0])
