@@ -21,6 +21,8 @@ import numpy as np
 from ovrecon.errors import CorruptFileError, MissingFileError, RunDirectoryError
 
 EMBEDDINGS_FOLDER = "embeddings"
+MAX_BOX_INDEX = 100_000  # bounds the per-keyframe tables built from box_index
+MAX_DIM = 8192
 
 
 def clip_backend(classifier):
@@ -89,8 +91,11 @@ def read_instance_embeddings(path) -> InstanceEmbeddings:
         raise CorruptFileError(path, f"inconsistent instance embeddings: {exc}") from None
     if not np.isfinite(out.embedding).all() or not np.isfinite(out.text_embedding).all():
         raise CorruptFileError(path, "instance embeddings hold NaN or inf")
-    if len(out.box_index) and out.box_index.min() < 0:
-        raise CorruptFileError(path, "instance embeddings: negative box_index")
+    if len(out.box_index) and (out.box_index.min() < 0 or out.box_index.max() >= MAX_BOX_INDEX
+                               or len(np.unique(out.box_index)) != len(out.box_index)):
+        raise CorruptFileError(path, f"instance embeddings: box_index must be distinct values in [0, {MAX_BOX_INDEX})")
+    if not 1 <= out.dim <= MAX_DIM:
+        raise CorruptFileError(path, f"instance embeddings: dimension {out.dim} outside [1, {MAX_DIM}]")
     return out
 
 

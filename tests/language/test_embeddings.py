@@ -58,3 +58,12 @@ def test_clip_backend_is_found_inside_combinations():
     assert clip_backend(size) is None
     assert clip_backend(clip) is clip
     assert clip_backend(CombinedClassifier([(size, 1.0), (clip, 0.5)])) is clip
+
+
+@pytest.mark.parametrize("box_index", [[-1], [0, 0], [10**9]])
+def test_box_index_out_of_bounds_is_refused_before_allocating(tmp_path, box_index):
+    np.savez(tmp_path / "b.npz", box_index=np.asarray(box_index, np.int64), embedding=np.zeros((len(box_index), 4)),
+             text_embedding=np.zeros((1, 4)), classes=np.asarray(["car"]))
+    with pytest.raises(CorruptFileError, match=r"b\.npz: instance embeddings: box_index must be distinct values in "
+                                               r"\[0, 100000\)"):
+        read_instance_embeddings(tmp_path / "b.npz")
