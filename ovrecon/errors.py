@@ -75,3 +75,7 @@ class OutputWriteError(OvreconError, OSError):
         self.problem = problem
         super().__init__(f"{self.path}: cannot write: {problem}")
         self.errno = errno
+
+
+class ExtensionBuildError(OvreconError, RuntimeError):
+    """A compiled extension (the C++ rasterizer) cannot be built or loaded here."""

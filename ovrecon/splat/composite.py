@@ -37,11 +37,16 @@ class TileBins:
     tiles_y: int
     tile_size: int
     truncated: int  # pairs dropped by max_per_tile
+    extents: "object" = None  # [M, 2] the splats' 1/255 box half-sides (the compiled path culls rows with them)
 
 
 def bin_splats(means2d, extents, depths, view_ids, num_views: int, width: int, height: int,
-               tile_size: int = 16, max_per_tile: int | None = None, chunk_elements: int = 1 << 21) -> TileBins:
-    """Return the `TileBins` of M splats (means2d [M, 2], extents [M, 2], depths [M], view_ids [M])."""
+               tile_size: int = 16, max_per_tile: int | None = None, chunk_elements: int = 1 << 21,
+               chunked: bool = True) -> TileBins:
+    """Return the `TileBins` of M splats (means2d [M, 2], extents [M, 2], depths [M], view_ids [M]).
+
+    ``chunked=False`` leaves `chunks` empty (the compiled compositor walks the per-tile lists itself).
+    """
     import numpy as np
     import torch
 
@@ -54,7 +59,7 @@ def bin_splats(means2d, extents, depths, view_ids, num_views: int, width: int, h
     if M == 0:
         empty = torch.zeros(0, dtype=torch.long, device=device)
         zeros = torch.zeros(num_views * n_tiles, dtype=torch.long, device=device)
-        return TileBins(empty, zeros, zeros, (), tiles_x, tiles_y, tile_size, 0)
+        return TileBins(empty, zeros, zeros, (), tiles_x, tiles_y, tile_size, 0, extents)
     lo = torch.floor((m - extents) / tile_size).long()
     hi = torch.floor((m + extents) / tile_size).long()
     tx0, tx1 = lo[:, 0].clamp(0, tiles_x - 1), hi[:, 0].clamp(0, tiles_x - 1)
@@ -78,6 +83,8 @@ def bin_splats(means2d, extents, depths, view_ids, num_views: int, width: int, h
     if max_per_tile is not None and int(counts.max()) > max_per_tile:
         truncated = int((counts - max_per_tile).clamp(min=0).sum())
         counts = counts.clamp(max=max_per_tile)
+    if not chunked:
+        return TileBins(splat, starts, counts, (), tiles_x, tiles_y, tile_size, truncated, extents)
     # Chunks: non-empty tiles by increasing list length, cut so tiles x 256 x K <= chunk_elements.
     counts_np = counts.cpu().numpy()
     nonempty = np.nonzero(counts_np)[0]
@@ -92,7 +99,7 @@ def bin_splats(means2d, extents, depths, view_ids, num_views: int, width: int, h
         take = max(1, int(np.searchsorted(cost, chunk_elements, side="right")))
         chunks.append(torch.as_tensor(nonempty[begin:begin + take], device=device))
         begin += take
-    return TileBins(splat, starts, counts, tuple(chunks), tiles_x, tiles_y, tile_size, truncated)
+    return TileBins(splat, starts, counts, tuple(chunks), tiles_x, tiles_y, tile_size, truncated, extents)
 
 
 def _chunk_geometry(bins: TileBins, tiles, width: int, height: int):

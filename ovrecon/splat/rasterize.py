@@ -1,4 +1,4 @@
-"""Differentiable Gaussian rasterization into pinhole cameras and the BEV grid (CPU torch, or gsplat on CUDA).
+"""Differentiable Gaussian rasterization into pinhole cameras and the BEV grid (CPU: compiled or torch; CUDA: gsplat).
 
 Usage::
 
@@ -10,6 +10,8 @@ Inputs are torch tensors: means [N, 3] in the ego frame, quats [N, 4] wxyz, log_
 opacity_logits [N], features [N, D] (SH-0 colours or any feature vector). The conventions of
 screen space and depth are in `ovrecon.splat.projection`, the compositing rules in
 `ovrecon.splat.composite`; `rasterize_dense` is the slow reference with the same outputs.
+Backends: "torch" (`ovrecon.splat.composite`, the readable reference), "cpp" (the same rules
+compiled, `ovrecon.splat.composite_cpp`), "gsplat" (CUDA), "auto" (the fastest available).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from dataclasses import dataclass
 from ovrecon.errors import InvalidValueError, ShapeError
 from ovrecon.splat.projection import BEVCamera, Projected, project_bev, project_pinhole, require_gaussians
 
-BACKENDS = ("torch", "gsplat", "auto")
+BACKENDS = ("torch", "cpp", "gsplat", "auto")
 
 
 @dataclass(frozen=True)
@@ -30,8 +32,10 @@ class RasterConfig:
         tile_size: tile side in pixels (16, as 3DGS and gsplat).
         max_per_tile: cap on a tile's depth-sorted list (the nearest are kept); None = exact.
         chunk_elements: bound on tiles x pixels x list length per vectorised chunk (memory).
-        backend: "torch" (this module), "gsplat" (CUDA only), or "auto" (gsplat for CUDA
-            tensors when it imports, else torch).
+        backend: "torch" (`ovrecon.splat.composite`), "cpp" (its compiled twin, CPU tensors;
+            built on first use), "gsplat" (CUDA only), or "auto": gsplat for CUDA tensors when
+            it imports (else torch), "cpp" for CPU tensors when it builds (else torch, with a
+            one-line warning).
     """
 
     tile_size: int = 16
@@ -81,6 +85,10 @@ class RenderOutput:
 def _resolve_backend(config: RasterConfig, means) -> str:
     if config.backend == "torch":
         return "torch"
+    if config.backend == "cpp":
+        if means.is_cuda:
+            raise InvalidValueError("RasterConfig.backend='cpp' needs CPU tensors; use 'gsplat' or 'torch' on CUDA")
+        return "cpp"
     if config.backend == "gsplat":
         if not means.is_cuda:
             raise InvalidValueError("RasterConfig.backend='gsplat' needs CUDA tensors; use 'torch' on CPU")
@@ -91,14 +99,17 @@ def _resolve_backend(config: RasterConfig, means) -> str:
         except ImportError:
             return "torch"
         return "gsplat"
-    return "torch"
+    from ovrecon.splat.composite_cpp import kernel_status
+
+    return "cpp" if kernel_status().available else "torch"
 
 
-def _composite_projected(projected: list[Projected], features, config: RasterConfig) -> RenderOutput:
+def _composite_projected(projected: list[Projected], features, config: RasterConfig, backend: str = "torch") -> RenderOutput:
     """Return the `RenderOutput` of V projections of the same N Gaussians (same image size)."""
     import torch
 
     from ovrecon.splat.composite import bin_splats, composite
+    from ovrecon.splat.composite_cpp import composite_cpp
 
     width, height = projected[0].width, projected[0].height
     V = len(projected)
@@ -113,8 +124,9 @@ def _composite_projected(projected: list[Projected], features, config: RasterCon
     opacities = torch.stack([p.opacities for p in projected])[view_ids, gauss_ids]
     extents = torch.stack([p.extents for p in projected])[view_ids, gauss_ids]
     bins = bin_splats(means2d, extents, depths, view_ids, V, width, height,
-                      config.tile_size, config.max_per_tile, config.chunk_elements)
-    f, d, a, top_splat, top_w = composite(means2d, conics, opacities, depths, features[gauss_ids], bins, V, width, height)
+                      config.tile_size, config.max_per_tile, config.chunk_elements, chunked=backend == "torch")
+    fn = composite_cpp if backend == "cpp" else composite
+    f, d, a, top_splat, top_w = fn(means2d, conics, opacities, depths, features[gauss_ids], bins, V, width, height)
     if gauss_ids.numel():
         top_index = torch.where(top_splat >= 0, gauss_ids[top_splat.clamp(min=0)], top_splat)
     else:
@@ -140,12 +152,13 @@ def rasterize_views(means, quats, log_scales, opacity_logits, features, cameras,
     require_gaussians(means, quats, log_scales, opacity_logits, features)
     cameras = list(cameras)
     _check_cameras(cameras)
-    if _resolve_backend(config, means) == "gsplat":
+    backend = _resolve_backend(config, means)
+    if backend == "gsplat":
         from ovrecon.splat.gsplat_backend import rasterize_views_gsplat
 
         return rasterize_views_gsplat(means, quats, log_scales, opacity_logits, features, cameras)
     projected = [project_pinhole(means, quats, log_scales, opacity_logits, cam) for cam in cameras]
-    return _composite_projected(projected, features, config)
+    return _composite_projected(projected, features, config, backend)
 
 
 def rasterize(means, quats, log_scales, opacity_logits, features, camera, config: RasterConfig = RasterConfig()) -> RenderOutput:
@@ -169,12 +182,13 @@ def rasterize_bev(means, quats, log_scales, opacity_logits, features, bev=None, 
     """
     require_gaussians(means, quats, log_scales, opacity_logits, features)
     cam = _bev_camera(bev if bev is not None else BEVCamera())
-    if _resolve_backend(config, means) == "gsplat":
+    backend = _resolve_backend(config, means)
+    if backend == "gsplat":
         from ovrecon.splat.gsplat_backend import rasterize_bev_gsplat
 
         return rasterize_bev_gsplat(means, quats, log_scales, opacity_logits, features, cam).view(0)
     projected = project_bev(means, quats, log_scales, opacity_logits, cam)
-    return _composite_projected([projected], features, config).view(0)
+    return _composite_projected([projected], features, config, backend).view(0)
 
 
 def rasterize_dense(means, quats, log_scales, opacity_logits, features, camera) -> RenderOutput:
