@@ -216,15 +216,17 @@ def _make_function():
             inputs = [t.detach().to(dtype).contiguous() for t in (means2d, conics, opacities, depths, features)]
             extents = bins.extents.detach().to(dtype).contiguous()
             n_pix, D = num_views * height * width, features.shape[1]
-            out_f = torch.empty(n_pix, D, dtype=dtype)
-            out_d, out_a, top_w, final_T = (torch.empty(n_pix, dtype=dtype) for _ in range(4))
-            top_id = torch.empty(n_pix, dtype=torch.long)
-            last = torch.empty(n_pix, dtype=torch.int32)
+            # pixels of tiles without splats are not visited by the kernel: they keep these values
+            out_f = torch.zeros(n_pix, D, dtype=dtype)
+            out_d, out_a, top_w = (torch.zeros(n_pix, dtype=dtype) for _ in range(3))
+            final_T = torch.ones(n_pix, dtype=dtype)
+            top_id = torch.full((n_pix,), -1, dtype=torch.long)
+            last = torch.zeros(n_pix, dtype=torch.int32)
             fn = lib.ovr_forward_f32 if dtype == torch.float32 else lib.ovr_forward_f64
             fn(*_common_args(inputs, extents, bins, num_views, width, height),
                *(_ptr(t) for t in (out_f, out_d, out_a, top_id, top_w, final_T, last)))
             ctx.save_for_backward(*inputs, extents, final_T, last)
-            ctx.meta = (bins, num_views, width, height)
+            ctx.meta = (bins, num_views, width, height, [t.dtype for t in (means2d, conics, opacities, depths)])
             ctx.mark_non_differentiable(top_id, top_w)
             shape = (num_views, height, width)
             return (out_f.reshape(*shape, D), out_d.reshape(shape), out_a.reshape(shape), top_id.reshape(shape),
@@ -233,7 +235,7 @@ def _make_function():
         @staticmethod
         def backward(ctx, g_f, g_d, g_a, _g_id, _g_w):
             means2d, conics, opacities, depths, features, extents, final_T, last = ctx.saved_tensors
-            bins, num_views, width, height = ctx.meta
+            bins, num_views, width, height, dtypes = ctx.meta
             dtype = features.dtype
             n_pix, D = num_views * height * width, features.shape[1]
             grads = [torch.zeros(n_pix * size, dtype=dtype) if g is None else g.detach().to(dtype).contiguous()
@@ -246,7 +248,8 @@ def _make_function():
             per_splat = torch.zeros(means2d.shape[0], PAIR_ROW + D, dtype=dtype)
             per_splat.index_add_(0, bins.splats, rows)
             g_mean, g_conic, g_op, g_depth, g_feat = per_splat.split([2, 3, 1, 1, D], dim=1)
-            return g_mean, g_conic, g_op.reshape(-1), g_depth.reshape(-1), g_feat, None, None, None, None
+            grads = [g.to(dt) for g, dt in zip((g_mean, g_conic, g_op.reshape(-1), g_depth.reshape(-1)), dtypes)]
+            return (*grads, g_feat, None, None, None, None)
 
     return CppComposite
 
