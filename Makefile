@@ -33,6 +33,9 @@ $(TEST_STAMP): $(STAMP)
 install: $(STAMP)
 
 demo: $(STAMP)
+	# Compiles the C++ rasterizer (ovrecon/splat/kernels) into $(TORCH_EXTENSIONS_DIR), a few seconds;
+	# without a compiler it prints a one-line warning and the torch rasterizer is used.
+	$(BIN)/python -m ovrecon.splat.composite_cpp
 	$(BIN)/ovrecon info
 	$(BIN)/ovrecon label --out runs/demo
 	@echo "labels, masks, BEV rasters and the report are in runs/demo/ (report.md, bev/*.png)"

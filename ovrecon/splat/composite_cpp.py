@@ -33,7 +33,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ovrecon.errors import ExtensionBuildError
+from ovrecon.errors import ExtensionBuildError, InvalidValueError
 
 log = logging.getLogger(__name__)
 
@@ -189,15 +189,15 @@ def _check_bins(bins, num_views, means2d):
     import torch
 
     if bins.extents is None:
-        raise ExtensionBuildError("composite_cpp: TileBins without extents (made by an old bin_splats?)")
+        raise InvalidValueError("composite_cpp: TileBins without extents (made by an old bin_splats?)")
     n_tiles = num_views * bins.tiles_x * bins.tiles_y
     if bins.starts.numel() != n_tiles or bins.counts.numel() != n_tiles:
-        raise ExtensionBuildError(f"composite_cpp: bins hold {bins.starts.numel()} tiles, the tiling has {n_tiles}")
+        raise InvalidValueError(f"composite_cpp: bins hold {bins.starts.numel()} tiles, the tiling has {n_tiles}")
     for name, t in (("splats", bins.splats), ("starts", bins.starts), ("counts", bins.counts)):
         if t.dtype != torch.long or not t.is_contiguous() or t.is_cuda:
-            raise ExtensionBuildError(f"composite_cpp: bins.{name} must be a contiguous int64 CPU tensor")
+            raise InvalidValueError(f"composite_cpp: bins.{name} must be a contiguous int64 CPU tensor")
     if bins.splats.numel() and int(bins.splats.max()) >= means2d.shape[0]:
-        raise ExtensionBuildError("composite_cpp: bins refer to splats beyond means2d")
+        raise InvalidValueError("composite_cpp: bins refer to splats beyond means2d")
 
 
 def _make_function():
@@ -211,7 +211,7 @@ def _make_function():
             lib = _kernel()
             dtype = features.dtype
             if dtype not in (torch.float32, torch.float64):
-                raise ExtensionBuildError(f"composite_cpp: float32 or float64 tensors, got {dtype}")
+                raise InvalidValueError(f"composite_cpp: float32 or float64 tensors, got {dtype}")
             _check_bins(bins, num_views, means2d)
             inputs = [t.detach().to(dtype).contiguous() for t in (means2d, conics, opacities, depths, features)]
             extents = bins.extents.detach().to(dtype).contiguous()

@@ -78,12 +78,17 @@ TileGeom tile_geom(const Tiling& L, int64_t tile) {
 
 // Rows [r0, r1) of the tile that the box mean +- extent can reach (pixel centres at +0.5), widened
 // by one row each way (the exact alpha test follows); false when the box misses the tile.
+inline int64_t floor_to_index(double x) {  // floor, clamped so that huge boxes stay representable
+  return static_cast<int64_t>(std::floor(std::min(std::max(x, -1e15), 1e15)));
+}
+
 template <typename scalar_t>
 bool rows_in_tile(const TileGeom& t, scalar_t mx, scalar_t my, scalar_t ex, scalar_t ey, int64_t& r0, int64_t& r1) {
-  const int64_t c0 = std::max<int64_t>(0, static_cast<int64_t>(std::floor(mx - ex - 0.5)) - t.x0 - 1);
-  const int64_t c1 = std::min<int64_t>(t.w, static_cast<int64_t>(std::floor(mx + ex - 0.5)) - t.x0 + 2);
-  r0 = std::max<int64_t>(0, static_cast<int64_t>(std::floor(my - ey - 0.5)) - t.y0 - 1);
-  r1 = std::min<int64_t>(t.h, static_cast<int64_t>(std::floor(my + ey - 0.5)) - t.y0 + 2);
+  const double x = mx, y = my, hx = ex, hy = ey;
+  const int64_t c0 = std::max<int64_t>(0, floor_to_index(x - hx - 0.5) - t.x0 - 1);
+  const int64_t c1 = std::min<int64_t>(t.w, floor_to_index(x + hx - 0.5) - t.x0 + 2);
+  r0 = std::max<int64_t>(0, floor_to_index(y - hy - 0.5) - t.y0 - 1);
+  r1 = std::min<int64_t>(t.h, floor_to_index(y + hy - 0.5) - t.y0 + 2);
   return c0 < c1 && r0 < r1;
 }
 
