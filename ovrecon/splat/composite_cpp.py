@@ -267,6 +267,7 @@ def composite_cpp(means2d, conics, opacities, depths, features, bins, num_views:
 
 def main() -> int:
     """Build (or load) the kernel and print one line; exit status 0 even when unavailable (torch is the fallback)."""
+    log.setLevel(logging.ERROR)  # the one line below says it; no second copy from the logger
     status = kernel_status()
     if status.available:
         how = f"built in {status.build_s:.1f} s" if status.build_s else "cached build"
