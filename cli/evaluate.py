@@ -59,7 +59,7 @@ def evaluate(run, gt, split, min_visibility, as_json):
     pct = lambda v: "-" if v is None else f"{100 * v:.1f}"  # noqa: E731
     veh = report["boxes"]["vehicle"]
     click.echo(f"{report['scene']}: {report['samples']} sample(s), {report['mode']}")
-    if report["mode"] == "labeled":
+    if report["mode"] in ("labeled", "raster"):
         click.echo(f"  mIoU base {pct(report['iou']['base'])}  novel {pct(report['iou']['novel'])}  all {pct(report['iou']['all'])}")
     click.echo(f"  vehicle IoU {pct(report['vehicle_iou'])}  object IoU {pct(report['object_iou'])}")
     for crit, c in veh.items():

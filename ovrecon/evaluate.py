@@ -63,6 +63,7 @@ class SampleEval:
     token: str
     gt: Sequence[EvalBox]
     predictions: Sequence[EvalBox]
+    raster: object = None  # a BEVRaster of predicted segmentation (raster runs, e.g. `ovrecon predict`): no boxes
 
 
 def parse_split(text: str | None) -> dict[str, tuple[str, ...]]:
@@ -171,14 +172,20 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
     """Return the evaluation report (one JSON-ready dict) of samples' predictions against their GT.
 
     Predictions with ``label=None`` make a proposal-only (class-agnostic) evaluation: per-class
-    IoU and its means are then None. See the module's Convention for every figure.
+    IoU and its means are then None. Samples with a predicted ``raster`` (all or none) make a
+    raster evaluation: the raster's channels are the predictions, box-level figures and
+    pseudo instance counts stay empty. See the module's Convention for every figure.
     """
     split = split or dict(DEFAULT_SPLIT)
     grid = grid or BEVGrid()
     if not 1 <= min_visibility <= 4:
         raise InvalidValueError(f"min_visibility: must be 1..4, got {min_visibility}")
     classes = tuple(split.get("base", ())) + tuple(split.get("novel", ()))
-    labeled = any(p.label is not None for s in samples for p in s.predictions)
+    rasters = [s.raster is not None for s in samples]
+    if any(rasters) and not all(rasters):
+        raise InvalidValueError("evaluate_samples: mix of raster and box predictions")
+    raster_mode = bool(rasters) and all(rasters)
+    labeled = raster_mode or any(p.label is not None for s in samples for p in s.predictions)
     acc = _Accumulator(classes)
     for key in ("vehicle", "object"):
         acc.boxes[key] = {"iou": _Counts(), "distance": _Counts()}
@@ -188,8 +195,11 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
                                [g.visibility for g in s.gt])
         valid = evaluation_mask(gt_r.visibility, min_visibility)
         pred_labels = [p.label or PROPOSAL_LABEL for p in s.predictions]
-        pred_classes = tuple(dict.fromkeys(eval_classes + (PROPOSAL_LABEL,) + tuple(pred_labels)))
-        pred_r = rasterize_boxes([p.box for p in s.predictions], pred_labels, pred_classes, grid)
+        if raster_mode:
+            pred_r = _full_raster(s.raster, eval_classes, grid, s.token)
+        else:
+            pred_classes = tuple(dict.fromkeys(eval_classes + (PROPOSAL_LABEL,) + tuple(pred_labels)))
+            pred_r = rasterize_boxes([p.box for p in s.predictions], pred_labels, pred_classes, grid)
         if labeled:
             for c, name in enumerate(classes):
                 p, g = pred_r.channel(name) > 0, gt_r.channel(name) > 0
@@ -202,15 +212,33 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
         vehicle_valid = valid if labeled else valid & ~(gt_object & ~gt_vehicle)
         acc.add_iou("vehicle", pred_vehicle, gt_vehicle, vehicle_valid)
         acc.add_iou("object", pred_any, gt_object, valid)
-        _box_counts(acc, s, labeled, max_distance, min_points, iou_threshold, distance_threshold)
+        if not raster_mode:
+            _box_counts(acc, s, labeled, max_distance, min_points, iou_threshold, distance_threshold)
         for g in s.gt:
             if (g.label in DETECTION_CLASSES or g.label in classes) and _countable(g, max_distance, min_visibility):
                 acc.gt_count[g.label] = acc.gt_count.get(g.label, 0) + 1
         for p, label in zip(s.predictions, pred_labels):
             if _countable(p, max_distance, min_visibility):
                 acc.pred_count[label] = acc.pred_count.get(label, 0) + 1
-    return _report(acc, split, labeled, len(samples), min_visibility, max_distance, min_points,
-                   iou_threshold, distance_threshold)
+    report = _report(acc, split, labeled, len(samples), min_visibility, max_distance, min_points,
+                     iou_threshold, distance_threshold)
+    if raster_mode:
+        report["mode"] = "raster"
+    return report
+
+
+def _full_raster(raster, classes, grid: BEVGrid, token: str):
+    """Return a predicted raster with a channel for every class in `classes` (zeros where it has none)."""
+    from ovrecon.bev.rasterize import BEVRaster
+
+    if raster.grid != grid:
+        raise InvalidValueError(f"sample {token}: predicted raster grid {raster.grid} differs from the evaluation grid {grid}")
+    names = tuple(dict.fromkeys(tuple(classes) + tuple(raster.classes)))
+    labels = np.zeros((len(names), *grid.shape), np.uint8)
+    for i, name in enumerate(names):
+        if name in raster.classes:
+            labels[i] = raster.channel(name)
+    return BEVRaster(labels, raster.instance, raster.visibility, names, grid)
 
 
 def _within(b: EvalBox, max_distance: float) -> bool:
@@ -291,7 +319,7 @@ def report_markdown(report: dict, title: str = "ovrecon evaluation") -> str:
     fmt = lambda v: "-" if v is None else f"{100 * v:.1f}"  # noqa: E731
     lines = [f"# {title}", "", f"{report['samples']} sample(s), mode **{report['mode']}**, "
              f"min_visibility {report['min_visibility']}, threshold {report['threshold']}.", ""]
-    if report["mode"] == "labeled":
+    if report["mode"] in ("labeled", "raster"):
         lines += ["## BEV IoU (%)", "", "| class | split | IoU |", "|---|---|---|"]
         for c, v in report["iou"]["per_class"].items():
             group = "base" if c in report["split"].get("base", []) else "novel"
@@ -351,7 +379,8 @@ def evaluate_run(run, scene=None, dataroot=None, split=None, min_visibility: int
 
     The GT scene is `scene` when given, else ``manifest["scene"]`` opened from `dataroot`
     (default ``manifest["dataroot"]``). Labeled boxes (``boxes/``) are evaluated when present,
-    else the proposals (class-agnostic).
+    else the proposals (class-agnostic), else the BEV rasters (``bev/``, a segmentation run such
+    as `ovrecon predict` writes).
     """
     from ovrecon.atomic import write_json, write_text
     from ovrecon.errors import RunDirectoryError
@@ -369,10 +398,11 @@ def evaluate_run(run, scene=None, dataroot=None, split=None, min_visibility: int
         scene = open_dataset(root).scene(name)
     labeled_tokens = set(run.samples_done("boxes"))
     proposal_tokens = set(run.samples_done("proposals"))
-    mode = "boxes" if labeled_tokens else "proposals"
-    tokens = labeled_tokens or proposal_tokens
+    raster_tokens = set(run.samples_done("bev"))
+    mode = "boxes" if labeled_tokens else ("proposals" if proposal_tokens else "raster")
+    tokens = labeled_tokens or proposal_tokens or raster_tokens
     if not tokens:
-        raise RunDirectoryError(f"{run.root}: no proposals/ or boxes/ to evaluate")
+        raise RunDirectoryError(f"{run.root}: no proposals/, boxes/ or bev/ to evaluate")
     samples = []
     for sample in scene.samples:
         if sample.token not in tokens:
@@ -381,13 +411,18 @@ def evaluate_run(run, scene=None, dataroot=None, split=None, min_visibility: int
             raise InvalidValueError(f"sample {sample.token}: the dataset has no GT annotations to evaluate against")
         gt = [EvalBox(a.box, a.detection_class, 1.0, v, a.num_lidar_pts)
               for a, v in zip(sample.annotations, gt_visibility(sample))]
+        raster = None
         if mode == "boxes":
             _, boxes = read_labeled_boxes(run.boxes_path(sample.token))
             preds = [EvalBox(b.box, b.label, b.score, b.visibility) for b in boxes]
+        elif mode == "raster":
+            from ovrecon.bev.export import read_bev_npz
+
+            preds, raster = [], read_bev_npz(run.bev_path(sample.token))
         else:
             ps = read_proposals(run.proposal_path(sample.token))
             preds = [EvalBox(p.box, None, p.score, 0, p.num_points) for p in ps.proposals]
-        samples.append(SampleEval(sample.token, gt, preds))
+        samples.append(SampleEval(sample.token, gt, preds, raster))
     unknown = tokens - {s.token for s in scene.samples}
     if unknown:
         log.warning("%s: %d sample file(s) not in scene %s ignored", run.root, len(unknown), scene.name)

@@ -1,0 +1,185 @@
+"""The paper's BAGD ablation on synthetic scenes, scaled to a shared 2-core CPU (docs/distill.md).
+
+    python benchmarks/bench_distill.py [--train-seeds 101,102] [--eval-seeds 201,202] [--synth /work/synth]
+                                       [--work DIR] [--iters 200] [--image-size 64x128] [--bev-resolution 1.0]
+                                       [--recon-iters 60] [--render-width 96] [--groups I,II,III,IV]
+
+Per training seed (one `ovrecon synth` scene of 10 keyframes at 800x450: reused from
+``--synth/seed<N>`` when it exists, else generated into WORK): `ovrecon label` (grabcut +
+shape-prior, every 2nd keyframe: 5 samples), and two teachers from `ovrecon reconstruct`
+(keyframe 0, ``--recon-iters`` steps at ``--render-width`` px): BAGS and vanilla 3DGS
+(``--no-bev``). Then four students, all with the same seed, size and schedule:
+
+- **I**: GT base classes only (``--base-only --no-bagd``);
+- **II**: + PBL pseudo-labels for the novel classes (``--no-bagd``);
+- **III**: + vanilla-3DGS teacher with BAGD;
+- **IV**: + BAGS teacher with BAGD.
+
+Each predicts every keyframe of the evaluation seeds (`ovrecon predict`) and is scored with
+`ovrecon evaluate` (min_visibility 2, threshold 0.5, the paper's base/novel split); the table
+gives base / novel / mean BEV IoU (%) over all evaluation samples (intersections and unions
+summed over the scenes). Every step skips what WORK already holds, so an interrupted run resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+GROUPS = {
+    "I": ("--base-only", "--no-bagd"),
+    "II": ("--no-bagd",),
+    "III": ("teacher:vanilla",),
+    "IV": ("teacher:bags",),
+}
+
+
+def ovrecon(*args: str) -> str:
+    out = subprocess.run([sys.executable, "-m", "ovrecon.cli.main", "-q", *map(str, args)], check=True, cwd=ROOT,
+                         stdout=subprocess.PIPE, text=True)
+    return out.stdout
+
+
+def dataset(seed: int, synth: Path, work: Path) -> Path:
+    """Return the dataroot of a seed: ``synth/seed<N>`` when present, else one generated into WORK."""
+    path = synth / f"seed{seed}"
+    if (path / "v1.0-mini").is_dir():
+        return path
+    path = work / "synth" / f"seed{seed}"
+    if not (path / "v1.0-mini").is_dir():
+        ovrecon("synth", path, "--scenes", 1, "--samples", 10, "--sweeps", 9, "--image-size", "800x450", "--seed", seed)
+    return path
+
+
+def scene_name(root: Path) -> str:
+    from ovrecon.dataset import open_dataset
+
+    return open_dataset(root).default_scene()
+
+
+def merged_iou(reports: list[dict], split: dict) -> dict:
+    """Return per-class IoU over several scene reports (intersections and unions summed) and the means."""
+    inter, union = {}, {}
+    for r in reports:
+        for c, v in r["counts"].items():
+            inter[c] = inter.get(c, 0) + v[0]
+            union[c] = union.get(c, 0) + v[1]
+    per = {c: (inter[c] / union[c] if union[c] else None) for c in inter}
+    mean = lambda names: (sum(per[c] for c in names if per.get(c) is not None) /  # noqa: E731
+                          max(1, sum(per.get(c) is not None for c in names)))
+    return {"per_class": per, "base": mean(split["base"]), "novel": mean(split["novel"]),
+            "all": mean(split["base"] + split["novel"])}
+
+
+def scene_counts(run: Path, root: Path) -> dict:
+    """Return {class: [intersection, union]} of a predicted run against GT (the evaluate rules, per cell)."""
+    import numpy as np
+
+    from ovrecon.bev.export import read_bev_npz
+    from ovrecon.bev.rasterize import rasterize_boxes
+    from ovrecon.dataset import open_dataset
+    from ovrecon.evaluate import DEFAULT_SPLIT, evaluation_mask, gt_visibility
+    from ovrecon.run import RunDirectory
+
+    rd = RunDirectory(run)
+    scene = open_dataset(root).scene(rd.read_manifest()["scene"])
+    classes = DEFAULT_SPLIT["base"] + DEFAULT_SPLIT["novel"]
+    counts = {c: [0, 0] for c in classes}
+    for s in scene.samples:
+        pred = read_bev_npz(rd.bev_path(s.token))
+        gt = rasterize_boxes([a.box for a in s.annotations], [a.detection_class or "" for a in s.annotations], classes,
+                             pred.grid, gt_visibility(s))
+        valid = evaluation_mask(gt.visibility, 2)
+        for c in classes:
+            p, g = pred.channel(c) > 0, gt.channel(c) > 0
+            counts[c][0] += int(np.sum(p & g & valid))
+            counts[c][1] += int(np.sum((p | g) & valid))
+    return counts
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--train-seeds", default="101,102")
+    ap.add_argument("--eval-seeds", default="201,202")
+    ap.add_argument("--synth", type=Path, default=Path("/work/synth"))
+    ap.add_argument("--work", type=Path, default=Path("/tmp/ovrecon-bench-distill"))
+    ap.add_argument("--iters", type=int, default=200)
+    ap.add_argument("--image-size", default="64x128")
+    ap.add_argument("--bev-resolution", default="1.0")
+    ap.add_argument("--recon-iters", type=int, default=60)
+    ap.add_argument("--render-width", type=int, default=96)
+    ap.add_argument("--groups", default="I,II,III,IV")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    work = args.work
+    work.mkdir(parents=True, exist_ok=True)
+    train = [int(s) for s in args.train_seeds.split(",")]
+    evals = [int(s) for s in args.eval_seeds.split(",")]
+    groups = [g.strip() for g in args.groups.split(",")]
+    timings = {}
+
+    runs = []
+    for seed in train:
+        root = dataset(seed, args.synth, work)
+        run = work / "runs" / f"s{seed}"
+        t0 = time.perf_counter()
+        if not (run / "bev").is_dir() or len(list((run / "bev").glob("*.npz"))) < 5:
+            ovrecon("label", scene_name(root), "--dataroot", root, "--out", run, "--every", 2)
+        teachers = [k for k, g in (("vanilla", "III"), ("bags", "IV")) if g in groups]
+        for kind, extra in (("bags", ()), ("vanilla", ("--no-bev",))):
+            if kind not in teachers:
+                continue
+            out = run / f"recon_{kind}"
+            if not (out / "metrics.json").is_file():
+                ovrecon("reconstruct", scene_name(root), "--dataroot", root, "--labels", run, "--iters", args.recon_iters,
+                        "--render-width", args.render_width, "--sh-degree", 0, "--out", out, *extra)
+        timings[f"teacher data s{seed}"] = time.perf_counter() - t0
+        runs.append(run)
+
+    split = {"base": ["car", "trailer", "construction_vehicle", "pedestrian", "bicycle"],
+             "novel": ["truck", "bus", "motorcycle"]}
+    results = {}
+    for group in groups:
+        model = work / "models" / group
+        flags = []
+        for f in GROUPS[group]:
+            if f.startswith("teacher:"):
+                flags += ["--teacher", ",".join(str(r / f"recon_{f.split(':')[1]}") for r in runs)]
+            else:
+                flags.append(f)
+        t0 = time.perf_counter()
+        ovrecon("distill", "--train", ",".join(map(str, runs)), *flags, "--iters", args.iters, "--image-size",
+                args.image_size, "--bev-resolution", args.bev_resolution, "--seed", args.seed, "--out", model)
+        timings[f"distill {group}"] = time.perf_counter() - t0
+        reports = []
+        for seed in evals:
+            root = dataset(seed, args.synth, work)
+            pred = work / "pred" / group / f"s{seed}"
+            ovrecon("predict", model, scene_name(root), "--dataroot", root, "--out", pred)
+            report = json.loads(ovrecon("evaluate", pred, "--gt", root, "--json"))
+            reports.append({"seed": seed, "iou": report["iou"], "counts": scene_counts(pred, root)})
+        metrics = json.loads((model / "metrics.json").read_text())
+        results[group] = {"iou": merged_iou(reports, split), "per_scene": reports,
+                          "seconds_per_iter": metrics["seconds_per_iter_median"]}
+        print(f"group {group}: base {100 * results[group]['iou']['base']:.2f}  novel "
+              f"{100 * results[group]['iou']['novel']:.2f}  mean {100 * results[group]['iou']['all']:.2f}", flush=True)
+
+    summary = {"settings": vars(args) | {"synth": str(args.synth), "work": str(args.work)}, "results": results,
+               "timings_s": timings, "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
+    (work / "results.json").write_text(json.dumps(summary, indent=2, default=str))
+    print("\n| group | base | novel | mean |\n|---|---|---|---|")
+    for g, r in results.items():
+        print(f"| {g} | {100 * r['iou']['base']:.2f} | {100 * r['iou']['novel']:.2f} | {100 * r['iou']['all']:.2f} |")
+    print(f"\nper class: see {work / 'results.json'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,45 @@
+"""``ovrecon predict MODEL SCENE --out RUN``: the student's open-vocabulary BEV rasters of a scene."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from ovrecon.cli.options import dataroot_option
+
+
+def _classes(ctx, param, value):
+    if value is None:
+        return None
+    names = [v.strip() for v in value.split(",") if v.strip()]
+    if not names:
+        raise click.BadParameter("no class names given", ctx=ctx, param=param)
+    return names
+
+
+@click.command("predict")
+@click.argument("model", type=click.Path(exists=True, path_type=Path))
+@click.argument("scene", required=False)
+@click.option("--classes", callback=_classes, default=None,
+              help="Class names to predict, comma-separated (default: the training classes); new names are "
+                   "embedded with the student's text encoder.")
+@click.option("--text-model", default=None, help="Text encoder folder for new class names (default: the student's).")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--force", is_flag=True, help="Redo keyframes already predicted.")
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Run directory (bev/<sample>.npz).")
+@dataroot_option
+def predict(model, scene, classes, text_model, device, force, out, dataroot):
+    """Predict BEV rasters of SCENE with a distilled student (camera images only); score with `ovrecon evaluate`."""
+    from ovrecon.dataset import open_dataset
+    from ovrecon.distill.predict import predict_scene
+    from ovrecon.paths import check_output_root
+
+    dataset = open_dataset(dataroot)
+    scene = scene or dataset.default_scene()
+    out = check_output_root(out, dataroot)
+    summary = predict_scene(model, dataset.scene(scene), out, classes=classes, text_model=text_model, device=device,
+                            force=force, command=" ".join(["ovrecon", *sys.argv[1:]]), dataroot=dataroot)
+    click.echo(json.dumps(summary))

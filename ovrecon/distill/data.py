@@ -1,0 +1,97 @@
+"""Training and inference inputs of the student: camera images at the student's size, BEV targets.
+
+Convention (the open-vocabulary protocol):
+    Targets are [K, S, S] on the student's BEV grid, one channel per training class, with a
+    per-channel supervision mask. Base classes come from GT: only the annotations whose
+    detection class is a base class are rasterized (novel GT is never read), and cells covered
+    only by base boxes below ``min_visibility`` are unsupervised for every base channel, as in
+    evaluation. Novel classes come only from the PBL pseudo-label raster of the label run
+    (``bev/<sample>.npz``), every cell supervised; without pseudo-labels (``base_only``) the
+    novel channels are unsupervised and learn nothing but what the text embeddings share.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ovrecon.errors import InvalidValueError
+
+
+@dataclass(frozen=True, eq=False)
+class StudentInput:
+    """One sample's images at the student's size and its cameras (ego frame of the sample)."""
+
+    token: str
+    images: "object"  # [V, 3, H, W] float32 tensor in [0, 1]
+    cameras: list
+
+
+def load_student_input(sample, width: int, height: int) -> StudentInput:
+    """Return the `StudentInput` of a dataset sample: its camera images resized to width x height."""
+    import torch
+    from PIL import Image
+
+    from ovrecon.images import read_image
+
+    if not sample.cameras:
+        raise InvalidValueError(f"sample {sample.token}: no camera images (the student is camera-only)")
+    images, cameras = [], []
+    for channel in sample.cameras:
+        cam = sample.cameras[channel]
+        pixels = Image.fromarray(read_image(cam.path, "RGB", what="camera image"))
+        array = np.asarray(pixels.resize((width, height), Image.BILINEAR), np.float32) / 255.0
+        images.append(array.transpose(2, 0, 1))
+        cameras.append(cam.camera.scaled(width, height))
+    return StudentInput(sample.token, torch.as_tensor(np.stack(images)), cameras)
+
+
+def training_targets(sample, classes, base, grid, pseudo=None, min_visibility: int = 2):
+    """Return (targets [K, S, S] float32, supervised [K, S, S] bool) of one sample (see the module's Convention).
+
+    Args:
+        sample: dataset sample with GT annotations.
+        classes: the K training class names (channel order).
+        base: the names among `classes` taken from GT.
+        grid: the student's `BEVGrid`.
+        pseudo: the PBL `BEVRaster` of the sample (the label run's, on the default grid) or None.
+    """
+    from ovrecon.bev.rasterize import rasterize_boxes
+    from ovrecon.evaluate import evaluation_mask
+
+    base = [c for c in classes if c in set(base)]
+    if not sample.has_annotations and base:
+        raise InvalidValueError(f"sample {sample.token}: no GT annotations for the base classes")
+    keep = [a for a in sample.annotations if a.detection_class in set(base)]
+    gt = rasterize_boxes([a.box for a in keep], [a.detection_class for a in keep], base, grid,
+                         [a.visibility for a in keep])
+    valid = evaluation_mask(gt.visibility, min_visibility)
+    S = grid.size
+    targets = np.zeros((len(classes), S, S), np.float32)
+    supervised = np.zeros((len(classes), S, S), bool)
+    for k, name in enumerate(classes):
+        if name in base:
+            targets[k] = gt.channel(name)
+            supervised[k] = valid
+        elif pseudo is not None:
+            if name not in pseudo.classes:
+                raise InvalidValueError(f"pseudo-labels of sample {sample.token} have no class '{name}' "
+                                        f"(they have {', '.join(pseudo.classes)})")
+            targets[k] = resample_raster(pseudo.channel(name), pseudo.grid, grid)
+            supervised[k] = True
+    return targets, supervised
+
+
+def resample_raster(channel: np.ndarray, src_grid, dst_grid) -> np.ndarray:
+    """Return a {0, 1} raster [S, S] on `src_grid` resampled to `dst_grid` (cell centres, nearest cell)."""
+    if src_grid == dst_grid:
+        return channel.astype(np.float32)
+    rows, cols = np.meshgrid(np.arange(dst_grid.size), np.arange(dst_grid.size), indexing="ij")
+    x, y = dst_grid.cell_to_xy(rows, cols)
+    r, c = src_grid.xy_to_cell(x, y)
+    r, c = np.floor(r + 0.5).astype(int), np.floor(c + 0.5).astype(int)
+    inside = (r >= 0) & (r < src_grid.size) & (c >= 0) & (c < src_grid.size)
+    out = np.zeros(dst_grid.shape, np.float32)
+    out[inside] = channel[r[inside], c[inside]]
+    return out

@@ -1,0 +1,56 @@
+"""The student's losses: per-class sigmoid focal segmentation on the cosine logits, plus the BAGD term.
+
+Convention:
+    Segmentation is a per-class sigmoid focal loss (Lin et al. 2017, gamma 2, alpha 0.25 as in
+    CVT and GaussianLSS) over the supervised (class, cell) pairs, summed and divided by the number
+    of supervised pairs; ``"bce"`` (plain binary cross-entropy, same averaging) is the alternative.
+    The total is ``seg_weight * seg + bagd_weight * bagd`` with the paper's
+    weights 1.0 and 0.01 (`LossWeights`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ovrecon.errors import ShapeError
+
+FOCAL_GAMMA = 2.0
+FOCAL_ALPHA = 0.25
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    seg: float = 1.0
+    bagd: float = 0.01
+
+
+def focal_loss(logits, targets, supervised, gamma: float = FOCAL_GAMMA, alpha: float = FOCAL_ALPHA):
+    """Return the mean sigmoid focal loss (a scalar) over the supervised entries.
+
+    Args:
+        logits: [K, S, S]; targets: [K, S, S] in {0, 1}; supervised: [K, S, S] bool.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    for name, t in (("targets", targets), ("supervised", supervised)):
+        if tuple(t.shape) != tuple(logits.shape):
+            raise ShapeError(f"{name}: expected shape {tuple(logits.shape)}, got {tuple(t.shape)}")
+    targets = targets.to(logits.dtype)
+    ce = F.binary_cross_entropy_with_logits(logits, targets, reduction="none")
+    p = torch.sigmoid(logits)
+    p_t = p * targets + (1 - p) * (1 - targets)
+    a_t = alpha * targets + (1 - alpha) * (1 - targets)
+    loss = a_t * ce * (1 - p_t) ** gamma
+    count = supervised.sum()
+    if int(count) == 0:
+        return logits.sum() * 0.0
+    return (loss * supervised.to(loss.dtype)).sum() / count
+
+
+def bce_loss(logits, targets, supervised):
+    """Return the mean binary cross-entropy (a scalar) over the supervised entries (shapes as `focal_loss`)."""
+    return focal_loss(logits, targets, supervised, gamma=0.0, alpha=0.5) * 2.0
+
+
+SEG_LOSSES = {"focal": focal_loss, "bce": bce_loss}

@@ -1,0 +1,106 @@
+"""Student inference: the library function behind ``ovrecon predict``.
+
+Convention:
+    Each keyframe of the scene gets ``RUN/bev/<sample>.npz`` (and a PNG preview) in the
+    run-directory format: labels [K, 200, 200] = sigmoid(logits) >= 0.5 on the DESIGN.md grid
+    (logits bilinearly resampled to it when the student's grid differs), instance and
+    visibility zero (a segmentation has neither). The class embeddings cached in the checkpoint
+    are used for its own classes; other class names are embedded with the checkpoint's text
+    encoder (or `text_model`). Keyframes already predicted are skipped unless `force`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ovrecon.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+
+def class_embeddings_for(state: dict, classes, text_model=None) -> np.ndarray:
+    """Return unit embeddings [K, D] of `classes`: cached in the checkpoint where possible, else encoded."""
+    from ovrecon.distill.train import embed_classes
+
+    cached = {name: state["embeddings"][i].numpy() for i, name in enumerate(state["classes"])}
+    missing = [c for c in classes if c not in cached]
+    if missing:
+        from ovrecon.language.text import load_text_encoder
+
+        text = dict(state["text"])
+        source = text_model
+        if source is None:  # the training encoder: its folder, or the wheel's MiniLM when that folder moved
+            stored = text.get("source")
+            source = stored if stored and Path(stored).is_dir() else None
+            if source is None and text.get("name") != "minilm":
+                raise ConfigError(f"the student's text encoder folder {stored} is gone; pass --text-model DIR "
+                                  f"(a {text.get('name')} encoder of dimension {text.get('dim')})")
+        encoder = load_text_encoder(source)
+        if int(encoder.dim) != int(text.get("dim", encoder.dim)):
+            raise ConfigError(f"text encoder {encoder.source}: dimension {encoder.dim}, the student was trained "
+                              f"with {text.get('dim')} ({text.get('name')}, {text.get('source')})")
+        for name, row in zip(missing, embed_classes(encoder, missing)):
+            cached[name] = row
+    return np.stack([cached[c] for c in classes]).astype(np.float32)
+
+
+def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, device: str = "cpu",
+                  samples=None, force: bool = False, command: str | None = None, dataroot=None) -> dict:
+    """Write the student's BEV rasters of `scene` into the run directory `out`; return a summary.
+
+    Args:
+        model: a `distill` output folder or its checkpoint.pt.
+        scene: the dataset `Scene`.
+        out: run directory (created).
+        classes: class names to predict (default: the checkpoint's training classes).
+        samples: keyframe tokens to predict (default: all).
+    """
+    import torch
+    import torch.nn.functional as F
+
+    from ovrecon.bev.export import write_bev_npz, write_bev_preview
+    from ovrecon.bev.rasterize import BEVRaster
+    from ovrecon.distill.data import load_student_input
+    from ovrecon.distill.train import build_student, load_checkpoint
+    from ovrecon.geometry import BEVGrid
+    from ovrecon.progress import progress
+    from ovrecon.run import RunDirectory
+
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("--device cuda: no CUDA device is available to torch")
+    state = load_checkpoint(model, device)
+    student = build_student(state, device).eval()
+    classes = list(classes) if classes else list(state["classes"])
+    if len(set(classes)) != len(classes):
+        raise ConfigError(f"--classes: duplicate names in {','.join(classes)}")
+    emb = torch.as_tensor(class_embeddings_for(state, classes, text_model), device=device)
+    run = RunDirectory(out)
+    run.check_folders()
+    cfg = student.config
+    grid = BEVGrid()
+    wanted = set(samples) if samples else None
+    todo = [s for s in scene.samples if (wanted is None or s.token in wanted) and (force or not run.is_done(s.token, "bev"))]
+    run.start(command=command, scene=scene.name, dataroot=None if dataroot is None else str(dataroot))
+    run.update_manifest(stage="predict", config={"model": str(model), "classes": classes,
+                                                 "student": cfg.to_dict(), "threshold": 0.5},
+                        stage_info={"status": "running", "total": len(scene.samples)})
+    seconds = []
+    with torch.no_grad():
+        for sample in progress(todo, desc=f"predict {scene.name}"):
+            inp = load_student_input(sample, cfg.image_width, cfg.image_height)
+            t0 = time.perf_counter()
+            logits = student(inp.images.to(device), inp.cameras, emb).logits
+            if logits.shape[-1] != grid.size:
+                logits = F.interpolate(logits[None], size=grid.shape, mode="bilinear", align_corners=False)[0]
+            seconds.append(time.perf_counter() - t0)
+            labels = (torch.sigmoid(logits) >= 0.5).cpu().numpy().astype(np.uint8)
+            raster = BEVRaster(labels, np.zeros(grid.shape, np.int32), np.zeros(grid.shape, np.uint8), tuple(classes), grid)
+            write_bev_npz(run.bev_path(sample.token), raster)
+            write_bev_preview(run.bev_path(sample.token).with_suffix(".png"), raster)
+    run.update_manifest(stage="predict", stage_info={"status": "done", "predicted": len(todo),
+                                                     "seconds_per_keyframe": float(np.median(seconds)) if seconds else None})
+    return {"run": str(run.root), "predicted": len(todo), "skipped": len(scene.samples) - len(todo), "classes": classes}

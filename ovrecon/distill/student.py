@@ -1,0 +1,280 @@
+"""The camera-only student (GaussianLSS-style): six images -> per-pixel 3D Gaussians -> BEV splat -> open-vocabulary logits.
+
+Pipeline of `Student.forward` (one sample, V cameras):
+
+1. image backbone (a tiny CNN, random init, stride 8; or a local transformers backbone folder) -> [V, F, h, w];
+2. heads per feature pixel: depth logits over the bins (1-61 m), BEV features [C], opacity;
+3. `ovrecon.distill.lifting.lift`: one ego-frame Gaussian per pixel (mean = expected point on the
+   ray, covariance = depth-weighted covariance + floor; opacity <= 0.01 dropped);
+4. `ovrecon.splat.rasterize.rasterize_bev`: the project's orthographic rasterizer, z marginalised,
+   features as channels -> [C, S, S] (S = 200 by default) plus the top-1 Gaussian per cell;
+5. a multi-scale BEV decoder (S, S/2, S/4, i.e. 200, 100, 50: down, then up with skips);
+6. open-vocabulary head: features projected to the text dimension, L2-normalised; logits =
+   exp(logit_scale) * cosine(feature, class embedding) + bias (one learned scale, one shared
+   bias: the bias lets a sigmoid go below 0.5 where no class matches).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from ovrecon.errors import ConfigError, ShapeError
+from ovrecon.distill.lifting import DEPTH_BINS, DEPTH_MAX, DEPTH_MIN, LIFT_FLOOR, MIN_OPACITY
+
+MAX_IMAGE_SIDE = 2048
+
+
+@dataclass(frozen=True)
+class StudentConfig:
+    """Architecture of the student (defaults: the paper's input size with a tiny CPU-sized network).
+
+    Attributes:
+        image_width, image_height: input size of every camera image (224 x 480 in the paper).
+        backbone: "tiny" (random-init CNN, stride 8) or a local transformers backbone folder
+            (e.g. a ResNet written by save_pretrained; its stride-8 stage is used).
+        backbone_channels: width of the tiny backbone's last stage.
+        feature_channels: C, the features splatted into BEV.
+        depth_bins, depth_min, depth_max: the depth discretisation (metres).
+        lift_floor: isotropic variance (m^2) added to each pixel Gaussian.
+        min_opacity: pixel Gaussians at or below this opacity are dropped.
+        bev_half_extent, bev_resolution: the BEV grid (DESIGN.md: 50 m, 0.5 m -> 200 x 200).
+        decoder_channels: width of the BEV decoder.
+        embed_dim: text-embedding dimension of the open-vocabulary head.
+        logit_scale: initial exp(scale) of the cosine logits; logit_bias: initial shared bias.
+    """
+
+    image_width: int = 480
+    image_height: int = 224
+    backbone: str = "tiny"
+    backbone_channels: int = 64
+    feature_channels: int = 32
+    depth_bins: int = DEPTH_BINS
+    depth_min: float = DEPTH_MIN
+    depth_max: float = DEPTH_MAX
+    lift_floor: float = LIFT_FLOOR
+    min_opacity: float = MIN_OPACITY
+    bev_half_extent: float = 50.0
+    bev_resolution: float = 0.5
+    decoder_channels: int = 32
+    embed_dim: int = 384
+    logit_scale: float = 10.0
+    logit_bias: float = -5.0
+
+    def __post_init__(self):
+        for name in ("image_width", "image_height"):
+            v = getattr(self, name)
+            if not 16 <= v <= MAX_IMAGE_SIDE:
+                raise ConfigError(f"{name}: expected 16..{MAX_IMAGE_SIDE}, got {v}")
+        for name in ("backbone_channels", "feature_channels", "decoder_channels", "embed_dim"):
+            if not 1 <= getattr(self, name) <= 4096:
+                raise ConfigError(f"{name}: expected 1..4096, got {getattr(self, name)}")
+        if self.depth_bins < 2 or not 0 < self.depth_min < self.depth_max:
+            raise ConfigError(f"depth bins: need >= 2 bins and 0 < depth_min < depth_max, got "
+                              f"{self.depth_bins}, {self.depth_min}, {self.depth_max}")
+        size = 2 * self.bev_half_extent / self.bev_resolution
+        if not (self.bev_resolution > 0 and abs(size - round(size)) < 1e-6 and round(size) % 4 == 0 and size <= 1024):
+            raise ConfigError(f"BEV grid: 2 * half_extent / resolution must be a multiple of 4 up to 1024, got {size:g}")
+        if self.lift_floor <= 0 or not 0 <= self.min_opacity < 1:
+            raise ConfigError("lift_floor must be > 0 and min_opacity in [0, 1)")
+
+    @property
+    def bev_size(self) -> int:
+        return int(round(2 * self.bev_half_extent / self.bev_resolution))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "StudentConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"student config: unknown key(s) {', '.join(unknown)}")
+        return cls(**data)
+
+
+@dataclass(frozen=True, eq=False)
+class StudentOutput:
+    """What one forward pass gives (torch tensors).
+
+    Attributes:
+        logits: [K, S, S] per-class logits (K = classes of the given embeddings).
+        bev_features: [C, S, S] the splatted features before the decoder.
+        alpha: [S, S] BEV occupancy of the student's Gaussians.
+        top1_index: [S, S] long, the student's top-alpha Gaussian per cell (index into `gaussians`), -1 = none.
+        gaussians: the lifted `PixelGaussians`.
+    """
+
+    logits: "object"
+    bev_features: "object"
+    alpha: "object"
+    top1_index: "object"
+    gaussians: "object"
+
+    def cell_gaussians(self):
+        """Return (means [S, S, 3], covariances [S, S, 3, 3], mask [S, S]) of the student's top-1 Gaussian per cell."""
+        import torch
+
+        idx = self.top1_index
+        safe = idx.clamp(min=0)
+        mask = idx >= 0
+        if self.gaussians.means.shape[0] == 0:
+            S = idx.shape[0]
+            z = self.logits.new_zeros(S, S, 3)
+            return z, torch.eye(3, dtype=z.dtype).expand(S, S, 3, 3), mask
+        return self.gaussians.means[safe], self.gaussians.covariances[safe], mask
+
+
+def _build_modules(config: StudentConfig):
+    """Return the student's torch modules (a ModuleDict)."""
+    import torch
+    from torch import nn
+
+    def block(cin, cout, stride):
+        return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+
+    if config.backbone == "tiny":
+        c = config.backbone_channels
+        backbone = nn.Sequential(block(3, c // 4 or 1, 2), block(c // 4 or 1, c // 2 or 1, 2), block(c // 2 or 1, c, 2),
+                                 block(c, c, 1))
+        backbone_out = c
+    else:
+        backbone = _hf_backbone(config.backbone)
+        backbone_out = backbone.channels
+    F, C, D = backbone_out, config.feature_channels, config.decoder_channels
+    heads = nn.Conv2d(F, config.depth_bins + C + 1, 1)
+    with torch.no_grad():  # start with opaque pixels: sigmoid(2) = 0.88
+        heads.bias[-1].fill_(2.0)
+    decoder = nn.ModuleDict({
+        "stem": block(C, D, 1),              # S
+        "down1": block(D, D, 2),             # S / 2
+        "down2": block(D, D, 2),             # S / 4
+        "mid": block(D, D, 1),
+        "up1": block(2 * D, D, 1),           # S / 2 (after upsampling + skip)
+        "up0": block(2 * D, D, 1),           # S
+    })
+    head = nn.Conv2d(D, config.embed_dim, 1)
+    return nn.ModuleDict({"backbone": backbone, "heads": heads, "decoder": decoder, "head": head})
+
+
+def _hf_backbone(path: str):
+    """Return a transformers backbone from a local folder (AutoBackbone) as a module giving its stride-8 map."""
+    import os
+
+    from torch import nn
+
+    if not os.path.isdir(os.path.expanduser(path)):
+        raise ConfigError(f"--backbone {path}: no such model directory")
+    try:
+        from transformers import AutoBackbone, AutoConfig
+
+        cfg = AutoConfig.from_pretrained(os.path.expanduser(path), local_files_only=True)
+        names = list(getattr(cfg, "stage_names", []))
+        # the stage whose stride is 8: stem (4) + first stage (4) + second (8) for ResNet/ConvNeXt layouts
+        stage = names[2] if len(names) > 2 else names[-1]
+        model = AutoBackbone.from_pretrained(os.path.expanduser(path), out_features=[stage], local_files_only=True)
+    except (OSError, ValueError, KeyError, IndexError) as exc:
+        raise ConfigError(f"--backbone {path}: cannot load a transformers backbone: {' '.join(str(exc).split())}") from None
+
+    class _Wrapped(nn.Module):
+        def __init__(self, inner):
+            super().__init__()
+            self.inner = inner
+            self.channels = int(inner.channels[0])
+
+        def forward(self, x):
+            return self.inner(pixel_values=x).feature_maps[0]
+
+    return _Wrapped(model)
+
+
+class Student:
+    """The student network; `module` holds its parameters (a torch ModuleDict), `config` its `StudentConfig`."""
+
+    def __init__(self, config: StudentConfig = StudentConfig(), device: str = "cpu"):
+        import torch
+
+        from ovrecon.distill.lifting import depth_bins
+
+        self.config = config
+        self.device = torch.device(device)
+        self.module = _build_modules(config).to(self.device)
+        self.module.register_parameter("logit_scale", torch.nn.Parameter(torch.tensor(float(torch.log(torch.tensor(config.logit_scale))))))
+        self.module.register_parameter("logit_bias", torch.nn.Parameter(torch.tensor(config.logit_bias)))
+        self.module.to(self.device)
+        self.bins = torch.as_tensor(depth_bins(config.depth_bins, config.depth_min, config.depth_max),
+                                    dtype=torch.float32, device=self.device)
+
+    def parameters(self):
+        return self.module.parameters()
+
+    def train(self, mode: bool = True):
+        self.module.train(mode)
+        return self
+
+    def eval(self):
+        return self.train(False)
+
+    def _decode(self, x):
+        import torch.nn.functional as F
+
+        d = self.module["decoder"]
+        s0 = d["stem"](x)
+        s1 = d["down1"](s0)
+        s2 = d["mid"](d["down2"](s1))
+        u1 = d["up1"](torch_cat(F.interpolate(s2, size=s1.shape[-2:], mode="bilinear", align_corners=False), s1))
+        u0 = d["up0"](torch_cat(F.interpolate(u1, size=s0.shape[-2:], mode="bilinear", align_corners=False), s0))
+        return u0
+
+    def forward(self, images, cameras, text_embeddings, raster_config=None) -> StudentOutput:
+        """Return the `StudentOutput` of one sample.
+
+        Args:
+            images: [V, 3, H, W] float in [0, 1] at the configured size.
+            cameras: V `ovrecon.geometry.Camera` of that size (ego frame of the sample).
+            text_embeddings: [K, E] unit class embeddings (E = config.embed_dim).
+            raster_config: `RasterConfig` of the BEV splat (default: the torch backend).
+        """
+        import torch
+        import torch.nn.functional as F
+
+        from ovrecon.distill.lifting import lift, pixel_rays
+        from ovrecon.splat.projection import BEVCamera
+        from ovrecon.splat.rasterize import RasterConfig, rasterize_bev
+
+        cfg = self.config
+        V = len(cameras)
+        if images.ndim != 4 or tuple(images.shape[1:]) != (3, cfg.image_height, cfg.image_width) or images.shape[0] != V:
+            raise ShapeError(f"images: expected shape ({V}, 3, {cfg.image_height}, {cfg.image_width}), "
+                             f"got {tuple(images.shape)}")
+        if text_embeddings.ndim != 2 or text_embeddings.shape[1] != cfg.embed_dim:
+            raise ShapeError(f"text_embeddings: expected shape (K, {cfg.embed_dim}), got {tuple(text_embeddings.shape)}")
+        for cam in cameras:
+            if (cam.width, cam.height) != (cfg.image_width, cfg.image_height):
+                raise ShapeError(f"camera {cam.name}: expected {cfg.image_width}x{cfg.image_height}, "
+                                 f"got {cam.width}x{cam.height}")
+        mean = images.new_tensor([0.485, 0.456, 0.406])[None, :, None, None]
+        std = images.new_tensor([0.229, 0.224, 0.225])[None, :, None, None]
+        feats = self.module["backbone"]((images - mean) / std)
+        out = self.module["heads"](feats)  # [V, B + C + 1, h, w]
+        B, C = cfg.depth_bins, cfg.feature_channels
+        h, w = out.shape[-2:]
+        rays = pixel_rays(cameras, h, w, dtype=out.dtype, device=out.device)
+        g = lift(out[:, :B], out[:, B:B + C], out[:, B + C], rays, self.bins, cfg.lift_floor, cfg.min_opacity)
+        bev = BEVCamera(cfg.bev_half_extent, cfg.bev_resolution)
+        r = rasterize_bev(g.means, g.quats, g.log_scales, g.opacity_logits, g.features, bev,
+                          raster_config or RasterConfig())
+        x = r.features.permute(2, 0, 1)[None]  # [1, C, S, S]
+        y = self.module["head"](self._decode(x))[0]  # [E, S, S]
+        y = F.normalize(y, dim=0)
+        t = F.normalize(text_embeddings.to(y.dtype), dim=1)
+        logits = torch.einsum("ke,eij->kij", t, y) * self.module.logit_scale.exp() + self.module.logit_bias
+        return StudentOutput(logits, x[0], r.alpha, r.top1_index, g)
+
+    __call__ = forward
+
+
+def torch_cat(a, b):
+    import torch
+
+    return torch.cat([a, b], dim=1)
