@@ -88,3 +88,25 @@ def test_parse_split():
         parse_split("base=car;novel=car")
     with pytest.raises(InvalidValueError, match="min_visibility: must be 1..4, got 5"):
         evaluate_samples([], min_visibility=5)
+
+
+def test_raster_predictions_are_scored_per_cell():
+    from ovrecon.bev.rasterize import BEVRaster, rasterize_boxes
+    from ovrecon.geometry import BEVGrid
+
+    gt = [EvalBox(CAR, "car", 1.0, 4, 100), EvalBox(TRUCK, "truck", 1.0, 4, 100)]
+    grid = BEVGrid()
+    exact = rasterize_boxes([g.box for g in gt], [g.label for g in gt], ("car", "truck"), grid)
+    zeros = np.zeros(grid.shape, np.int32), np.zeros(grid.shape, np.uint8)
+    report = evaluate_samples([SampleEval("s", gt, [], BEVRaster(exact.labels, *zeros, ("car", "truck"), grid))])
+    assert report["mode"] == "raster"
+    assert report["iou"]["per_class"]["car"] == 1.0 and report["iou"]["per_class"]["truck"] == 1.0
+    assert report["boxes"]["vehicle"]["iou>=0.3"]["gt"] == 0  # no box-level figures for a segmentation
+    half = exact.labels.copy()
+    half[0, :, :100] = 0  # drop the car cells left of the centre column (the car spans y = +-1 m)
+    report = evaluate_samples([SampleEval("s", gt, [], BEVRaster(half, *zeros, ("car", "truck"), grid))])
+    car = exact.labels[0].astype(bool)
+    assert report["iou"]["per_class"]["car"] == pytest.approx(half[0].sum() / car.sum())
+    with pytest.raises(InvalidValueError, match="mix of raster and box predictions"):
+        evaluate_samples([SampleEval("a", gt, [], BEVRaster(exact.labels, *zeros, ("car", "truck"), grid)),
+                          SampleEval("b", gt, gt)])

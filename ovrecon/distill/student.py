@@ -166,13 +166,17 @@ def _hf_backbone(path: str):
     if not os.path.isdir(os.path.expanduser(path)):
         raise ConfigError(f"--backbone {path}: no such model directory")
     try:
-        from transformers import AutoBackbone, AutoConfig
+        from transformers import AutoConfig
+        from transformers.models.auto.modeling_auto import MODEL_FOR_BACKBONE_MAPPING
 
-        cfg = AutoConfig.from_pretrained(os.path.expanduser(path), local_files_only=True)
+        folder = os.path.expanduser(path)
+        cfg = AutoConfig.from_pretrained(folder, local_files_only=True)
+        if type(cfg) not in MODEL_FOR_BACKBONE_MAPPING:
+            raise ValueError(f"model type {cfg.model_type!r} has no transformers backbone class")
         names = list(getattr(cfg, "stage_names", []))
         # the stage whose stride is 8: stem (4) + first stage (4) + second (8) for ResNet/ConvNeXt layouts
-        stage = names[2] if len(names) > 2 else names[-1]
-        model = AutoBackbone.from_pretrained(os.path.expanduser(path), out_features=[stage], local_files_only=True)
+        cfg.out_features = [names[2] if len(names) > 2 else names[-1]]
+        model = MODEL_FOR_BACKBONE_MAPPING[type(cfg)].from_pretrained(folder, config=cfg, local_files_only=True)
     except (OSError, ValueError, KeyError, IndexError) as exc:
         raise ConfigError(f"--backbone {path}: cannot load a transformers backbone: {' '.join(str(exc).split())}") from None
 
