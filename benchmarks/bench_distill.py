@@ -18,7 +18,8 @@ shape-prior, every 2nd keyframe: 5 samples), and two teachers from `ovrecon reco
 Each predicts every keyframe of the evaluation seeds (`ovrecon predict`) and is scored with
 `ovrecon evaluate` (min_visibility 2, threshold 0.5, the paper's base/novel split); the table
 gives base / novel / mean BEV IoU (%) over all evaluation samples (intersections and unions
-summed over the scenes). Every step skips what WORK already holds, so an interrupted run resumes.
+summed over the scenes) and, threshold-free, the per-class average precision of the cell scores
+(`scores` in the predicted npz) over the same evaluated cells. Every step skips what WORK already holds, so an interrupted run resumes.
 """
 
 from __future__ import annotations
@@ -63,22 +64,46 @@ def scene_name(root: Path) -> str:
     return open_dataset(root).default_scene()
 
 
+def average_precision(pos, neg) -> float | None:
+    """Return the AP of score histograms (256 levels) of positive and negative cells: sum (R_i - R_i-1) P_i."""
+    import numpy as np
+
+    pos, neg = np.asarray(pos, float), np.asarray(neg, float)
+    if pos.sum() == 0:
+        return None
+    tp = np.cumsum(pos[::-1])  # cells with score >= level, highest level first
+    fp = np.cumsum(neg[::-1])
+    recall = tp / pos.sum()
+    precision = np.where(tp + fp > 0, tp / np.maximum(tp + fp, 1), 1.0)
+    return float(np.sum(np.diff(np.concatenate([[0.0], recall])) * precision))
+
+
 def merged_iou(reports: list[dict], split: dict) -> dict:
-    """Return per-class IoU over several scene reports (intersections and unions summed) and the means."""
-    inter, union = {}, {}
+    """Return per-class IoU (threshold 0.5) and AP over several scenes (counts summed) and the base/novel/all means."""
+    inter, union, pos, neg = {}, {}, {}, {}
     for r in reports:
         for c, v in r["counts"].items():
             inter[c] = inter.get(c, 0) + v[0]
             union[c] = union.get(c, 0) + v[1]
+            if "pos" in r and c in r["pos"]:
+                pos[c] = [a + b for a, b in zip(pos.get(c, [0] * 256), r["pos"][c])]
+                neg[c] = [a + b for a, b in zip(neg.get(c, [0] * 256), r["neg"][c])]
     per = {c: (inter[c] / union[c] if union[c] else None) for c in inter}
-    mean = lambda names: (sum(per[c] for c in names if per.get(c) is not None) /  # noqa: E731
-                          max(1, sum(per.get(c) is not None for c in names)))
-    return {"per_class": per, "base": mean(split["base"]), "novel": mean(split["novel"]),
-            "all": mean(split["base"] + split["novel"])}
+    ap = {c: average_precision(pos[c], neg[c]) for c in pos}
+
+    def mean(values, names):
+        got = [values[c] for c in names if values.get(c) is not None]
+        return sum(got) / len(got) if got else None
+
+    names = split["base"] + split["novel"]
+    return {"per_class": per, "base": mean(per, split["base"]), "novel": mean(per, split["novel"]), "all": mean(per, names),
+            "ap_per_class": ap, "ap_base": mean(ap, split["base"]), "ap_novel": mean(ap, split["novel"]),
+            "ap_all": mean(ap, names)}
 
 
 def scene_counts(run: Path, root: Path) -> dict:
-    """Return {class: [intersection, union]} of a predicted run against GT (the evaluate rules, per cell)."""
+    """Return {"counts": {class: [intersection, union]}, "pos"/"neg": {class: score histogram [256]}} of a
+    predicted run against GT (the evaluate rules per cell; histograms over the evaluated cells)."""
     import numpy as np
 
     from ovrecon.bev.export import read_bev_npz
@@ -91,8 +116,12 @@ def scene_counts(run: Path, root: Path) -> dict:
     scene = open_dataset(root).scene(rd.read_manifest()["scene"])
     classes = DEFAULT_SPLIT["base"] + DEFAULT_SPLIT["novel"]
     counts = {c: [0, 0] for c in classes}
+    pos = {c: np.zeros(256, np.int64) for c in classes}
+    neg = {c: np.zeros(256, np.int64) for c in classes}
     for s in scene.samples:
         pred = read_bev_npz(rd.bev_path(s.token))
+        with np.load(rd.bev_path(s.token)) as data:
+            scores = data["scores"] if "scores" in data.files else None
         gt = rasterize_boxes([a.box for a in s.annotations], [a.detection_class or "" for a in s.annotations], classes,
                              pred.grid, gt_visibility(s))
         valid = evaluation_mask(gt.visibility, 2)
@@ -100,7 +129,11 @@ def scene_counts(run: Path, root: Path) -> dict:
             p, g = pred.channel(c) > 0, gt.channel(c) > 0
             counts[c][0] += int(np.sum(p & g & valid))
             counts[c][1] += int(np.sum((p | g) & valid))
-    return counts
+            if scores is not None:
+                sc = scores[pred.classes.index(c)]
+                pos[c] += np.bincount(sc[g & valid], minlength=256)
+                neg[c] += np.bincount(sc[~g & valid], minlength=256)
+    return {"counts": counts, "pos": {c: v.tolist() for c, v in pos.items()}, "neg": {c: v.tolist() for c, v in neg.items()}}
 
 
 def main() -> None:
@@ -165,19 +198,25 @@ def main() -> None:
             pred = work / "pred" / group / f"s{seed}"
             ovrecon("predict", model, scene_name(root), "--dataroot", root, "--out", pred)
             report = json.loads(ovrecon("evaluate", pred, "--gt", root, "--json"))
-            reports.append({"seed": seed, "iou": report["iou"], "counts": scene_counts(pred, root)})
+            reports.append({"seed": seed, "iou": report["iou"], **scene_counts(pred, root)})
         metrics = json.loads((model / "metrics.json").read_text())
         results[group] = {"iou": merged_iou(reports, split), "per_scene": reports,
                           "seconds_per_iter": metrics["seconds_per_iter_median"]}
-        print(f"group {group}: base {100 * results[group]['iou']['base']:.2f}  novel "
-              f"{100 * results[group]['iou']['novel']:.2f}  mean {100 * results[group]['iou']['all']:.2f}", flush=True)
+        print(f"group {group}: {json.dumps({k: v for k, v in results[group]['iou'].items() if 'per_class' not in k})}",
+              flush=True)
 
     summary = {"settings": vars(args) | {"synth": str(args.synth), "work": str(args.work)}, "results": results,
                "timings_s": timings, "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
     (work / "results.json").write_text(json.dumps(summary, indent=2, default=str))
-    print("\n| group | base | novel | mean |\n|---|---|---|---|")
+    pct = lambda v: "-" if v is None else f"{100 * v:.2f}"  # noqa: E731
+    print("\n| group | IoU base | IoU novel | IoU mean | AP base | AP novel | AP mean |\n|---|---|---|---|---|---|---|")
     for g, r in results.items():
-        print(f"| {g} | {100 * r['iou']['base']:.2f} | {100 * r['iou']['novel']:.2f} | {100 * r['iou']['all']:.2f} |")
+        i = r["iou"]
+        print(f"| {g} | {pct(i['base'])} | {pct(i['novel'])} | {pct(i['all'])} | {pct(i['ap_base'])} | "
+              f"{pct(i['ap_novel'])} | {pct(i['ap_all'])} |")
+    print("\nper class (IoU / AP):")
+    for g, r in results.items():
+        print(g, ", ".join(f"{c} {pct(v)}/{pct(r['iou']['ap_per_class'].get(c))}" for c, v in r["iou"]["per_class"].items()))
     print(f"\nper class: see {work / 'results.json'}")
 
 

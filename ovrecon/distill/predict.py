@@ -4,13 +4,15 @@ Convention:
     Each keyframe of the scene gets ``RUN/bev/<sample>.npz`` (and a PNG preview) in the
     run-directory format: labels [K, 200, 200] = sigmoid(logits) >= 0.5 on the DESIGN.md grid
     (logits bilinearly resampled to it when the student's grid differs), instance and
-    visibility zero (a segmentation has neither). The class embeddings cached in the checkpoint
+    visibility zero (a segmentation has neither), plus ``scores`` [K, 200, 200] uint8 = round(255 *
+    sigmoid) for threshold-free measures (`ovrecon.bev.export.read_bev_npz` ignores it). The class embeddings cached in the checkpoint
     are used for its own classes; other class names are embedded with the checkpoint's text
     encoder (or `text_model`). Keyframes already predicted are skipped unless `force`.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from pathlib import Path
@@ -62,7 +64,8 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     import torch
     import torch.nn.functional as F
 
-    from ovrecon.bev.export import write_bev_npz, write_bev_preview
+    from ovrecon.atomic import write_npz
+    from ovrecon.bev.export import write_bev_preview
     from ovrecon.bev.rasterize import BEVRaster
     from ovrecon.distill.data import load_student_input
     from ovrecon.distill.train import build_student, load_checkpoint
@@ -97,9 +100,13 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
             if logits.shape[-1] != grid.size:
                 logits = F.interpolate(logits[None], size=grid.shape, mode="bilinear", align_corners=False)[0]
             seconds.append(time.perf_counter() - t0)
-            labels = (torch.sigmoid(logits) >= 0.5).cpu().numpy().astype(np.uint8)
+            probs = torch.sigmoid(logits).cpu().numpy()
+            labels = (probs >= 0.5).astype(np.uint8)
             raster = BEVRaster(labels, np.zeros(grid.shape, np.int32), np.zeros(grid.shape, np.uint8), tuple(classes), grid)
-            write_bev_npz(run.bev_path(sample.token), raster)
+            write_npz(run.bev_path(sample.token), labels=raster.labels, instance=raster.instance,
+                      visibility=raster.visibility, classes=np.array(raster.classes, dtype=str),
+                      grid=np.array(json.dumps(grid.to_dict())), raster_rule=np.array(raster.rule),
+                      scores=np.round(probs * 255).astype(np.uint8))
             write_bev_preview(run.bev_path(sample.token).with_suffix(".png"), raster)
     run.update_manifest(stage="predict", stage_info={"status": "done", "predicted": len(todo),
                                                      "seconds_per_keyframe": float(np.median(seconds)) if seconds else None})
