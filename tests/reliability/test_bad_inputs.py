@@ -147,6 +147,33 @@ def crafted_checkpoint(ws, mp):
             "--render-width", "16"]
 
 
+def crafted_student_checkpoint(ws, mp):
+    marker = ws.tmp / "code-ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (os.mkdir, (str(marker),))
+
+    import torch
+
+    model = ws.tmp / "student"
+    model.mkdir()
+    torch.save({"format": "ovrecon-student-1", "student": {"x": Payload()}}, model / "checkpoint.pt")
+    return ["predict", model, SCENE, "--dataroot", ws.data_samples(), "--out", ws.out]
+
+
+def truncated_student_checkpoint(ws, mp):
+    model = ws.tmp / "student"
+    model.mkdir()
+    (model / "checkpoint.pt").write_bytes(b"PK\x03\x04 truncated")
+    return ["predict", model, SCENE, "--dataroot", ws.data_samples(), "--out", ws.out]
+
+
+def distill_train_not_a_run(ws, mp):
+    (ws.tmp / "empty").mkdir()
+    return ["distill", "--train", ws.tmp / "empty", "--iters", "1", "--out", ws.out]
+
+
 def truncated_checkpoint(ws, mp):
     run = ws.labeled_run()
     (run / "recon" / "checkpoints").mkdir(parents=True)
@@ -401,6 +428,10 @@ CASES = [
     # 1. code execution from a run directory
     Case("checkpoint-crafted-pickle", crafted_checkpoint, 1, ("last.pt", "refused", "weights_only=True"), "labeled"),
     Case("checkpoint-truncated", truncated_checkpoint, 1, ("last.pt", "unreadable checkpoint"), "labeled"),
+    Case("student-checkpoint-crafted-pickle", crafted_student_checkpoint, 1,
+         ("checkpoint.pt", "refused", "weights_only=True"), "none"),
+    Case("student-checkpoint-truncated", truncated_student_checkpoint, 1, ("checkpoint.pt", "unreadable checkpoint"), "none"),
+    Case("distill-train-not-a-run", distill_train_not_a_run, 2, ("not an `ovrecon label` run",), "none"),
     Case("yaml-python-object-option", yaml_code_in_option, 2, ("--segmenter-option", "not a plain value"), "none"),
     Case("pickle-forbidden-class", pickle_bytes(b"cos\nsystem\n(S'true'\ntR."), 1, ("forbidden class os.system",), "none"),
     # 2. writes outside the output directory
