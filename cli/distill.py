@@ -57,6 +57,7 @@ def distill(train, teachers, no_bagd, base_only, iters, image_size, bev_resoluti
     from ovrecon.distill.train import DistillConfig, TrainingRun
     from ovrecon.distill.train import distill as run
     from ovrecon.errors import ConfigError
+    from ovrecon.paths import check_output_root
 
     for path in train:
         if not (path / "manifest.json").is_file():
@@ -69,8 +70,7 @@ def distill(train, teachers, no_bagd, base_only, iters, image_size, bev_resoluti
             raise click.BadParameter(f"{path}: no gaussians.ply (not an `ovrecon reconstruct` output)", param_hint="--teacher")
     if not teachers:
         teachers = [p / "recon" if (p / "recon" / "gaussians.ply").is_file() else None for p in train]
-    if not str(out).strip():
-        raise click.BadParameter("empty path", param_hint="--out")
+    out = check_output_root(out)
     try:
         student = StudentConfig(image_height=image_size[0], image_width=image_size[1], backbone=backbone,
                                 bev_resolution=float(bev_resolution))
