@@ -78,7 +78,7 @@ def test_gradients_flow_from_bev_features_to_depth_features_and_opacity():
     g = torch.Generator().manual_seed(4)
     rays = pixel_rays([camera(0.0, 16, 8)], 1, 2, dtype=torch.float64)
     bins = torch.as_tensor(depth_bins(4, 2.0, 6.0))
-    bev = BEVCamera(half_extent=8.0, resolution=1.0)
+    bev = BEVCamera(half_extent=8.0, resolution=2.0)  # 8 x 8 cells: 192 outputs to check
     logits = torch.randn(1, 4, 1, 2, generator=g, dtype=torch.float64, requires_grad=True)
     feats = torch.rand(1, 2, 1, 2, generator=g, dtype=torch.float64, requires_grad=True)
     op = torch.tensor([[[0.3, -0.2]]], dtype=torch.float64, requires_grad=True)
@@ -88,6 +88,8 @@ def test_gradients_flow_from_bev_features_to_depth_features_and_opacity():
         r = rasterize_bev(out.means, out.quats, out.log_scales, out.opacity_logits, out.features, bev)
         return r.features, r.alpha
 
+    with torch.no_grad():
+        assert float(splat(logits, feats, op)[1].max()) > 0.1  # the pixel Gaussians land on the grid
     assert torch.autograd.gradcheck(splat, (logits, feats, op), eps=1e-6, atol=1e-5, rtol=1e-3)
 
 
