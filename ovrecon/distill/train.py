@@ -360,7 +360,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
             images = item.input.images.to(config.device)
             result = student(images, item.input.cameras, emb)
             seg = seg_fn(result.logits, item.targets.to(config.device), item.supervised.to(config.device))
-            bagd = result.logits.sum() * 0.0
+            bagd = result.logits.new_zeros(())
             if item.teacher is not None:
                 s_mu, s_cov, s_mask = result.cell_gaussians()
                 tt = item.teacher
