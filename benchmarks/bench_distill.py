@@ -149,6 +149,8 @@ def main() -> None:
     ap.add_argument("--render-width", type=int, default=96)
     ap.add_argument("--groups", default="I,II,III,IV")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--name", default="", help="Suffix of WORK/models, WORK/pred and WORK/results.json (several "
+                                              "settings beside one set of teachers).")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -181,7 +183,7 @@ def main() -> None:
              "novel": ["truck", "bus", "motorcycle"]}
     results = {}
     for group in groups:
-        model = work / "models" / group
+        model = work / f"models{args.name}" / group
         flags = []
         for f in GROUPS[group]:
             if f.startswith("teacher:"):
@@ -195,7 +197,7 @@ def main() -> None:
         reports = []
         for seed in evals:
             root = dataset(seed, args.synth, work)
-            pred = work / "pred" / group / f"s{seed}"
+            pred = work / f"pred{args.name}" / group / f"s{seed}"
             ovrecon("predict", model, scene_name(root), "--dataroot", root, "--out", pred)
             report = json.loads(ovrecon("evaluate", pred, "--gt", root, "--json"))
             reports.append({"seed": seed, "iou": report["iou"], **scene_counts(pred, root)})
@@ -207,7 +209,7 @@ def main() -> None:
 
     summary = {"settings": vars(args) | {"synth": str(args.synth), "work": str(args.work)}, "results": results,
                "timings_s": timings, "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
-    (work / "results.json").write_text(json.dumps(summary, indent=2, default=str))
+    (work / f"results{args.name}.json").write_text(json.dumps(summary, indent=2, default=str))
     pct = lambda v: "-" if v is None else f"{100 * v:.2f}"  # noqa: E731
     print("\n| group | IoU base | IoU novel | IoU mean | AP base | AP novel | AP mean |\n|---|---|---|---|---|---|---|")
     for g, r in results.items():
@@ -217,7 +219,7 @@ def main() -> None:
     print("\nper class (IoU / AP):")
     for g, r in results.items():
         print(g, ", ".join(f"{c} {pct(v)}/{pct(r['iou']['ap_per_class'].get(c))}" for c, v in r["iou"]["per_class"].items()))
-    print(f"\nper class: see {work / 'results.json'}")
+    print(f"\nper class: see {work / f'results{args.name}.json'}")
 
 
 if __name__ == "__main__":
