@@ -10,23 +10,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import sys
-import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from timing import median_ms  # noqa: E402
 
-
-def _median_ms(fn, repeats):
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return 1e3 * statistics.median(times)
 
 
 def main(argv=None) -> int:
@@ -44,8 +34,8 @@ def main(argv=None) -> int:
     labels = [classes[i % len(classes)] for i in range(args.boxes)]
     vis = rng.integers(1, 5, args.boxes)
     grid = BEVGrid()
-    fast = _median_ms(lambda: rasterize_boxes(boxes, labels, classes, grid, vis), args.repeats)
-    ref = _median_ms(lambda: rasterize_boxes_reference(boxes, labels, classes, grid, vis), max(3, args.repeats // 10))
+    fast = median_ms(lambda: rasterize_boxes(boxes, labels, classes, grid, vis), args.repeats)
+    ref = median_ms(lambda: rasterize_boxes_reference(boxes, labels, classes, grid, vis), max(3, args.repeats // 10))
     print(f"{args.boxes} boxes, {len(classes)} classes, 200x200: fast {fast:.2f} ms, reference {ref:.1f} ms, "
           f"ratio {ref / fast:.0f}x (medians, OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']})")
     return 0

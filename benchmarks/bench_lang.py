@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import sys
 import time
 
@@ -30,16 +29,8 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("OVRECON_NO_PROGRESS", "1")
 
 import numpy as np  # noqa: E402
+from timing import median_ms  # noqa: E402
 
-
-def _median_ms(fn, repeats):
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return 1e3 * statistics.median(times)
 
 
 def kl_reference(x, r, W, tau, scale):
@@ -79,11 +70,11 @@ def timings(repeats: int = 5) -> dict:
     unit = lambda a: a / np.linalg.norm(a, axis=-1, keepdims=True)  # noqa: E731
     x, r, W = unit(rng.normal(size=(256, 384))), unit(rng.normal(size=(256, 384))), unit(rng.normal(size=(7, 384)))
     xt, rt, Wt = (torch.as_tensor(a) for a in (x, r, W))
-    fast_kl = _median_ms(lambda: disentanglement_loss(xt, rt, Wt, 4.0, 100.0), repeats * 4)
-    ref_kl = _median_ms(lambda: kl_reference(x, r, W, 4.0, 100.0), 1)
+    fast_kl = median_ms(lambda: disentanglement_loss(xt, rt, Wt, 4.0, 100.0), repeats * 4)
+    ref_kl = median_ms(lambda: kl_reference(x, r, W, 4.0, 100.0), 1)
     e, q, negs = unit(rng.normal(size=(200 * 200, 16))), unit(rng.normal(size=16)), unit(rng.normal(size=(4, 16)))
-    fast_rel = _median_ms(lambda: relevancy(e, q, negs), repeats)
-    ref_rel = _median_ms(lambda: relevancy_reference(e, q, negs), 1)
+    fast_rel = median_ms(lambda: relevancy(e, q, negs), repeats)
+    ref_rel = median_ms(lambda: relevancy_reference(e, q, negs), 1)
     return {"kl_ms": fast_kl, "kl_reference_ms": ref_kl, "relevancy_ms": fast_rel, "relevancy_reference_ms": ref_rel}
 
 

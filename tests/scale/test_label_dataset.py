@@ -1,14 +1,11 @@
 """`ovrecon label --scenes` on the local engine: per-scene run directories, summary, failures, resume, SIGKILL."""
 
 import json
-import os
-import signal
-import threading
 import time
 
 from click.testing import CliRunner
 
-from support.scale_runs import CORRUPT_SCENE, assert_same_labels, label_files
+from support.scale_runs import CORRUPT_SCENE, assert_same_labels, label_and_kill_once, label_files
 from ovrecon.cli.main import cli
 
 BOX = ("--segmenter", "box")
@@ -60,32 +57,10 @@ def test_rerun_skips_finished_scenes_and_retries_the_failed_one(local_root, thre
 
 
 def test_a_worker_killed_mid_scene_is_retried_with_the_same_bytes(local_root, three_scenes, tmp_path):
-    from ovrecon.dataset import open_dataset
-    from ovrecon.pipeline.config import LabelConfig
     from ovrecon.scale.engine import LocalEngine
-    from ovrecon.scale.stages import label_dataset
 
     reference, _ = local_root
-    root = tmp_path / "killed"
-    engine = LocalEngine(jobs=1, max_retries=2)
-    done = {}
-    thread = threading.Thread(target=lambda: done.update(run=label_dataset(
-        open_dataset(three_scenes), ["synth-0001"], root, LabelConfig(segmenter="box"), engine)))
-    thread.start()
-    killed = None
-    deadline = time.monotonic() + 120
-    while killed is None and thread.is_alive() and time.monotonic() < deadline:
-        pid = engine.busy().get("synth-0001")
-        if pid and any((root / "synth-0001" / "boxes").glob("*.json")):  # one keyframe done, more to go
-            os.kill(pid, signal.SIGKILL)
-            killed = pid
-        time.sleep(0.01)
-    thread.join(180)
-    assert killed is not None, "the scene finished before the worker could be killed"
-    entry = done["run"].scenes["synth-0001"]
-    assert entry["status"] == "done" and entry["attempts"] == 2
-    assert not list(root.rglob(".*.tmp"))
-    assert_same_labels(root / "synth-0001", reference / "synth-0001")
+    label_and_kill_once(three_scenes, "synth-0001", tmp_path / "killed", LocalEngine(jobs=1, max_retries=2), reference)
 
 
 def test_usage_errors(three_scenes, tmp_path):

@@ -2,13 +2,10 @@
 
 import json
 import os
-import signal
-import threading
-import time
 
 import pytest
 
-from support.scale_runs import CORRUPT_SCENE, assert_same_labels
+from support.scale_runs import CORRUPT_SCENE, assert_same_labels, label_and_kill_once
 
 ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install -c constraints.txt -e '.[distributed]'")
 
@@ -52,31 +49,9 @@ def test_ray_gives_the_local_bytes_and_reports_the_corrupt_scene(cluster, three_
 
 
 def test_a_killed_ray_worker_is_retried_with_the_same_bytes(cluster, three_scenes, local_reference, tmp_path):
-    from ovrecon.dataset import open_dataset
-    from ovrecon.pipeline.config import LabelConfig
     from ovrecon.scale.engine import RayEngine
-    from ovrecon.scale.stages import label_dataset
 
-    root = tmp_path / "killed"
-    engine = RayEngine(jobs=1, max_retries=2)
-    done = {}
-    thread = threading.Thread(target=lambda: done.update(run=label_dataset(
-        open_dataset(three_scenes), ["synth-0002"], root, LabelConfig(segmenter="box"), engine)))
-    thread.start()
-    killed = None
-    deadline = time.monotonic() + 120
-    while killed is None and thread.is_alive() and time.monotonic() < deadline:
-        pid = engine.busy().get("synth-0002")
-        if pid and any((root / "synth-0002" / "boxes").glob("*.json")):
-            os.kill(pid, signal.SIGKILL)
-            killed = pid
-        time.sleep(0.01)
-    thread.join(180)
-    assert killed is not None, "the scene finished before the worker could be killed"
-    entry = done["run"].scenes["synth-0002"]
-    assert entry["status"] == "done" and entry["attempts"] == 2
-    assert not list(root.rglob(".*.tmp"))
-    assert_same_labels(root / "synth-0002", local_reference / "synth-0002")
+    label_and_kill_once(three_scenes, "synth-0002", tmp_path / "killed", RayEngine(jobs=1, max_retries=2), local_reference)
 
 
 def test_gpu_workers_get_their_gpu_and_the_pool_fits_the_cluster(cluster):
