@@ -3,7 +3,7 @@
 Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_lang.py [--seeds 3] [--json out.json]``.
 
 Weight-free measurement (no CLIP weights here): each instance is a generated description of a
-vehicle subclass (`ovrecon.language.descriptions`: sizes, colours, kinds, contexts), embedded
+vehicle subclass (`ovrecon.lang.descriptions`: sizes, colours, kinds, contexts), embedded
 with the real all-MiniLM-L6-v2 (`load_text_encoder(None)`); W is the ViLD prompt-ensemble
 embedding of the seven subclasses with the same encoder. The autoencoder is trained on the
 "train" split (a held-out share of it for model selection) and measured on the "heldout"
@@ -63,8 +63,8 @@ def relevancy_reference(e, q, negs, t=10.0):
 def timings(repeats: int = 5) -> dict:
     import torch
 
-    from ovrecon.language.autoencoder import disentanglement_loss
-    from ovrecon.language.query import relevancy
+    from ovrecon.lang.autoencoder import disentanglement_loss
+    from ovrecon.lang.query import relevancy
 
     rng = np.random.default_rng(0)
     unit = lambda a: a / np.linalg.norm(a, axis=-1, keepdims=True)  # noqa: E731
@@ -89,10 +89,10 @@ def main(argv=None) -> int:
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
 
-    from ovrecon.language.autoencoder import AutoencoderConfig, train_autoencoder
-    from ovrecon.language.descriptions import VEHICLE_CLASSES, vehicle_descriptions
-    from ovrecon.language.hitrate import hit_rate, zero_shot_classes
-    from ovrecon.language.text import class_embeddings, load_text_encoder
+    from ovrecon.lang.autoencoder import AutoencoderConfig, train_autoencoder
+    from ovrecon.lang.descriptions import VEHICLE_CLASSES, vehicle_descriptions
+    from ovrecon.lang.hitrate import hit_rate, zero_shot_classes
+    from ovrecon.lang.text import class_embeddings, load_text_encoder
     from ovrecon.vocab import Vocabulary
 
     t0 = time.perf_counter()

@@ -30,7 +30,7 @@ def query(recon, text, negatives, camera, width, threshold, text_model, out):
     """
     import re
 
-    from ovrecon.language.query import CANONICAL_NEGATIVES, query_reconstruction
+    from ovrecon.lang.query import CANONICAL_NEGATIVES, query_reconstruction
     from ovrecon.paths import inside
 
     if not recon.is_dir():

@@ -49,7 +49,7 @@ def reconstruct(scene, labels_dir, iters, ratio, no_bev, depth_prior, mono_model
     from ovrecon.cli.options import check_scale_usage
     from ovrecon.dataset import open_dataset
     from ovrecon.errors import ConfigError
-    from ovrecon.language.autoencoder import AutoencoderConfig
+    from ovrecon.lang.autoencoder import AutoencoderConfig
     from ovrecon.paths import check_output_root
     from ovrecon.splat.reconstruct import ReconstructConfig
     from ovrecon.splat.reconstruct import reconstruct as run

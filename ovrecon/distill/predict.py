@@ -31,7 +31,7 @@ def class_embeddings_for(state: dict, classes, text_model=None) -> np.ndarray:
     cached = {name: state["embeddings"][i].numpy() for i, name in enumerate(state["classes"])}
     missing = [c for c in classes if c not in cached]
     if missing:
-        from ovrecon.language.text import load_text_encoder
+        from ovrecon.lang.text import load_text_encoder
 
         text = dict(state["text"])
         source = text_model

@@ -291,7 +291,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
     from ovrecon.atomic import write_json
     from ovrecon.distill.gaussians import bagd_term
     from ovrecon.distill.student import Student
-    from ovrecon.language.text import load_text_encoder
+    from ovrecon.lang.text import load_text_encoder
     from ovrecon.lock import locked
     from ovrecon.progress import progress
     from ovrecon.vocab import Vocabulary

@@ -183,7 +183,7 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
         seconds["classify"] += time.perf_counter() - t0
         return scores
 
-    from ovrecon.language.embeddings import clip_backend
+    from ovrecon.lang.embeddings import clip_backend
 
     backend = clip_backend(classifier)
     if backend is not None:

@@ -126,7 +126,7 @@ def label_and_write(sample, run: RunDirectory, models, config: LabelConfig) -> d
 
 def _write_embeddings(run: RunDirectory, token: str, result, classifier, vocab) -> None:
     """Write ``embeddings/<sample>.npz`` (Lang-BAGS' instance features) when the classifier gave image embeddings."""
-    from ovrecon.language.embeddings import EMBEDDINGS_FOLDER, clip_backend, write_instance_embeddings
+    from ovrecon.lang.embeddings import EMBEDDINGS_FOLDER, clip_backend, write_instance_embeddings
 
     backend = clip_backend(classifier)
     if backend is None:

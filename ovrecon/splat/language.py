@@ -1,7 +1,7 @@
 """Lang-BAGS supervision: per-pixel and per-BEV-cell language latents from a labels run's instance embeddings.
 
 Convention:
-    The autoencoder (`ovrecon.language.autoencoder`) is trained on every instance embedding the
+    The autoencoder (`ovrecon.lang.autoencoder`) is trained on every instance embedding the
     labels run stores (``embeddings/*.npz``), with a held-out share for model selection, and
     saved in ``OUT/lang/autoencoder.pt`` together with the class names, the class text
     embeddings and the text model that embeds queries in the same space. A pixel's target is
@@ -102,8 +102,8 @@ def fit_autoencoder(labels_dir: Path, out_dir: Path, config):
     Returns:
         (model, {sample token: `InstanceEmbeddings`}).
     """
-    from ovrecon.language.autoencoder import load_autoencoder, save_autoencoder, train_autoencoder
-    from ovrecon.language.embeddings import read_run_embeddings
+    from ovrecon.lang.autoencoder import load_autoencoder, save_autoencoder, train_autoencoder
+    from ovrecon.lang.embeddings import read_run_embeddings
 
     embeddings = read_run_embeddings(labels_dir)
     digest = _digest(embeddings)
@@ -144,7 +144,7 @@ def language_targets(labels_dir: Path, token: str, channels, width: int, height:
     from ovrecon.paths import inside
     from ovrecon.splat.supervision import read_mask
 
-    from ovrecon.language.hitrate import zero_shot_classes
+    from ovrecon.lang.hitrate import zero_shot_classes
 
     k = model.latent_dim
     if embedding is not None and len(embedding.box_index):
@@ -182,7 +182,7 @@ def rendered_hit_rate(features, alpha, teacher_class, decoder, W, min_alpha: flo
     """
     import torch
 
-    from ovrecon.language.hitrate import zero_shot_classes
+    from ovrecon.lang.hitrate import zero_shot_classes
 
     sel = (teacher_class >= 0) & (alpha >= min_alpha)
     if not bool(sel.any()):

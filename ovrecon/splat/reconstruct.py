@@ -28,7 +28,7 @@ from ovrecon.geometry import RigidTransform
 from ovrecon.lock import holding_lock
 from ovrecon.paths import check_scene_names, safe_name
 from ovrecon.splat.depth_prior import DEPTH_PRIORS
-from ovrecon.language.autoencoder import AutoencoderConfig
+from ovrecon.lang.autoencoder import AutoencoderConfig
 from ovrecon.splat.losses import LossWeights
 from ovrecon.splat.model import DensifyConfig, InitConfig
 
@@ -425,7 +425,7 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
     np.random.seed(config.seed)
     t0 = time.perf_counter()
     if config.language:  # fail before the slow preparation when the run has no instance embeddings
-        from ovrecon.language.embeddings import read_run_embeddings
+        from ovrecon.lang.embeddings import read_run_embeddings
 
         read_run_embeddings(labels_dir)
     mono = MonoDepth(config.mono_model, config.device) if config.depth_prior == "mono" else None

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ovrecon.errors import CorruptFileError, MissingFileError, RunDirectoryError
-from ovrecon.language.embeddings import (
+from ovrecon.lang.embeddings import (
     clip_backend, read_instance_embeddings, read_run_embeddings, write_instance_embeddings,
 )
 

@@ -15,7 +15,7 @@ torch = pytest.importorskip("torch")
 
 from ovrecon.cli.main import cli  # noqa: E402
 from ovrecon.errors import ShapeError  # noqa: E402
-from ovrecon.language.query import CANONICAL_NEGATIVES, relevancy  # noqa: E402
+from ovrecon.lang.query import CANONICAL_NEGATIVES, relevancy  # noqa: E402
 from support.tiny_models import build_tiny_clip  # noqa: E402
 
 
@@ -55,7 +55,7 @@ def lang_recon(data_samples, tmp_path_factory):
 def test_label_stores_one_unit_clip_embedding_per_kept_instance(lang_recon, data_samples):
     from ovrecon.classify.clip import ClipClassifier
     from ovrecon.labels import read_labeled_boxes
-    from ovrecon.language.embeddings import read_run_embeddings
+    from ovrecon.lang.embeddings import read_run_embeddings
     from ovrecon.vocab import Vocabulary
 
     clip, labels, _, _ = lang_recon
@@ -69,7 +69,7 @@ def test_label_stores_one_unit_clip_embedding_per_kept_instance(lang_recon, data
 
 @pytest.mark.slow
 def test_reconstruct_language_writes_latents_and_autoencoder(lang_recon):
-    from ovrecon.language.autoencoder import load_autoencoder
+    from ovrecon.lang.autoencoder import load_autoencoder
     from ovrecon.splat.ply import read_ply
 
     clip, _, recon, metrics = lang_recon

@@ -121,8 +121,8 @@ def query_reconstruction(recon_dir, text: str, negatives=CANONICAL_NEGATIVES, ou
 
     from ovrecon.atomic import write_json, write_npz, write_png
     from ovrecon.geometry import BEVGrid
-    from ovrecon.language.autoencoder import load_autoencoder
-    from ovrecon.language.text import load_text_encoder
+    from ovrecon.lang.autoencoder import load_autoencoder
+    from ovrecon.lang.text import load_text_encoder
     from ovrecon.paths import safe_name
     from ovrecon.splat.language import LANG_FOLDER, read_scene_files
     from ovrecon.splat.ply import read_ply

@@ -10,7 +10,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from ovrecon.errors import ConfigError, CorruptFileError, MissingFileError, ShapeError  # noqa: E402
-from ovrecon.language.autoencoder import (  # noqa: E402
+from ovrecon.lang.autoencoder import (  # noqa: E402
     AutoencoderConfig, LangAutoencoder, autoencoder_loss, disentanglement_loss, langsplat_loss, load_autoencoder,
     save_autoencoder, train_autoencoder,
 )

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from ovrecon.errors import InvalidValueError, ShapeError
-from ovrecon.language.descriptions import CONTEXTS, TEMPLATES, VEHICLE_CLASSES, vehicle_descriptions
-from ovrecon.language.hitrate import hit_rate, zero_shot_classes
+from ovrecon.lang.descriptions import CONTEXTS, TEMPLATES, VEHICLE_CLASSES, vehicle_descriptions
+from ovrecon.lang.hitrate import hit_rate, zero_shot_classes
 
 
 def test_hit_rate_counts_per_teacher_class():

@@ -8,7 +8,7 @@ import pytest
 pytest.importorskip("transformers")
 
 from ovrecon.errors import ConfigError  # noqa: E402
-from ovrecon.language.text import ClipTextEncoder, MiniLMTextEncoder, class_embeddings, load_text_encoder  # noqa: E402
+from ovrecon.lang.text import ClipTextEncoder, MiniLMTextEncoder, class_embeddings, load_text_encoder  # noqa: E402
 from ovrecon.vocab import Vocabulary  # noqa: E402
 from support.tiny_models import build_tiny_clip  # noqa: E402
 
