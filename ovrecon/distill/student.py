@@ -237,7 +237,8 @@ class Student:
             images: [V, 3, H, W] float in [0, 1] at the configured size.
             cameras: V `ovrecon.geometry.Camera` of that size (ego frame of the sample).
             text_embeddings: [K, E] unit class embeddings (E = config.embed_dim).
-            raster_config: `RasterConfig` of the BEV splat (default: the torch backend).
+            raster_config: `RasterConfig` of the BEV splat (default: backend "auto", the compiled
+                kernel on CPU where it builds).
         """
         import torch
         import torch.nn.functional as F
@@ -267,7 +268,7 @@ class Student:
         g = lift(out[:, :B], out[:, B:B + C], out[:, B + C], rays, self.bins, cfg.lift_floor, cfg.min_opacity)
         bev = BEVCamera(cfg.bev_half_extent, cfg.bev_resolution)
         r = rasterize_bev(g.means, g.quats, g.log_scales, g.opacity_logits, g.features, bev,
-                          raster_config or RasterConfig())
+                          raster_config or RasterConfig(backend="auto"))
         x = r.features.permute(2, 0, 1)[None]  # [1, C, S, S]
         y = self.module["head"](self._decode(x))[0]  # [E, S, S]
         y = F.normalize(y, dim=0)

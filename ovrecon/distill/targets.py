@@ -179,7 +179,7 @@ def teacher_targets(means, quats, log_scales, opacity_logits, bev=None, top_k: i
     with torch.no_grad():
         if top_k == 1:
             features = torch.zeros(means.shape[0], 1, dtype=means.dtype)
-            out = rasterize_bev(means, quats, log_scales, opacity_logits, features, bev, config or RasterConfig())
+            out = rasterize_bev(means, quats, log_scales, opacity_logits, features, bev, config or RasterConfig(backend="auto"))
             index, weight = out.top1_index[None], out.top1_weight[None]
         else:
             index, weight = top_k_contributors(means, quats, log_scales, opacity_logits, bev, top_k)
