@@ -3,7 +3,10 @@
 Convention:
     Segmentation is a per-class sigmoid focal loss (Lin et al. 2017, gamma 2, alpha 0.25 as in
     CVT and GaussianLSS) over the supervised (class, cell) pairs, summed and divided by the number
-    of supervised pairs; ``"bce"`` (plain binary cross-entropy, same averaging) is the alternative.
+    of supervised *positive* pairs (at least 1), as RetinaNet normalises it: a BEV grid is >98 %
+    easy negatives, and averaging over every supervised pair made the loss (~1e-3) and its
+    gradient too small for the network to learn anything at 0.5 threshold. ``"bce"`` (plain
+    binary cross-entropy averaged over the supervised pairs) is the alternative.
     The total is ``seg_weight * seg + bagd_weight * bagd`` with the paper's
     weights 1.0 and 0.01 (`LossWeights`).
 """
@@ -12,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ovrecon.errors import ShapeError
+from ovrecon.errors import InvalidValueError, ShapeError
 
 FOCAL_GAMMA = 2.0
 FOCAL_ALPHA = 0.25
@@ -24,11 +27,14 @@ class LossWeights:
     bagd: float = 0.01
 
 
-def focal_loss(logits, targets, supervised, gamma: float = FOCAL_GAMMA, alpha: float = FOCAL_ALPHA):
-    """Return the mean sigmoid focal loss (a scalar) over the supervised entries.
+def focal_loss(logits, targets, supervised, gamma: float = FOCAL_GAMMA, alpha: float = FOCAL_ALPHA,
+               normalise: str = "positives"):
+    """Return the sigmoid focal loss (a scalar) summed over the supervised entries and normalised.
 
     Args:
         logits: [K, S, S]; targets: [K, S, S] in {0, 1}; supervised: [K, S, S] bool.
+        normalise: "positives" (divide by max(1, supervised positives), RetinaNet) or
+            "supervised" (divide by the supervised count: the mean).
     """
     import torch
     import torch.nn.functional as F
@@ -42,15 +48,17 @@ def focal_loss(logits, targets, supervised, gamma: float = FOCAL_GAMMA, alpha: f
     p_t = p * targets + (1 - p) * (1 - targets)
     a_t = alpha * targets + (1 - alpha) * (1 - targets)
     loss = a_t * ce * (1 - p_t) ** gamma
-    count = supervised.sum()
-    if int(count) == 0:
+    if normalise not in ("positives", "supervised"):
+        raise InvalidValueError(f"normalise: expected 'positives' or 'supervised', got {normalise!r}")
+    if int(supervised.sum()) == 0:
         return logits.sum() * 0.0
+    count = supervised.sum() if normalise == "supervised" else (supervised & (targets > 0)).sum().clamp(min=1)
     return (loss * supervised.to(loss.dtype)).sum() / count
 
 
 def bce_loss(logits, targets, supervised):
     """Return the mean binary cross-entropy (a scalar) over the supervised entries (shapes as `focal_loss`)."""
-    return focal_loss(logits, targets, supervised, gamma=0.0, alpha=0.5) * 2.0
+    return focal_loss(logits, targets, supervised, gamma=0.0, alpha=0.5, normalise="supervised") * 2.0
 
 
 SEG_LOSSES = {"focal": focal_loss, "bce": bce_loss}

@@ -68,7 +68,11 @@ def test_student_input_resizes_and_scales_cameras(sample):
     assert np.allclose(front.K[0], cam.K[0] * 64 / cam.width) and (front.width, front.height) == (64, 32)
 
 
-def test_focal_and_bce_average_over_supervised_entries():
+def ce0(logits):
+    return -torch.log(1 - torch.sigmoid(logits))
+
+
+def test_focal_normalises_by_positives_and_bce_averages_over_supervised_entries():
     logits = torch.tensor([[[2.0, -1.0], [0.5, 3.0]]])
     target = torch.tensor([[[1.0, 0.0], [1.0, 0.0]]])
     sup = torch.tensor([[[True, True], [False, True]]])
@@ -76,8 +80,11 @@ def test_focal_and_bce_average_over_supervised_entries():
     ce = -(target * torch.log(p) + (1 - target) * torch.log(1 - p))
     pt = torch.where(target > 0, p, 1 - p)
     at = torch.where(target > 0, torch.tensor(0.25), torch.tensor(0.75))
-    want = (at * ce * (1 - pt) ** 2)[sup].mean()
-    assert torch.allclose(focal_loss(logits, target, sup), want)
+    per = at * ce * (1 - pt) ** 2
+    assert torch.allclose(focal_loss(logits, target, sup), per[sup].sum() / 1)  # one supervised positive
+    assert torch.allclose(focal_loss(logits, target, sup, normalise="supervised"), per[sup].mean())
+    none = torch.zeros_like(target)
+    assert torch.allclose(focal_loss(logits, none, sup), (0.75 * ce0(logits) * torch.sigmoid(logits) ** 2)[sup].sum())
     assert torch.allclose(bce_loss(logits, target, sup), ce[sup].mean())
     with pytest.raises(ShapeError, match=r"supervised: expected shape \(1, 2, 2\), got \(2, 2\)"):
         focal_loss(logits, target, sup[0])
