@@ -1,7 +1,7 @@
 """The paper's BAGD ablation on synthetic scenes, scaled to a shared 2-core CPU (docs/distill.md).
 
-    python benchmarks/bench_distill.py [--train-seeds 101,102] [--eval-seeds 201,202] [--synth /work/synth]
-                                       [--work DIR] [--iters 200] [--image-size 64x128] [--bev-resolution 1.0]
+    python benchmarks/bench_distill.py [--train-seeds 101,...,106] [--eval-seeds 201,202] [--synth /work/synth]
+                                       [--work DIR] [--iters 1500] [--image-size 64x128] [--bev-resolution 1.0]
                                        [--recon-iters 60] [--render-width 96] [--groups I,II,III,IV]
 
 Per training seed (one `ovrecon synth` scene of 10 keyframes at 800x450: reused from
@@ -18,7 +18,8 @@ shape-prior, every 2nd keyframe: 5 samples), and two teachers from `ovrecon reco
 Each predicts every keyframe of the evaluation seeds (`ovrecon predict`) and is scored with
 `ovrecon evaluate` (min_visibility 2, threshold 0.5, the paper's base/novel split); the table
 gives base / novel / mean BEV IoU (%) over all evaluation samples (intersections and unions
-summed over the scenes) and, threshold-free, the per-class average precision of the cell scores
+summed over the scenes), the same on the first training seed (all 10 keyframes, 5 of them trained on:
+a sanity check that the student fits its training data) and, threshold-free, the per-class average precision of the cell scores
 (`scores` in the predicted npz) over the same evaluated cells. Every step skips what WORK already holds, so an interrupted run resumes.
 """
 
@@ -138,11 +139,11 @@ def scene_counts(run: Path, root: Path) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--train-seeds", default="101,102")
+    ap.add_argument("--train-seeds", default="101,102,103,104,105,106")
     ap.add_argument("--eval-seeds", default="201,202")
     ap.add_argument("--synth", type=Path, default=Path("/work/synth"))
     ap.add_argument("--work", type=Path, default=Path("/tmp/ovrecon-bench-distill"))
-    ap.add_argument("--iters", type=int, default=200)
+    ap.add_argument("--iters", type=int, default=1500)
     ap.add_argument("--image-size", default="64x128")
     ap.add_argument("--bev-resolution", default="1.0")
     ap.add_argument("--recon-iters", type=int, default=60)
@@ -201,8 +202,12 @@ def main() -> None:
             ovrecon("predict", model, scene_name(root), "--dataroot", root, "--out", pred)
             report = json.loads(ovrecon("evaluate", pred, "--gt", root, "--json"))
             reports.append({"seed": seed, "iou": report["iou"], **scene_counts(pred, root)})
+        sanity = work / f"pred{args.name}" / group / f"train-s{train[0]}"
+        root = dataset(train[0], args.synth, work)
+        ovrecon("predict", model, scene_name(root), "--dataroot", root, "--out", sanity)
         metrics = json.loads((model / "metrics.json").read_text())
         results[group] = {"iou": merged_iou(reports, split), "per_scene": reports,
+                          "train_iou": merged_iou([scene_counts(sanity, root)], split),
                           "seconds_per_iter": metrics["seconds_per_iter_median"]}
         print(f"group {group}: {json.dumps({k: v for k, v in results[group]['iou'].items() if 'per_class' not in k})}",
               flush=True)
@@ -216,6 +221,10 @@ def main() -> None:
         i = r["iou"]
         print(f"| {g} | {pct(i['base'])} | {pct(i['novel'])} | {pct(i['all'])} | {pct(i['ap_base'])} | "
               f"{pct(i['ap_novel'])} | {pct(i['ap_all'])} |")
+    print(f"\ntraining seed {train[0]} (sanity, IoU base / novel / mean):")
+    for g, r in results.items():
+        i = r["train_iou"]
+        print(f"| {g} | {pct(i['base'])} | {pct(i['novel'])} | {pct(i['all'])} |")
     print("\nper class (IoU / AP):")
     for g, r in results.items():
         print(g, ", ".join(f"{c} {pct(v)}/{pct(r['iou']['ap_per_class'].get(c))}" for c, v in r["iou"]["per_class"].items()))
