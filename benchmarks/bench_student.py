@@ -13,7 +13,7 @@ footprint grows with Var[d]), so inference is timed for two depth heads of the s
 Reported: FPS (median of ``--repeats`` forward passes of one six-camera sample, torch threads =
 1), parameters (count, MiB float32), activation memory (sum of every module output and of the
 lifted Gaussians and BEV splat of one pass: an upper bound without buffer reuse) and the peak
-RSS growth during the pass; the BEV splat's fast rasterizer against the dense reference renderer
+RSS growth during the pass; the BEV splat's rasterizer (backend "auto", as the student uses) against the dense reference renderer
 on the same Gaussians at a small size (ratio); and training seconds per iteration at
 ``--train-size`` on the 100 x 100 grid (the ablation's setting). CUDA: the same on the GPU when
 torch sees one (`torch.cuda.max_memory_allocated`), else skipped with a note.
@@ -95,7 +95,7 @@ def splat_vs_dense(student, images, cams):
 
     from ovrecon.distill.lifting import lift, pixel_rays
     from ovrecon.splat.projection import BEVCamera
-    from ovrecon.splat.rasterize import rasterize_bev, rasterize_dense
+    from ovrecon.splat.rasterize import RasterConfig, rasterize_bev, rasterize_dense
 
     cfg = student.config
     with torch.no_grad():
@@ -104,7 +104,7 @@ def splat_vs_dense(student, images, cams):
     rays = pixel_rays(cams, feats.shape[-2], feats.shape[-1])
     bev = BEVCamera(cfg.bev_half_extent, cfg.bev_resolution)
     out = []
-    for fn in (lambda *a: rasterize_bev(*a, bev), lambda *a: rasterize_dense(*a, bev)):
+    for fn in (lambda *a: rasterize_bev(*a, bev, RasterConfig(backend="auto")), lambda *a: rasterize_dense(*a, bev)):
         f = feats.clone().requires_grad_(True)
         g = lift(f[:, :B], f[:, B:B + C], f[:, B + C], rays, student.bins)
         t0 = time.perf_counter()
