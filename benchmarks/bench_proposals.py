@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     print(f"data: {dataroot}\nOMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}")
     for label, pts, config in (("1 sweep", one, ClusterConfig(nsweeps=1)),
                                (f"10 sweeps ({how})", ten, ClusterConfig(nsweeps=10)),
-                               (f"10 sweeps, scikit-learn DBSCAN", ten, ClusterConfig(nsweeps=10, backend="sklearn"))):
+                               ("10 sweeps, scikit-learn DBSCAN", ten, ClusterConfig(nsweeps=10, backend="sklearn"))):
         n = len(propose_from_points(pts, config))
         s = _median_seconds(lambda: propose_from_points(pts, config), args.repeats)
         print(f"{label:60s} {len(pts):7d} points  {n:3d} proposals  median {s * 1e3:7.1f} ms")
