@@ -13,9 +13,13 @@ def set_quiet(quiet: bool) -> None:
     _DISABLED = quiet
 
 
+def enabled() -> bool:
+    """Return whether progress bars are on (not silenced by ``-q`` or OVRECON_NO_PROGRESS)."""
+    return not (_DISABLED or bool(os.environ.get("OVRECON_NO_PROGRESS")))
+
+
 def progress(iterable=None, desc: str = "", total: int | None = None, **kwargs):
     """Return a tqdm progress bar over `iterable` on stderr (disabled by ``-q`` or OVRECON_NO_PROGRESS)."""
     from tqdm.auto import tqdm
 
-    disable = _DISABLED or bool(os.environ.get("OVRECON_NO_PROGRESS"))
-    return tqdm(iterable, desc=desc, total=total, file=sys.stderr, disable=disable, dynamic_ncols=True, **kwargs)
+    return tqdm(iterable, desc=desc, total=total, file=sys.stderr, disable=not enabled(), dynamic_ncols=True, **kwargs)

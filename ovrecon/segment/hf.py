@@ -24,6 +24,12 @@ def load_pretrained(model_cls, processor_cls, model: str | os.PathLike, what: st
     source = os.fspath(model)
     path = Path(source).expanduser()
     # A hub id is "name" or "org/name"; anything else that is not a folder is a missing folder.
+    from ovrecon.progress import enabled
+
+    if not enabled():  # transformers' own "Loading weights" bar follows -q / OVRECON_NO_PROGRESS too
+        from transformers.utils import logging as hf_logging
+
+        hf_logging.disable_progress_bar()
     looks_like_path = path.exists() or source.startswith((".", "/", "~")) or source.count("/") > 1
     if looks_like_path and not path.is_dir():
         raise ConfigError(f"{what} {source}: no such model directory")
