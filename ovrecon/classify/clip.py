@@ -6,17 +6,11 @@ import numpy as np
 
 from ovrecon.classify.base import Classifier, CropItem, check_items, softmax
 from ovrecon.errors import InvalidValueError
+from ovrecon.lang.text import ClipTextEncoder, class_embeddings, projected_features
 from ovrecon.segment.hf import load_pretrained, resolve_device
 from ovrecon.vocab import Vocabulary
 
 DEFAULT_CLIP_MODEL = "openai/clip-vit-base-patch32"
-
-
-def _features(output):
-    """Return the projected embedding tensor of get_text/image_features (a tensor, or pooler_output in transformers 5)."""
-    import torch
-
-    return output if isinstance(output, torch.Tensor) else output.pooler_output
 
 
 class ClipClassifier(Classifier):
@@ -49,6 +43,8 @@ class ClipClassifier(Classifier):
         self.text_batch = int(text_batch)
         self.model, self.processor = load_pretrained(CLIPModel, CLIPProcessor, model, "--clip-model")
         self.model.to(self.device)
+        self.text_encoder = ClipTextEncoder.from_loaded(self.model, self.processor.tokenizer, self.model_source,
+                                                        self.text_batch, self.device)
         self._text_cache: dict[tuple, np.ndarray] = {}
         self._kept_embeddings: dict = {}  # item key -> image embedding [D], for `take_embeddings`
 
@@ -61,23 +57,9 @@ class ClipClassifier(Classifier):
 
     def text_embeddings(self, vocab: Vocabulary) -> np.ndarray:
         """Return the unit class embeddings [C, D] of `vocab` (template- and synonym-averaged, cached)."""
-        import torch
-
         key = vocab.cache_key()
         if key not in self._text_cache:
-            rows = []
-            with torch.no_grad():
-                for name in vocab.names:
-                    texts = vocab.prompts(name)
-                    parts = []
-                    for start in range(0, len(texts), self.text_batch):
-                        tokens = self.processor.tokenizer(texts[start:start + self.text_batch], padding=True,
-                                                          truncation=True, return_tensors="pt").to(self.device)
-                        emb = _features(self.model.get_text_features(**tokens)).float()
-                        parts.append(torch.nn.functional.normalize(emb, dim=-1))
-                    mean = torch.cat(parts).mean(dim=0)
-                    rows.append(torch.nn.functional.normalize(mean, dim=0).cpu().numpy())
-            self._text_cache[key] = np.stack(rows).astype(np.float32)
+            self._text_cache[key] = class_embeddings(self.text_encoder, vocab)
         return self._text_cache[key]
 
     def image_embeddings(self, crops: list[np.ndarray]) -> np.ndarray:
@@ -89,7 +71,7 @@ class ClipClassifier(Classifier):
             for start in range(0, len(crops), self.batch_size):
                 pixels = self.processor.image_processor(images=list(crops[start:start + self.batch_size]),
                                                         return_tensors="pt")["pixel_values"].to(self.device)
-                emb = _features(self.model.get_image_features(pixel_values=pixels)).float()
+                emb = projected_features(self.model.get_image_features(pixel_values=pixels)).float()
                 out.append(torch.nn.functional.normalize(emb, dim=-1).cpu().numpy())
         dim = self.model.config.projection_dim
         return np.concatenate(out).astype(np.float32) if out else np.zeros((0, dim), np.float32)

@@ -132,17 +132,11 @@ def _open_run(path: Path):
 
 
 def embed_classes(encoder, names, vocab=None) -> np.ndarray:
-    """Return unit class embeddings [K, D] of `names`: ViLD prompt ensembles (vocabulary synonyms where known)."""
-    from ovrecon.vocab import Vocabulary, format_prompt
+    """Return unit class embeddings [K, D] of `names` (`ovrecon.lang.text.class_embeddings` over the default vocabulary)."""
+    from ovrecon.lang.text import class_embeddings
+    from ovrecon.vocab import Vocabulary
 
-    vocab = vocab or Vocabulary.load()
-    rows = []
-    for name in names:
-        prompts = vocab.prompts(name) if name in vocab.names else \
-            [format_prompt(t, name.replace("_", " ")) for t in vocab.templates]
-        emb = encoder.encode(prompts).astype(np.float64).mean(axis=0)
-        rows.append(emb / max(np.linalg.norm(emb), 1e-12))
-    return np.stack(rows).astype(np.float32)
+    return class_embeddings(encoder, vocab or Vocabulary.load(), names)
 
 
 @dataclass

@@ -110,8 +110,19 @@ class MiniLMTextEncoder(TextEncoder):
         return (hidden * mask).sum(dim=1) / torch.clamp(mask.sum(dim=1), min=1e-9)
 
 
+def projected_features(output):
+    """Return the projected embedding tensor of CLIP's get_text/image_features (a tensor, or pooler_output in transformers 5)."""
+    import torch
+
+    return output if isinstance(output, torch.Tensor) else output.pooler_output
+
+
 class ClipTextEncoder(TextEncoder):
-    """CLIP's text tower and projection (`get_text_features`), from a folder or the HF cache."""
+    """CLIP's text tower and projection (`get_text_features`), from a folder or the HF cache.
+
+    ``ClipTextEncoder.from_loaded(model, tokenizer, source)`` wraps a CLIPModel already loaded
+    (the `clip` classifier's), so its class embeddings come from this same code.
+    """
 
     name = "clip"
 
@@ -124,16 +135,21 @@ class ClipTextEncoder(TextEncoder):
         self.model, self.tokenizer = load_pretrained(CLIPModel, CLIPTokenizer, model, "--text-model")
         self.model.to(device)
 
+    @classmethod
+    def from_loaded(cls, model, tokenizer, source: str, batch_size: int = 256, device: str = "cpu") -> "ClipTextEncoder":
+        """Return an encoder over an already loaded CLIPModel and its tokenizer (nothing is loaded again)."""
+        encoder = cls.__new__(cls)
+        TextEncoder.__init__(encoder, source, batch_size, device)
+        encoder.model, encoder.tokenizer = model, tokenizer
+        return encoder
+
     @property
     def dim(self) -> int:
         return int(self.model.config.projection_dim)
 
     def _encode_batch(self, texts):
-        import torch
-
         tokens = self.tokenizer(texts, padding=True, truncation=True, return_tensors="pt").to(self.device)
-        out = self.model.get_text_features(**tokens)
-        return out if isinstance(out, torch.Tensor) else out.pooler_output
+        return projected_features(self.model.get_text_features(**tokens))
 
 
 def load_text_encoder(model: str | os.PathLike | None = None, device: str = "cpu") -> TextEncoder:
@@ -162,10 +178,18 @@ def load_text_encoder(model: str | os.PathLike | None = None, device: str = "cpu
 
 
 def class_embeddings(encoder: TextEncoder, vocab, names=None) -> np.ndarray:
-    """Return unit class embeddings [C, D] of `vocab` (or of its classes `names`): ViLD prompt ensembles."""
+    """Return unit class embeddings [C, D] of `vocab` (or of `names`): ViLD prompt ensembles.
+
+    A name the vocabulary knows uses its prompts (every synonym in every template); any other
+    name is put into the vocabulary's templates as it is (underscores read as spaces).
+    """
+    from ovrecon.vocab import format_prompt
+
     names = list(vocab.names) if names is None else list(names)
     rows = []
     for name in names:
-        emb = encoder.encode(vocab.prompts(name)).astype(np.float64).mean(axis=0)
+        prompts = vocab.prompts(name) if name in vocab.names else \
+            [format_prompt(t, name.replace("_", " ")) for t in vocab.templates]
+        emb = encoder.encode(prompts).astype(np.float64).mean(axis=0)
         rows.append(emb / max(np.linalg.norm(emb), 1e-12))
     return np.stack(rows).astype(np.float32) if rows else np.zeros((0, encoder.dim), np.float32)

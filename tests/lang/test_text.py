@@ -62,3 +62,12 @@ def test_missing_folder_is_one_line_error(tmp_path):
     (tmp_path / "broken").mkdir()
     with pytest.raises(ConfigError, match=r"config.json: cannot read the model config"):
         load_text_encoder(tmp_path / "broken")
+
+
+def test_a_name_outside_the_vocabulary_goes_into_its_templates(minilm, small_vocab):
+    from ovrecon.vocab import format_prompt
+
+    W = class_embeddings(minilm, small_vocab, names=["baby_stroller"])
+    texts = [format_prompt(t, "baby stroller") for t in small_vocab.templates]
+    mean = minilm.encode(texts).astype(np.float64).mean(axis=0)
+    np.testing.assert_allclose(W[0], mean / np.linalg.norm(mean), atol=1e-6)
