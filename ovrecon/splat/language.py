@@ -95,17 +95,13 @@ def text_model_of_run(labels_dir: Path) -> str | None:
     return None
 
 
-def fit_autoencoder(labels_dir: Path, out_dir: Path, config):
+def fit_autoencoder(labels_dir: Path, embeddings: dict, out_dir: Path, config):
     """Return the run's language autoencoder: reused from ``OUT/lang/autoencoder.pt`` when made from the same
-    embeddings and config, else trained on every stored instance embedding and saved there.
-
-    Returns:
-        (model, {sample token: `InstanceEmbeddings`}).
+    `embeddings` ({sample token: `InstanceEmbeddings`}, `read_run_embeddings`) and config, else trained
+    on every one of them and saved there.
     """
     from ovrecon.lang.autoencoder import load_autoencoder, save_autoencoder, train_autoencoder
-    from ovrecon.lang.embeddings import read_run_embeddings
 
-    embeddings = read_run_embeddings(labels_dir)
     digest = _digest(embeddings)
     path = Path(out_dir) / LANG_FOLDER / "autoencoder.pt"
     if path.is_file():
@@ -113,7 +109,7 @@ def fit_autoencoder(labels_dir: Path, out_dir: Path, config):
             model, saved_config, extra = load_autoencoder(path)
             if extra.get("embeddings_sha256") == digest and saved_config == config:
                 log.info("reusing the language autoencoder %s", path)
-                return model, embeddings
+                return model
         except CorruptFileError as exc:
             log.warning("%s; training the autoencoder again", exc)
     stacked = np.concatenate([e.embedding for e in embeddings.values()])
@@ -128,7 +124,7 @@ def fit_autoencoder(labels_dir: Path, out_dir: Path, config):
         "text_embedding": torch.as_tensor(first.text_embedding), "text_model": text_model_of_run(labels_dir),
         "instances": int(len(stacked)), "heldout": int(len(trained.heldout_index)), "best_epoch": int(trained.best_epoch),
         "heldout_loss": trained.heldout_loss})
-    return trained.model, embeddings
+    return trained.model
 
 
 def language_targets(labels_dir: Path, token: str, channels, width: int, height: int, model, embedding,
@@ -193,13 +189,15 @@ def rendered_hit_rate(features, alpha, teacher_class, decoder, W, min_alpha: flo
     return int((picked == teacher_class[sel].cpu().numpy()).sum()), int(sel.sum())
 
 
-def attach_language(views, labels_dir: Path, out_dir: Path, config):
+def attach_language(views, labels_dir: Path, embeddings: dict, out_dir: Path, config):
     """Train (or reuse) the autoencoder and set ``view.lang`` (`LanguageTargets`) on every reconstruction view.
+
+    `embeddings` are the run's instance embeddings ({sample token: `InstanceEmbeddings`}).
 
     Returns:
         (autoencoder, class text embeddings W [C, D]).
     """
-    model, embeddings = fit_autoencoder(Path(labels_dir), Path(out_dir), config)
+    model = fit_autoencoder(Path(labels_dir), embeddings, Path(out_dir), config)
     for view in views:
         cam = view.cameras[0]
         view.lang = language_targets(Path(labels_dir), view.token, [c.name for c in view.cameras], cam.width, cam.height,

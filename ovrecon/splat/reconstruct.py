@@ -424,17 +424,18 @@ def reconstruct(scene, labels_dir: str | Path, out_dir: str | Path, config: Reco
     torch.manual_seed(config.seed)
     np.random.seed(config.seed)
     t0 = time.perf_counter()
-    if config.language:  # fail before the slow preparation when the run has no instance embeddings
+    embeddings = None
+    if config.language:  # read first: fail before the slow preparation when the run has no instance embeddings
         from ovrecon.lang.embeddings import read_run_embeddings
 
-        read_run_embeddings(labels_dir)
+        embeddings = read_run_embeddings(labels_dir)
     mono = MonoDepth(config.mono_model, config.device) if config.depth_prior == "mono" else None
     views, points, colours = _prepare(scene, labels_dir, config, mono)
     lang_dim, language = 0, None
     if config.language:
         from ovrecon.splat.language import attach_language
 
-        language = attach_language(views, labels_dir, out_dir, config.autoencoder)
+        language = attach_language(views, labels_dir, embeddings, out_dir, config.autoencoder)
         lang_dim = config.autoencoder.latent_dim
     raster_config = RasterConfig(backend="auto")
     ckpt = out_dir / "checkpoints" / "last.pt"
