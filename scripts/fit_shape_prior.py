@@ -29,7 +29,7 @@ HEADER = """\
 # returns above 4.6 m over their footprint (ClusterConfig.high_point_height); histograms: counts of
 # ground clearance, top spread and edge fit per class, for all objects and for background, and of
 # the background clusters' visible log length, log width and height; visible_height: measured
-# visible heights per class.
+# visible heights per class; speed: measured speeds (sweeps spanning >= 0.3 s) per class and background.
 """
 
 HIGH_POINT_MIN = 5  # ShapePrior.high_point_min
@@ -72,6 +72,8 @@ BINS = {
     "log_width": np.round(np.linspace(np.log(0.05), np.log(8.0), 20), 4),
     "height": np.round(np.arange(0.0, 4.51, 0.25), 3),
     "visible_height": np.round(np.arange(0.0, 4.51, 0.2), 3),
+    # m/s: the first bin is "standing" (no motion found over the sweeps); only measured speeds count
+    "speed": np.array([0.0, 0.3, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0, 15.0, 20.0, 40.0]),
 }
 
 
@@ -87,6 +89,8 @@ def feature_value(f, name: str) -> float:
 
 def histogram(fs, name: str) -> list[int]:
     edges = BINS[name]
+    if name == "speed":
+        fs = [f for f in fs if f.speed >= 0]
     x = np.array([feature_value(f, name) for f in fs])
     idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
     return np.bincount(idx, minlength=len(edges) - 1).tolist()
@@ -103,7 +107,7 @@ def summarise(rows, sizes) -> dict:
     histograms = {}
     for name in BINS:
         groups = {"objects": histogram(objects, name), "background": histogram(background, name)}
-        if name in ("clearance", "top_spread", "edge_fit", "visible_height"):
+        if name in ("clearance", "top_spread", "edge_fit", "visible_height", "speed"):
             groups.update({c: histogram(fs, name) for c, fs in sorted(by.items()) if c != "background"})
         histograms[name] = {"edges": [float(e) for e in BINS[name]], "counts": groups}
     size_std = {c: [round(max(float(v), 0.02), 3) for v in np.std(np.array(w), axis=0)]

@@ -439,7 +439,7 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
     Points of several sweeps carry their `time_lag` (s); a cluster whose sweeps drift is moved
     to the keyframe's time with its estimated velocity before its box is fitted.
     """
-    from ovrecon.proposals.shape import shape_features
+    from ovrecon.proposals.shape import SPEED_UNKNOWN, shape_features
 
     config = config or ClusterConfig()
     points_ego = require_finite("points_ego", require_shape("points_ego", points_ego, (None, 3))).astype(np.float64)
@@ -466,7 +466,9 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
     starts = np.flatnonzero(np.r_[True, sorted_labels[1:] != sorted_labels[:-1]])
     ends = np.r_[starts[1:], len(idx)]
     rng = np.random.default_rng(config.seed)
-    moving_sweeps = np.ptp(pre.time_lag) > 0.05 if len(pre.time_lag) else False
+    span = float(np.ptp(pre.time_lag)) if len(pre.time_lag) else 0.0
+    moving_sweeps = span > 0.05
+    speed_known = span >= config.speed_min_span  # over less time, "no motion found" says little
     detections = []
     # Per DBSCAN cluster: its velocity from the sweeps, its points moved to the keyframe's time,
     # then split at gaps (objects in one lane at one speed smear into each other before that).
@@ -494,7 +496,8 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
             search = search[rng.choice(len(search), config.fit_max_points, replace=False)]
         fit = fit_box_closeness(xyz[:, :2], config.yaw_step, config.closeness_d0, search)
         bottom = float(ground.ground_z(np.asarray(fit.center, float)[None])[0])
-        features = shape_features(xyz, h, np.asarray(fit.center, float), fit.yaw, pre.high_xy)
+        speed = float(np.hypot(*velocity)) if speed_known else SPEED_UNKNOWN
+        features = shape_features(xyz, h, np.asarray(fit.center, float), fit.yaw, pre.high_xy, speed=speed)
         occluded = bool(h.min() > config.max_bottom) and occluded_below(
             points, height, np.asarray(fit.center, float), float(h.min()), config.occlusion_azimuth)
         detections.append(Detection(xyz, h, fit, bottom, float(xyz[:, 2].max()), features, velocity, occluded))

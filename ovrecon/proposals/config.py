@@ -76,6 +76,9 @@ class ClusterConfig:
         motion_small_extent, motion_small_shift: clusters at most `motion_small_extent` long (m,
             along their principal axis, smear included) use the lower threshold
             `motion_small_shift` (m): a pedestrian walks 0.6 m over 10 sweeps.
+        speed_min_span: a cluster's speed is a shape feature (`ShapeFeatures.speed`) only when its
+            sweeps span at least this many seconds; over less (a single sweep, 2 sweeps 0.05 s
+            apart) "no motion found" does not say the object stands, so the speed is unknown.
         min_extent: a fitted footprint side shorter than this (m) is widened to it, away from the
             sensor: a LiDAR sees only an object's near faces, so a pedestrian or pole seen from
             one side otherwise gets a sliver box that the area filter drops (0 disables). 0.5
@@ -128,6 +131,7 @@ class ClusterConfig:
     motion_min_shift: float = 1.5
     motion_small_extent: float = 1.5
     motion_small_shift: float = 0.4
+    speed_min_span: float = 0.3
     min_extent: float = 0.5
     score_points: float = 100.0
     seed: int = 0

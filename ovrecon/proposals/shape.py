@@ -17,6 +17,9 @@ outcome) from what the points do show:
   footprint's width: returns of a vehicle lie on its faces, a tree's or a hedge's fill its outline;
 - **high points**: LiDAR returns above 4.6 m over the footprint: tree canopies,
   building faces and lamp posts continue upwards, vehicles do not;
+- **speed** measured from the sweeps' time lags, where they span enough time: trailers and
+  construction machines stand, cyclists ride at 3-6 m/s, motorcycles at traffic speed, clutter
+  does not move (a per-class histogram with a "standing" first bin);
 - class-frequency priors and a background prior.
 
 Convention:
@@ -41,6 +44,7 @@ DEFAULT_SHAPE_PRIOR_PATH = Path(__file__).resolve().parent.parent / "data" / "sh
 BACKGROUND = "background"
 _LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
 _SLICE = 0.5  # metres per slice along the long side for clearance and roof-line features
+SPEED_UNKNOWN = -1.0  # ShapeFeatures.speed of a cluster whose sweeps cannot tell (see ClusterConfig.speed_min_span)
 
 
 @dataclass(frozen=True)
@@ -54,12 +58,13 @@ class ShapeFeatures:
     num_points: int
     range: float
     edge_fit: float = 0.1
+    speed: float = -1.0  # m/s from the sweeps; SPEED_UNKNOWN where they span too little time
 
     def to_dict(self) -> dict:
         return {"visible_lwh": [round(float(v), 4) for v in self.visible_lwh], "clearance": round(self.clearance, 4),
                 "top_spread": round(self.top_spread, 4), "high_points": int(self.high_points),
                 "num_points": int(self.num_points), "range": round(self.range, 3),
-                "edge_fit": round(self.edge_fit, 4)}
+                "edge_fit": round(self.edge_fit, 4), "speed": round(float(self.speed), 3)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ShapeFeatures":
@@ -67,7 +72,8 @@ class ShapeFeatures:
         if len(lwh) != 3:
             raise ValueError(f"visible_lwh: expected 3 numbers, got {d['visible_lwh']!r}")
         return cls(lwh, float(d["clearance"]), float(d["top_spread"]), int(d["high_points"]),
-                   int(d["num_points"]), float(d["range"]), float(d.get("edge_fit", 0.1)))
+                   int(d["num_points"]), float(d["range"]), float(d.get("edge_fit", 0.1)),
+                   float(d.get("speed", SPEED_UNKNOWN)))
 
     def replace(self, **changes) -> "ShapeFeatures":
         import dataclasses
@@ -76,7 +82,8 @@ class ShapeFeatures:
 
 
 def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, yaw: float,
-                   high_xy: np.ndarray | None = None, high_margin: float = 0.3) -> ShapeFeatures:
+                   high_xy: np.ndarray | None = None, high_margin: float = 0.3,
+                   speed: float = SPEED_UNKNOWN) -> ShapeFeatures:
     """Return the shape features of one cluster.
 
     Args:
@@ -85,6 +92,7 @@ def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, y
         center_xy: [2] centre of the fitted footprint; yaw: its long side's direction.
         high_xy: [M, 2] xy of the points above the height cut (not clustered), or None.
         high_margin: the footprint is grown by this (m) when counting high points.
+        speed: the cluster's speed (m/s) from its sweeps, or `SPEED_UNKNOWN`.
     """
     e1 = np.array([math.cos(yaw), math.sin(yaw)])
     e2 = np.array([-e1[1], e1[0]])
@@ -119,7 +127,7 @@ def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, y
     half = max(min(np.ptp(q1), np.ptp(q2)) / 2, 0.05)
     edge_fit = float(np.mean(np.minimum(d1, d2)) / half)
     return ShapeFeatures((max(length, 0.05), max(width, 0.05), max(top, 0.05)), clearance, spread, high, len(xyz), rng,
-                         edge_fit)
+                         edge_fit, float(speed))
 
 
 def gaussian_log_pdf(x, mean, std):
@@ -185,7 +193,8 @@ class ShapePrior:
             (spreads measured on annotated boxes; the vocabulary's are broad guesses).
         histograms: {feature: Histogram} of clearance, top spread and edge fit per class, for
             all objects ("objects") and for background; and of the background's visible log
-            length, log width and height.
+            length, log width and height. Optional: ``visible_height`` per class, and ``speed``
+            (m/s from the sweeps) per class and for background.
         frequency: {class: relative frequency}; classes not listed get `default_frequency`.
         default_frequency: frequency of unlisted classes.
         frequency_power: the log prior is multiplied by this (0 = flat prior over classes).
@@ -403,6 +412,18 @@ class ShapeModel:
             for c, cls_name in enumerate(self.vocab.names):
                 shape[:, c] += average(hist.log_density(x, cls_name, p.smoothing))
             bg_ll += average(hist.log_density(x, "background"))
+        speed = p.histograms.get("speed")
+        if speed is not None:  # per view where the sweeps measured it; no term where none did
+            sources = features if views is None else per_view
+            who = np.arange(len(features)) if views is None else owner
+            x = np.array([f.speed for f in sources], float)
+            known = x >= 0
+            n_known = np.maximum(np.bincount(who[known], minlength=len(features)), 1).astype(float)
+            for c, cls_name in enumerate(self.vocab.names):
+                shape[:, c] += np.bincount(who[known], speed.log_density(x[known], cls_name, p.smoothing),
+                                           minlength=len(features)) / n_known
+            bg_ll += np.bincount(who[known], speed.log_density(x[known], "background"),
+                                 minlength=len(features)) / n_known
         # The background's visible size, as densities in metres (d log x / dx = 1 / x).
         bg_ll += p.histograms["log_length"].log_density(values["log_length"], "background") - values["log_length"]
         bg_ll += p.histograms["log_width"].log_density(values["log_width"], "background") - values["log_width"]

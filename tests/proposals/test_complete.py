@@ -99,3 +99,26 @@ def test_suppress_overlaps_keeps_the_better_of_two_completed_halves():
     kept = suppress_overlaps([rear, ped, other, front], max_iou=0.3, max_cover=0.6)
     assert kept == [front, other]
     assert suppress_overlaps([], 0.3, 0.6) == []
+
+
+def test_cluster_speed_is_a_feature_only_where_the_sweeps_span_enough_time():
+    from ovrecon.geometry import Box3D
+    from ovrecon.proposals.cluster import detect_clusters
+    from ovrecon.proposals.shape import SPEED_UNKNOWN
+    from tests.proposals.synthetic_lidar import box_surface_points, ground_points
+
+    rng = np.random.default_rng(3)
+    car = Box3D.from_yaw([15.0, 4.0, 0.85], [1.9, 4.5, 1.7], 0.0, "ego")
+    body = box_surface_points(car, rng)
+    lags = np.arange(10) * 0.05
+    # Ten sweeps 0.05 s apart of a car driving +x at 8 m/s: at lag t it was 8 t metres back.
+    sweeps = [body - [8.0 * t, 0.0, 0.0] for t in lags]
+    ground = ground_points(rng)
+    cloud = np.concatenate([ground] + sweeps)
+    time_lag = np.concatenate([np.zeros(len(ground))] + [np.full(len(body), t) for t in lags])
+    config = ClusterConfig()
+    (det,) = [d for d in detect_clusters(cloud, config, time_lag) if abs(d.fit.center[0] - 15.0) < 2.0]
+    assert det.features.speed == pytest.approx(8.0, abs=0.5)
+    # One sweep (the keyframe's): no motion can be found, and standing is not claimed.
+    (det,) = [d for d in detect_clusters(np.concatenate([ground, body]), config) if abs(d.fit.center[0] - 15.0) < 2.0]
+    assert det.features.speed == SPEED_UNKNOWN

@@ -112,3 +112,34 @@ def test_the_visible_height_is_the_true_height_less_a_beam_gap(model):
     assert near[0, car] - near[0, truck] > near[1, car] - near[1, truck]
     cut = model.height_terms(np.array([3.95]), np.array([10.0]))  # at the 4 m cut: censored
     assert cut[0, model.vocab.names.index("trailer")] > cut[0, car]
+
+
+def test_measured_speed_separates_standing_from_riding_classes(model):
+    names = model.vocab.names
+    # A 12 m x 3 m x 3.4 m box: a bus or a trailer by its shape. Standing, the trailer (which
+    # the fitted data never saw move) gains; at traffic speed the bus does.
+    standing = model.score([_f(12.0, 3.0, 3.4).replace(speed=0.0)]).posterior[0]
+    riding = model.score([_f(12.0, 3.0, 3.4).replace(speed=9.0)]).posterior[0]
+    bus, trailer = names.index("bus"), names.index("trailer")
+    assert riding[bus] / riding[trailer] > 10 * standing[bus] / standing[trailer]
+    assert names[int(np.argmax(riding[:-1]))] == "bus"
+
+
+def test_an_unmeasured_speed_adds_no_term(model):
+    import dataclasses
+
+    f = _f(4.5, 1.9, 1.6)
+    assert f.speed == -1.0  # unknown by default
+    without = dataclasses.replace(model.prior, histograms={k: v for k, v in model.prior.histograms.items()
+                                                           if k != "speed"})
+    plain = ShapeModel(model.vocab, without)
+    np.testing.assert_allclose(model.score([f]).class_log_likelihood, plain.score([f]).class_log_likelihood)
+    assert not np.allclose(model.score([f.replace(speed=8.0)]).class_log_likelihood,
+                           plain.score([f]).class_log_likelihood)
+    # Per view: only views with a measured speed count, averaged.
+    views = [[f, f.replace(speed=8.0)]]
+    np.testing.assert_allclose(model.score([f], views=views).class_log_likelihood,
+                               model.score([f], views=[[f.replace(speed=8.0)]]).class_log_likelihood)
+    assert ShapeFeatures.from_dict({**f.to_dict(), "speed": 8.0}).speed == 8.0
+    legacy = {k: v for k, v in f.to_dict().items() if k != "speed"}  # proposals written before the feature
+    assert ShapeFeatures.from_dict(legacy).speed == -1.0
