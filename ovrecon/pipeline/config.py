@@ -47,7 +47,12 @@ class LabelConfig:
             or "clip+size-prior".
         classifier_options: keyword options of the classifier (e.g. {"model": PATH}).
         batch_size: crops per classifier batch (the SAM -> CLIP producer/consumer queue).
-        nsweeps: LiDAR sweeps aggregated for occlusion tests and point prompts.
+        nsweeps: LiDAR sweeps aggregated for occlusion tests and background point prompts.
+        prompt_sweeps: sweeps aggregated for a box's own (foreground) points: its point prompts
+            and the LiDAR agreement test of thin masks. A pedestrian at 30 m has 3 returns in one
+            sweep, too few to prompt or to vouch for its mask; the older sweeps' returns that
+            still fall inside the box are on the object too (a moving one leaves its older returns
+            behind the box). Fewer where the data has fewer.
         views: visibility test parameters.
         prune: mask-box agreement bounds.
         min_visibility_points: a view's box needs this many of its own LiDAR points in the camera
@@ -63,6 +68,7 @@ class LabelConfig:
     classifier_options: dict = field(default_factory=dict)
     batch_size: int = 16
     nsweeps: int = 1
+    prompt_sweeps: int = 10
     views: ViewConfig = field(default_factory=ViewConfig)
     prune: PruneConfig = field(default_factory=PruneConfig)
     min_visibility_points: int = 3
@@ -77,6 +83,8 @@ class LabelConfig:
             raise ConfigError(f"batch_size must be >= 1, got {self.batch_size}")
         if self.nsweeps < 1:
             raise ConfigError(f"nsweeps must be >= 1, got {self.nsweeps}")
+        if self.prompt_sweeps < 1:
+            raise ConfigError(f"prompt_sweeps must be >= 1, got {self.prompt_sweeps}")
         if not 0 <= self.prune.min_area_ratio < self.prune.max_area_ratio:
             raise ConfigError(f"prune: need 0 <= min_area_ratio < max_area_ratio, got {self.prune}")
 

@@ -31,6 +31,30 @@ def plausible_sizes(wlh: np.ndarray, mean: np.ndarray, std: np.ndarray, max_sigm
     return fits.any(axis=1)
 
 
+def own_box_points(sample, boxes, config: LabelConfig, points: np.ndarray, inside: np.ndarray) -> list[np.ndarray]:
+    """Return each box's own LiDAR points [P_i, 3] (ego frame) over `config.prompt_sweeps` sweeps.
+
+    `points` and `inside` ([B, N]) are the `config.nsweeps` cloud and its box membership, reused
+    when no more sweeps are asked for (or the data has no more).
+    """
+    if config.prompt_sweeps <= config.nsweeps or not boxes:
+        return [points[inside[i]] for i in range(len(boxes))]
+    cloud = sample.load_lidar(config.prompt_sweeps).xyz
+    if len(cloud) <= len(points):
+        return [points[inside[i]] for i in range(len(boxes))]
+    # Only points near some box are tested against each box.
+    centers = np.stack([b.center[:2] for b in boxes])
+    reach = np.array([np.hypot(*b.wlh[:2]) / 2 for b in boxes])
+    lo, hi = (centers - reach[:, None]).min(0), (centers + reach[:, None]).max(0)
+    near = cloud[np.all((cloud[:, :2] >= lo) & (cloud[:, :2] <= hi), axis=1)]
+    out = []
+    for box, r in zip(boxes, reach):
+        d = np.abs(near[:, :2] - box.center[:2])
+        cand = near[(d[:, 0] <= r) & (d[:, 1] <= r)]
+        out.append(cand[box.contains(cand)])
+    return out
+
+
 def point_agreement(uv: np.ndarray | None, mask: np.ndarray) -> float:
     """Return the share of a box's projected LiDAR points [P, 2] (pixels) that land inside `mask` (0 without points)."""
     if uv is None or len(uv) == 0:
@@ -123,6 +147,7 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
     for i, box in enumerate(boxes):
         inside[i] = box.contains(points)
     background = ~inside.any(axis=0)
+    own_points = own_box_points(sample, boxes, config, points, inside)
     t_views = time.perf_counter()
 
     # 2. Producer: per camera, segment the boxes it holds and make their crops; the consumer
@@ -144,12 +169,12 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
             else:
                 camera_scaled = camera
             proj = camera_scaled.project(points)
+            own_proj = [camera_scaled.project(own_points[v.box_index]) for v in views]
             sx, sy = image.shape[1] / camera.width, image.shape[0] / camera.height
             prompts = []
-            for v in views:
+            for v, own in zip(views, own_proj):
                 bbox = (v.bbox[0] * sx, v.bbox[1] * sy, v.bbox[2] * sx, v.bbox[3] * sy)
-                own = proj.valid & inside[v.box_index]
-                fg = proj.uv[own] if own.sum() >= config.min_visibility_points else None
+                fg = own.uv[own.valid] if own.valid.sum() >= config.min_visibility_points else None
                 u0, v0, u1, v1 = bbox
                 near_bg = proj.valid & background & (proj.uv[:, 0] >= u0) & (proj.uv[:, 0] < u1) \
                     & (proj.uv[:, 1] >= v0) & (proj.uv[:, 1] < v1)

@@ -20,3 +20,27 @@ def test_size_gate_bound_holds_per_dimension():
 
 def test_size_gate_empty():
     assert plausible_sizes(np.zeros((0, 3)), np.ones((2, 3)), np.ones((2, 3)), 3.0).shape == (0,)
+
+
+def test_own_box_points_take_the_older_sweeps_inside_the_box():
+    from types import SimpleNamespace
+
+    import pytest
+
+    from ovrecon.errors import ConfigError
+    from ovrecon.geometry import Box3D
+    from ovrecon.pipeline.config import LabelConfig
+    from ovrecon.pipeline.label import own_box_points
+
+    ped = Box3D.from_yaw([20.0, 3.0, 0.9], [0.7, 0.7, 1.8], 0.0, "ego")
+    key = np.array([[20.0, 3.0, 1.0], [20.1, 3.1, 1.5], [19.9, 2.9, 0.5]])  # 3 returns in the keyframe's sweep
+    older = np.array([[20.2, 3.0, 1.2], [19.8, 3.2, 0.8], [25.0, 3.0, 1.0], [20.0, 3.0, 3.0]])  # 2 inside, 2 not
+    clouds = {1: key, 10: np.concatenate([key, older])}
+    sample = SimpleNamespace(load_lidar=lambda n: SimpleNamespace(xyz=clouds[n]))
+    inside = ped.contains(key)[None]
+    (pts,) = own_box_points(sample, [ped], LabelConfig(), key, inside)
+    assert len(pts) == 5 and ped.contains(pts).all()
+    (pts,) = own_box_points(sample, [ped], LabelConfig(prompt_sweeps=1), key, inside)
+    np.testing.assert_array_equal(pts, key)
+    with pytest.raises(ConfigError, match="prompt_sweeps must be >= 1"):
+        LabelConfig(prompt_sweeps=0)
