@@ -286,6 +286,8 @@ def _is_moving(track: Track, hits, samples, config: TrackConfig) -> bool:
                  - _extents(first.points[:, :2], axis - _yaw_of(samples[k0].T_global_ego))[1])
     corrected = travelled - growth / 2
     speed = corrected / (track.times[-1] - track.times[0])
+    if float(np.median([det.features.visible_lwh[0] for _, det in hits])) <= config.small_extent:
+        return corrected >= config.small_moving_distance and speed >= config.small_moving_speed
     return corrected >= config.moving_distance and speed >= config.moving_speed
 
 

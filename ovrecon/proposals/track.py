@@ -40,6 +40,10 @@ class TrackConfig:
         moving_speed: a track whose mean speed over its hits exceeds this (m/s) and that moved
             more than ``moving_distance`` is moving: its heading is its direction of motion.
         moving_distance: see `moving_speed` (m).
+        small_extent, small_moving_speed, small_moving_distance: a track whose median visible
+            length is at most `small_extent` (m) moves above these lower bounds: the visible
+            centre of a pedestrian drifts with the viewpoint by a few decimetres at most, so a
+            pedestrian walking 0.9 m/s across the scene is moving, not one box frozen in place.
     """
 
     gate: float = 2.5
@@ -51,6 +55,9 @@ class TrackConfig:
     accel_std: float = 2.0
     moving_speed: float = 1.0
     moving_distance: float = 1.5
+    small_extent: float = 1.5
+    small_moving_speed: float = 0.4
+    small_moving_distance: float = 0.8
 
     def __post_init__(self):
         for name in ("gate", "new_track_gate", "position_std", "velocity_std", "accel_std"):

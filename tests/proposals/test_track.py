@@ -60,3 +60,27 @@ def test_empty_scene_and_bad_input():
         track_detections([[], []], [1.0, 0.5])
     with pytest.raises(ConfigError, match="TrackConfig.gate: must be > 0"):
         TrackConfig(gate=0)
+
+
+def test_a_slow_pedestrian_moves_where_a_car_of_the_same_drift_stands():
+    from types import SimpleNamespace
+
+    from ovrecon.geometry import RigidTransform
+    from ovrecon.proposals.complete import _is_moving
+    from ovrecon.proposals.shape import ShapeFeatures
+    from ovrecon.proposals.track import Track
+
+    def det(length):
+        pts = np.array([[0.0, 0.0], [length, 0.0], [length, 0.3], [0.0, 0.3]])
+        return SimpleNamespace(points=pts, velocity=np.zeros(2),
+                               features=ShapeFeatures((length, 0.3, 1.7), 0.3, 0.0, 0, 40, 10.0))
+
+    samples = [SimpleNamespace(T_global_ego=RigidTransform.from_rt(np.eye(3), np.zeros(3), "global", "ego"))] * 8
+    times = [0.5 * k for k in range(8)]
+    # 0.9 m/s over 3.5 s: 3.15 m, below the 1 m/s a vehicle needs to be called moving.
+    centers = [np.array([0.9 * t, 0.0]) for t in times]
+    config = TrackConfig()
+    for length, moving in ((0.6, True), (4.5, False)):
+        track = Track(0, hits=[(k, 0) for k in range(8)], centers=centers, times=times)
+        hits = [(k, det(length)) for k in range(8)]
+        assert _is_moving(track, hits, samples, config) is moving
