@@ -52,7 +52,8 @@ class LabelConfig:
             and the LiDAR agreement test of thin masks. A pedestrian at 30 m has 3 returns in one
             sweep, too few to prompt or to vouch for its mask; the older sweeps' returns that
             still fall inside the box are on the object too (a moving one leaves its older returns
-            behind the box). Fewer where the data has fewer.
+            behind the box). Fewer where the data has fewer. Only boxes with fewer than
+            `prompt_min_points` own points in the `nsweeps` cloud take them (near objects have plenty).
         views: visibility test parameters.
         prune: mask-box agreement bounds.
         min_visibility_points: a view's box needs this many of its own LiDAR points in the camera
@@ -69,6 +70,7 @@ class LabelConfig:
     batch_size: int = 16
     nsweeps: int = 1
     prompt_sweeps: int = 10
+    prompt_min_points: int = 30
     views: ViewConfig = field(default_factory=ViewConfig)
     prune: PruneConfig = field(default_factory=PruneConfig)
     min_visibility_points: int = 3

@@ -17,6 +17,8 @@ from ovrecon.pipeline.views import BoxView, best_views, box_views
 
 log = logging.getLogger(__name__)
 
+_CELL = 1.0  # metres: grid cell of own_box_points' one pass over the cloud
+_MAX_CELLS = 1_000_000  # more (boxes over 1 km apart) and the grid is not allocated
 PRUNE_REASONS = ("implausible-size", "not-visible", "mask-too-small", "mask-too-large", "low-mask-score")
 
 
@@ -32,27 +34,41 @@ def plausible_sizes(wlh: np.ndarray, mean: np.ndarray, std: np.ndarray, max_sigm
 
 
 def own_box_points(sample, boxes, config: LabelConfig, points: np.ndarray, inside: np.ndarray) -> list[np.ndarray]:
-    """Return each box's own LiDAR points [P_i, 3] (ego frame) over `config.prompt_sweeps` sweeps.
+    """Return each box's own LiDAR points [P_i, 3] (ego frame), over `config.prompt_sweeps` sweeps where few.
 
-    `points` and `inside` ([B, N]) are the `config.nsweeps` cloud and its box membership, reused
-    when no more sweeps are asked for (or the data has no more).
+    `points` and `inside` ([B, N]) are the `config.nsweeps` cloud and its box membership. Boxes
+    with at least `config.prompt_min_points` own points there keep them; the others (distant or
+    small objects) take every return inside them over `config.prompt_sweeps` sweeps.
     """
-    if config.prompt_sweeps <= config.nsweeps or not boxes:
-        return [points[inside[i]] for i in range(len(boxes))]
+    own = [points[inside[i]] for i in range(len(boxes))]
+    sparse = [i for i, p in enumerate(own) if len(p) < config.prompt_min_points]
+    if config.prompt_sweeps <= config.nsweeps or not sparse:
+        return own
     cloud = sample.load_lidar(config.prompt_sweeps).xyz
     if len(cloud) <= len(points):
-        return [points[inside[i]] for i in range(len(boxes))]
-    # Only points near some box are tested against each box.
-    centers = np.stack([b.center[:2] for b in boxes])
-    reach = np.array([np.hypot(*b.wlh[:2]) / 2 for b in boxes])
-    lo, hi = (centers - reach[:, None]).min(0), (centers + reach[:, None]).max(0)
-    near = cloud[np.all((cloud[:, :2] >= lo) & (cloud[:, :2] <= hi), axis=1)]
-    out = []
-    for box, r in zip(boxes, reach):
-        d = np.abs(near[:, :2] - box.center[:2])
-        cand = near[(d[:, 0] <= r) & (d[:, 1] <= r)]
-        out.append(cand[box.contains(cand)])
-    return out
+        return own
+    # One pass over the cloud keeps the points in 1 m cells that some sparse box reaches; each
+    # box then tests only those (a few thousand of 300k).
+    reach = {i: float(np.hypot(*boxes[i].wlh[:2])) / 2 for i in sparse}
+    lo = np.min([boxes[i].center[:2] - reach[i] for i in sparse], axis=0)
+    hi = np.max([boxes[i].center[:2] + reach[i] for i in sparse], axis=0)
+    shape = np.floor((hi - lo) / _CELL).astype(np.int64) + 1
+    near = cloud  # imported boxes strewn over more than _MAX_CELLS: each is tested against the cloud
+    if shape.prod() <= _MAX_CELLS:
+        cells = np.floor((cloud[:, :2] - lo) / _CELL).astype(np.int64)
+        inside_span = np.all((cells >= 0) & (cells < shape), axis=1)
+        cells, near = cells[inside_span], cloud[inside_span]
+        grid = np.zeros(shape, bool)
+        for i in sparse:
+            a = np.floor((boxes[i].center[:2] - reach[i] - lo) / _CELL).astype(np.int64)
+            b = np.floor((boxes[i].center[:2] + reach[i] - lo) / _CELL).astype(np.int64)
+            grid[a[0]:b[0] + 1, a[1]:b[1] + 1] = True
+        near = near[grid[cells[:, 0], cells[:, 1]]]
+    for i in sparse:
+        d = np.abs(near[:, :2] - boxes[i].center[:2])
+        cand = near[(d[:, 0] <= reach[i]) & (d[:, 1] <= reach[i])]
+        own[i] = cand[boxes[i].contains(cand)]
+    return own
 
 
 def point_agreement(uv: np.ndarray | None, mask: np.ndarray) -> float:

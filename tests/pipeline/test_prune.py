@@ -44,3 +44,25 @@ def test_own_box_points_take_the_older_sweeps_inside_the_box():
     np.testing.assert_array_equal(pts, key)
     with pytest.raises(ConfigError, match="prompt_sweeps must be >= 1"):
         LabelConfig(prompt_sweeps=0)
+
+
+def test_own_box_points_of_boxes_far_apart_skip_the_grid_but_not_the_points():
+    from types import SimpleNamespace
+
+    from ovrecon.geometry import Box3D
+    from ovrecon.pipeline.config import LabelConfig
+    from ovrecon.pipeline.label import own_box_points
+
+    near = Box3D.from_yaw([20.0, 3.0, 0.9], [0.7, 0.7, 1.8], 0.0, "ego")
+    far = Box3D.from_yaw([5000.0, -4000.0, 0.9], [0.7, 0.7, 1.8], 0.0, "ego")  # an imported box 6 km out
+    key = np.zeros((0, 3))
+    older = np.array([[20.1, 3.0, 1.0], [5000.1, -4000.0, 1.0], [30.0, 0.0, 1.0]])
+    clouds = {1: key, 10: older}
+    sample = SimpleNamespace(load_lidar=lambda n: SimpleNamespace(xyz=clouds[n]))
+    own = own_box_points(sample, [near, far], LabelConfig(), key, np.zeros((2, 0), bool))
+    np.testing.assert_array_equal(own[0], older[:1])
+    np.testing.assert_array_equal(own[1], older[1:2])
+    # A box with enough points of its own in the keyframe's sweep keeps them.
+    dense = np.tile([[20.0, 3.0, 1.0]], (LabelConfig().prompt_min_points, 1))
+    (pts,) = own_box_points(sample, [near], LabelConfig(), dense, near.contains(dense)[None])
+    np.testing.assert_array_equal(pts, dense)
