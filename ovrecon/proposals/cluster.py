@@ -304,10 +304,13 @@ class Detection:
         return 0.0 if self.occluded_below else float(self.height.min())
 
 
-def principal_coordinates(xy: np.ndarray) -> np.ndarray:
-    """Return each point's coordinate [N] along the principal axis of xy points [N, 2] (origin at their mean)."""
+def principal_coordinates(xy: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Return each point's coordinate [N] along the principal axis of xy points [N, 2] (origin at their mean).
+
+    ``axis=1`` gives the coordinate across it (the second principal axis).
+    """
     centred = xy - xy.mean(axis=0)
-    return centred @ np.linalg.svd(centred, full_matrices=False)[2][0]
+    return centred @ np.linalg.svd(centred, full_matrices=False)[2][axis]
 
 
 def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: ClusterConfig) -> np.ndarray:
@@ -345,39 +348,45 @@ def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: 
 
 
 def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: float) -> list[np.ndarray]:
-    """Return `members` split where their points leave an empty stretch of at least `gap` along their long axis.
+    """Return `members` split where their points leave an empty stretch of at least `gap` along or across their long axis.
 
     DBSCAN chains objects whose points come closer than its eps: cars parked bumper to bumper,
-    pedestrians side by side, a barrier row. Along the cluster's principal axis the occupied
-    0.1 m bins are scanned for empty runs of at least `gap`; each piece is split again until none
-    is left. Clusters shorter than `min_length` are kept whole (0 disables splitting).
+    pedestrians side by side, a barrier row along the axis; a cyclist riding past parked cars,
+    a pedestrian beside one, across it. Along the cluster's principal axis, then across it, the
+    occupied 0.1 m bins are scanned for empty runs of at least `gap`; each piece is split again
+    until none is left. Extents shorter than `min_length` are not split (0 disables splitting).
+    A vehicle's own returns leave no such run: its faces seen from the sensor join up.
     """
     if gap <= 0 or len(members) < 4:
         return [members]
-    t = principal_coordinates(xy)
-    if np.ptp(t) < min_length:
-        return [members]
     step = 0.1
-    bins = np.floor((t - t.min()) / step).astype(np.int64)
-    occupied = np.zeros(bins.max() + 1, bool)
-    occupied[bins] = True
-    empty = ~occupied
-    run_start = None
-    cut = None
     need = int(np.ceil(gap / step))
+    for axis in (0, 1):
+        t = principal_coordinates(xy, axis)
+        if np.ptp(t) < min_length:
+            continue
+        bins = np.floor((t - t.min()) / step).astype(np.int64)
+        occupied = np.zeros(bins.max() + 1, bool)
+        occupied[bins] = True
+        cut = _first_gap(~occupied, need)
+        if cut is not None:
+            left = bins < cut
+            return (split_at_gaps(members[left], xy[left], gap, min_length)
+                    + split_at_gaps(members[~left], xy[~left], gap, min_length))
+    return [members]
+
+
+def _first_gap(empty: np.ndarray, need: int) -> float | None:
+    """Return the middle (in bins) of the first run of at least `need` True values in `empty`, None if none."""
+    run_start = None
     for b, is_empty in enumerate(empty):
         if is_empty and run_start is None:
             run_start = b
         if not is_empty and run_start is not None:
             if b - run_start >= need:
-                cut = (run_start + b) / 2
-                break
+                return (run_start + b) / 2
             run_start = None
-    if cut is None:
-        return [members]
-    left = bins < cut
-    return (split_at_gaps(members[left], xy[left], gap, min_length)
-            + split_at_gaps(members[~left], xy[~left], gap, min_length))
+    return None
 
 
 def split_at_steps(members: np.ndarray, xy: np.ndarray, height: np.ndarray, min_step: float,

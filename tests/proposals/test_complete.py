@@ -30,6 +30,21 @@ def test_split_at_gaps_separates_a_row_of_parked_cars():
     assert len(split_at_gaps(np.arange(len(xy)), xy, gap=0.0, min_length=1.0)) == 1
 
 
+def test_split_at_gaps_separates_a_cyclist_riding_past_a_parked_car():
+    rng = np.random.default_rng(1)
+    # An L-shaped car (long side and rear face, as the LiDAR sees it) and, 0.5 m beside its far
+    # side, a cyclist smeared along the street: one DBSCAN cluster, longest along x.
+    side = np.c_[rng.uniform(0, 4.5, 300), rng.normal(0.0, 0.02, 300)]
+    rear = np.c_[rng.normal(0.0, 0.02, 100), rng.uniform(0, 1.9, 100)]
+    cyclist = np.c_[rng.uniform(0.5, 3.5, 150), rng.uniform(2.4, 2.9, 150)]
+    xy = np.vstack([side, rear, cyclist])
+    parts = split_at_gaps(np.arange(len(xy)), xy, gap=0.3, min_length=1.0)
+    assert sorted(len(p) for p in parts) == [150, 400]
+    # The car alone stays whole: its faces join up across its width.
+    car = np.vstack([side, rear])
+    assert len(split_at_gaps(np.arange(len(car)), car, gap=0.3, min_length=1.0)) == 1
+
+
 def test_cluster_velocity_from_sweep_time_lags():
     config = ClusterConfig()
     rng = np.random.default_rng(1)
