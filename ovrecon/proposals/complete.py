@@ -256,7 +256,9 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     f = best.features
     lwh = (max(_robust_max(along), 0.05), max(_robust_max(across), 0.05), _robust_max(tops))
     high = int(np.median([d.features.high_points for _, d in hits]))
-    features = ShapeFeatures(lwh, f.clearance, f.top_spread, high, len(best.points), f.range, f.edge_fit)
+    speeds = [d.features.speed for _, d in hits if d.features.speed >= 0]  # scored per view; the median is the record
+    speed = float(np.median(speeds)) if speeds else f.speed
+    features = ShapeFeatures(lwh, f.clearance, f.top_spread, high, len(best.points), f.range, f.edge_fit, speed)
     if not moving and lwh[1] > lwh[0]:  # keep the convention: a static axis is the visible long side
         features = features.replace(visible_lwh=(lwh[1], lwh[0], lwh[2]))
         yaw_global += math.pi / 2
