@@ -337,7 +337,14 @@ def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: 
     # into view as the ego passes); a small one's hardly does, and a walking pedestrian's 0.6 m
     # over 0.45 s is motion.
     extent = float(np.ptp(principal_coordinates(points[:, :2]))) if len(points) > 2 else 0.0
-    threshold = config.motion_min_shift if extent > config.motion_small_extent else config.motion_small_shift
+    width = float(np.ptp(principal_coordinates(points[:, :2], 1))) if len(points) > 2 else 0.0
+    if extent <= config.motion_small_extent:
+        threshold = config.motion_small_shift
+    elif (width <= config.motion_thin_width and extent <= config.motion_thin_extent
+          and np.ptp(points[:, 2]) <= config.motion_thin_height):
+        threshold = config.motion_thin_shift  # a cyclist smeared along its path
+    else:
+        threshold = config.motion_min_shift
     if shift < threshold:
         return np.zeros(2)
     residual = centroids - (cm + slope * (t - tm)[:, None])

@@ -76,6 +76,12 @@ class ClusterConfig:
         motion_small_extent, motion_small_shift: clusters at most `motion_small_extent` long (m,
             along their principal axis, smear included) use the lower threshold
             `motion_small_shift` (m): a pedestrian walks 0.6 m over 10 sweeps.
+        motion_thin_width, motion_thin_extent, motion_thin_height, motion_thin_shift: a cluster at
+            most `motion_thin_width` wide, `motion_thin_extent` long (m, smear included) and
+            `motion_thin_height` tall (a rider, not a truck's side) moves above
+            `motion_thin_shift` (m): a cyclist at 3 m/s shifts 1.35 m over 0.45 s of sweeps and
+            smears to 3 m, which the vehicle threshold would leave uncompensated (and the cyclist
+            named a car); a thin object's visible centre drifts little with the viewpoint.
         speed_min_span: a cluster's speed is a shape feature (`ShapeFeatures.speed`) only when its
             sweeps span at least this many seconds; over less (a single sweep, 2 sweeps 0.05 s
             apart) "no motion found" does not say the object stands, so the speed is unknown.
@@ -132,6 +138,10 @@ class ClusterConfig:
     motion_small_extent: float = 1.5
     motion_small_shift: float = 0.4
     speed_min_span: float = 0.3
+    motion_thin_width: float = 1.0
+    motion_thin_extent: float = 4.0
+    motion_thin_height: float = 2.2
+    motion_thin_shift: float = 0.8
     min_extent: float = 0.5
     score_points: float = 100.0
     seed: int = 0

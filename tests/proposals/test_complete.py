@@ -137,3 +137,19 @@ def test_cluster_speed_is_a_feature_only_where_the_sweeps_span_enough_time():
     # One sweep (the keyframe's): no motion can be found, and standing is not claimed.
     (det,) = [d for d in detect_clusters(np.concatenate([ground, body]), config) if abs(d.fit.center[0] - 15.0) < 2.0]
     assert det.features.speed == SPEED_UNKNOWN
+
+
+def test_a_cyclist_below_the_vehicle_shift_threshold_is_found_moving():
+    config = ClusterConfig()
+    rng = np.random.default_rng(2)
+    lags = np.repeat(np.arange(10) * 0.05, 30)
+    # 3 m/s over 0.45 s: 1.35 m of shift, under the 1.5 m a vehicle needs; smeared, the cyclist
+    # is 3 m long, too long for the small-object threshold.
+    cyclist = np.tile(rng.uniform([0, 0, 0.2], [1.7, 0.5, 1.8], (30, 3)), (10, 1))
+    cyclist[:, 0] -= 3.0 * lags
+    np.testing.assert_allclose(estimate_cluster_velocity(cyclist, lags, config), [3.0, 0.0], atol=0.3)
+    # The same drift of a 2.8 m tall side face (a truck's, or the viewpoint creeping along a parked
+    # one) stays under the vehicle threshold: no motion.
+    side = cyclist.copy()
+    side[:, 2] *= 2.8 / 1.8
+    np.testing.assert_array_equal(estimate_cluster_velocity(side, lags, config), [0.0, 0.0])
