@@ -83,18 +83,28 @@ def suppress_overlaps(proposals: list[Proposal], max_iou: float, max_cover: floa
 
     A proposal goes when its footprint IoU with a kept one exceeds `max_iou`, or when more than
     `max_cover` of the smaller footprint lies inside the other: one object split into two clusters
-    and completed twice, or a track's box placed over a neighbour's.
+    and completed twice, or a track's box placed over a neighbour's. Where only the cover test
+    binds and the later proposal is the larger, the smaller ones inside it go instead: a
+    fragment (a trailer's landing gear, a bus's mirror) scores high on few points, and the
+    completed object it belongs to must not give way to it.
     """
     from ovrecon.geometry.footprint import footprint_overlap
 
     kept: list[Proposal] = []
+    area = lambda b: float(b.wlh[0] * b.wlh[1])  # noqa: E731
     for p in sorted(proposals, key=lambda p: (-p.score, -p.num_points)):
         reach = np.hypot(*p.box.wlh[:2]) / 2
-        if any(np.hypot(*(q.box.center[:2] - p.box.center[:2])) < reach + np.hypot(*q.box.wlh[:2]) / 2
-               and (lambda o: o[0] > max_iou or o[1] > max_cover)(footprint_overlap(p.box, q.box)) for q in kept):
-            continue
-        kept.append(p)
-    return kept
+        overlapping = [(q, footprint_overlap(p.box, q.box)) for q in kept
+                       if np.hypot(*(q.box.center[:2] - p.box.center[:2])) < reach + np.hypot(*q.box.wlh[:2]) / 2]
+        conflicts = [(q, o) for q, o in overlapping if o[0] > max_iou or o[1] > max_cover]
+        if not conflicts:
+            kept.append(p)
+        elif all(o[0] <= max_iou and area(q.box) < area(p.box) for q, o in conflicts):
+            # Only smaller boxes lying inside it: fragments of this object (its wheels, a part
+            # seen apart), however well scored; the completed object stays.
+            drop = {id(q) for q, _ in conflicts}
+            kept = [q for q in kept if id(q) not in drop] + [p]
+    return sorted(kept, key=lambda p: (-p.score, -p.num_points))
 
 
 def _yaw_of(T) -> float:

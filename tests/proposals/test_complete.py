@@ -116,6 +116,18 @@ def test_suppress_overlaps_keeps_the_better_of_two_completed_halves():
     assert suppress_overlaps([], 0.3, 0.6) == []
 
 
+def test_suppress_overlaps_keeps_a_completed_trailer_over_a_fragment_inside_it():
+    from ovrecon.geometry import Box3D
+    from ovrecon.proposals.complete import suppress_overlaps
+    from ovrecon.proposals.model import Proposal
+
+    # The landing gear under a trailer's front, seen apart: few points fill few, so it scores higher.
+    gear = Proposal(Box3D.from_yaw([5.0, 0, 0.4], [2.5, 0.5, 0.7], 0.0, "ego"), 0.999, num_points=60)
+    trailer = Proposal(Box3D.from_yaw([0.0, 0, 2.0], [2.9, 12.3, 3.9], 0.0, "ego"), 0.95, num_points=20000)
+    beside = Proposal(Box3D.from_yaw([0.0, 3.5, 0.8], [1.9, 4.6, 1.6], 0.0, "ego"), 0.99, num_points=900)
+    assert suppress_overlaps([gear, trailer, beside], max_iou=0.3, max_cover=0.6) == [beside, trailer]
+
+
 def test_cluster_speed_is_a_feature_only_where_the_sweeps_span_enough_time():
     from ovrecon.geometry import Box3D
     from ovrecon.proposals.cluster import detect_clusters
