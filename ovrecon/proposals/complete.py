@@ -324,13 +324,15 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         sensor = sample.T_ego_lidar.matrix[:2, 3]
         box_global = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width,
                                       height, sensor).transform(sample.T_global_ego)
+        # One object in one place: where a keyframe sees only its upper part (a trailer's wheels
+        # hidden behind parked cars), its lowest return in the view that saw it lowest stands.
+        lowest = float(min(d.lowest for d in hit_of.values()))
         for k in span:
             if k not in hit_of and not completion.fill_gaps:
                 continue
             box = box_global.transform(samples[k].T_global_ego.inverse())
             det_k = hit_of.get(k)
-            out.append((k, box, len(det_k.points) if det_k is not None else 0,
-                        det_k.lowest if det_k is not None else det.lowest))
+            out.append((k, box, len(det_k.points) if det_k is not None else 0, lowest))
         return out
     placed: dict[int, Box3D] = {}
     for k, det in hit_of.items():
