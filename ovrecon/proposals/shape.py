@@ -390,40 +390,27 @@ class ShapeModel:
             return ShapeScores(np.zeros((0, C)), np.zeros((0, C + 1)), np.zeros((0, C), bool), np.zeros(0))
         p = self.prior
         lwh = np.array([f.visible_lwh for f in features], float)
-        values = {"clearance": np.array([f.clearance for f in features]),
-                  "top_spread": np.array([f.top_spread for f in features]),
-                  "edge_fit": np.array([f.edge_fit for f in features]),
-                  "log_length": np.log(lwh[:, 0]), "log_width": np.log(lwh[:, 1]), "height": lwh[:, 2]}
+        values = {"log_length": np.log(lwh[:, 0]), "log_width": np.log(lwh[:, 1]), "height": lwh[:, 2]}
         high = np.array([f.high_points >= p.high_point_min for f in features])
         size, swapped = self.size_log_likelihood(lwh, np.array([f.range for f in features]), axis_known)
         shape = np.zeros_like(size)
         bg_ll = np.zeros(len(features))
-        if views is not None:
-            owner = np.concatenate([np.full(len(v), i) for i, v in enumerate(views)]).astype(np.int64)
-            per_view = [f for v in views for f in v]
-            counts = np.bincount(owner, minlength=len(features)).astype(float)
-        for name in HISTOGRAM_FEATURES:
+        # Per-view features are averaged over a track's views (one view each without `views`);
+        # a view whose value is unknown (speed where the sweeps span too little time) is left out,
+        # and a track with no known view gets no term.
+        sources = features if views is None else [f for v in views for f in v]
+        owner = (np.arange(len(features)) if views is None else
+                 np.concatenate([np.full(len(v), i) for i, v in enumerate(views)]).astype(np.int64))
+        names = HISTOGRAM_FEATURES + (("speed",) if "speed" in p.histograms else ())
+        for name in names:
             hist = p.histograms[name]
-            if views is None:
-                x, average = values[name], lambda a: a  # noqa: E731
-            else:
-                x = np.array([getattr(f, name) for f in per_view])
-                average = lambda a: np.bincount(owner, a, minlength=len(features)) / np.maximum(counts, 1)  # noqa: E731
+            x = np.array([getattr(f, name) for f in sources], float)
+            known = x >= 0 if name == "speed" else np.ones(len(x), bool)
+            n_known = np.maximum(np.bincount(owner[known], minlength=len(features)), 1).astype(float)
+            average = lambda a: np.bincount(owner[known], a, minlength=len(features)) / n_known  # noqa: E731
             for c, cls_name in enumerate(self.vocab.names):
-                shape[:, c] += average(hist.log_density(x, cls_name, p.smoothing))
-            bg_ll += average(hist.log_density(x, "background"))
-        speed = p.histograms.get("speed")
-        if speed is not None:  # per view where the sweeps measured it; no term where none did
-            sources = features if views is None else per_view
-            who = np.arange(len(features)) if views is None else owner
-            x = np.array([f.speed for f in sources], float)
-            known = x >= 0
-            n_known = np.maximum(np.bincount(who[known], minlength=len(features)), 1).astype(float)
-            for c, cls_name in enumerate(self.vocab.names):
-                shape[:, c] += np.bincount(who[known], speed.log_density(x[known], cls_name, p.smoothing),
-                                           minlength=len(features)) / n_known
-            bg_ll += np.bincount(who[known], speed.log_density(x[known], "background"),
-                                 minlength=len(features)) / n_known
+                shape[:, c] += average(hist.log_density(x[known], cls_name, p.smoothing))
+            bg_ll += average(hist.log_density(x[known], "background"))
         # The background's visible size, as densities in metres (d log x / dx = 1 / x).
         bg_ll += p.histograms["log_length"].log_density(values["log_length"], "background") - values["log_length"]
         bg_ll += p.histograms["log_width"].log_density(values["log_width"], "background") - values["log_width"]
