@@ -304,13 +304,16 @@ class Detection:
         return 0.0 if self.occluded_below else float(self.height.min())
 
 
-def principal_coordinates(xy: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Return each point's coordinate [N] along the principal axis of xy points [N, 2] (origin at their mean).
-
-    ``axis=1`` gives the coordinate across it (the second principal axis).
-    """
+def principal_frame(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return each point's coordinates ([N] along, [N] across) the principal axis of xy points [N, 2] (origin at their mean)."""
     centred = xy - xy.mean(axis=0)
-    return centred @ np.linalg.svd(centred, full_matrices=False)[2][axis]
+    vt = np.linalg.svd(centred, full_matrices=False)[2]
+    return centred @ vt[0], centred @ vt[1]
+
+
+def principal_coordinates(xy: np.ndarray) -> np.ndarray:
+    """Return each point's coordinate [N] along the principal axis of xy points [N, 2] (origin at their mean)."""
+    return principal_frame(xy)[0]
 
 
 def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: ClusterConfig) -> np.ndarray:
@@ -336,8 +339,8 @@ def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: 
     # A static object's centroid drifts with the viewpoint by up to a metre (other faces come
     # into view as the ego passes); a small one's hardly does, and a walking pedestrian's 0.6 m
     # over 0.45 s is motion.
-    extent = float(np.ptp(principal_coordinates(points[:, :2]))) if len(points) > 2 else 0.0
-    width = float(np.ptp(principal_coordinates(points[:, :2], 1))) if len(points) > 2 else 0.0
+    along, across = principal_frame(points[:, :2]) if len(points) > 2 else (np.zeros(1), np.zeros(1))
+    extent, width = float(np.ptp(along)), float(np.ptp(across))
     if extent <= config.motion_small_extent:
         threshold = config.motion_small_shift
     elif (width <= config.motion_thin_width and extent <= config.motion_thin_extent
@@ -368,8 +371,7 @@ def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: f
         return [members]
     step = 0.1
     need = int(np.ceil(gap / step))
-    for axis in (0, 1):
-        t = principal_coordinates(xy, axis)
+    for t in principal_frame(xy):
         if np.ptp(t) < min_length:
             continue
         bins = np.floor((t - t.min()) / step).astype(np.int64)
