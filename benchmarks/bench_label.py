@@ -48,7 +48,7 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         for s in scene.samples:
             cloud = s.load_lidar(sweep_count(s, config))
-            detect_clusters(cloud.xyz, config, cloud.time_lag)
+            detect_clusters(cloud.xyz, config, cloud.time_lag, cloud.ring, s.T_ego_lidar.matrix[:3, 3])
         detect_s.append(time.perf_counter() - t)
         t = time.perf_counter()
         proposals = propose_scene_boxes(scene.samples, config).proposals[sample.token]

@@ -49,7 +49,7 @@ def collect(roots, nsweeps: int = 10):
             scene = dataset.scene(summary.name)
             for sample in scene.samples:
                 cloud = sample.load_lidar(sweep_count(sample, config))
-                dets = detect_clusters(cloud.xyz, config, cloud.time_lag)
+                dets = detect_clusters(cloud.xyz, config, cloud.time_lag, cloud.ring, sample.T_ego_lidar.matrix[:3, 3])
                 anns = [a for a in sample.annotations if a.detection_class]
                 for a in anns:
                     sizes[a.detection_class].append(a.box.wlh)

@@ -247,30 +247,36 @@ def fit_box_closeness(xy: np.ndarray, yaw_step_deg: float = 1.0, d0: float = 0.0
 
 
 def preprocess_points(points_ego: np.ndarray, config: ClusterConfig,
-                      time_lag: np.ndarray | None = None) -> "Preprocessed":
-    """Return an ego cloud split into object points (with heights and time lags), high points and ground."""
+                      time_lag: np.ndarray | None = None, ring: np.ndarray | None = None) -> "Preprocessed":
+    """Return an ego cloud split into object points (with heights, time lags, rings), high points and ground."""
     x0, x1, y0, y1 = config.ego_box
     own = (points_ego[:, 0] >= x0) & (points_ego[:, 0] <= x1) & (points_ego[:, 1] >= y0) & (points_ego[:, 1] <= y1)
     near = ~own & (np.hypot(points_ego[:, 0], points_ego[:, 1]) <= config.max_range)
     points = points_ego[near]
     lag = np.zeros(len(points)) if time_lag is None else np.asarray(time_lag, float)[near]
+    rings = np.full(len(points), -1, np.int64) if ring is None else np.asarray(ring).astype(np.int64)[near]
     ground = estimate_ground(points, config)
     height = ground.height(points)
     keep = (height >= config.ground_threshold) & (height <= config.max_height)
     high = height > config.high_point_height
-    return Preprocessed(points[keep], height[keep], lag[keep], points[high, :2], ground)
+    index = np.flatnonzero(near)[keep]
+    return Preprocessed(points[keep], height[keep], lag[keep], points[high, :2], ground, rings[keep], index)
 
 
 @dataclass(frozen=True, eq=False)
 class Preprocessed:
     """An ego cloud after ground removal: object points [M, 3], heights [M], time lags [M] (s),
-    xy of the points above ``high_point_height`` [K, 2] (kept for background tests), the ground model."""
+    xy of the points above ``high_point_height`` [K, 2] (kept for background tests), the ground
+    model, the points' laser rings [M] (-1 where the data has none) and their indices [M] into
+    the input cloud."""
 
     points: np.ndarray
     height: np.ndarray
     time_lag: np.ndarray
     high_xy: np.ndarray
     ground: GroundModel
+    ring: np.ndarray | None = None
+    index: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -357,7 +363,8 @@ def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: 
     return velocity
 
 
-def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: float) -> list[np.ndarray]:
+def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: float,
+                  links: np.ndarray | None = None) -> list[np.ndarray]:
     """Return `members` split where their points leave an empty stretch of at least `gap` along or across their long axis.
 
     DBSCAN chains objects whose points come closer than its eps: cars parked bumper to bumper,
@@ -366,36 +373,39 @@ def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: f
     occupied 0.1 m bins are scanned for empty runs of at least `gap`; each piece is split again
     until none is left. Extents shorter than `min_length` are not split (0 disables splitting).
     A vehicle's own returns leave no such run: its faces seen from the sensor join up.
+
+    `links` [L, 2] are index pairs into `members` of consecutive returns of one laser ring
+    (`ring_links`): a run that a link spans is the scan's own spacing, not empty space (a car's
+    side at 20 m seen at a grazing angle shows 0.3-0.4 m between the returns of one sweep).
     """
     if gap <= 0 or len(members) < 4:
         return [members]
     step = 0.1
     need = int(np.ceil(gap / step))
+    links = np.zeros((0, 2), np.int64) if links is None else np.asarray(links, np.int64).reshape(-1, 2)
     for t in principal_frame(xy):
         if np.ptp(t) < min_length:
             continue
         bins = np.floor((t - t.min()) / step).astype(np.int64)
         occupied = np.zeros(bins.max() + 1, bool)
         occupied[bins] = True
-        cut = _first_gap(~occupied, need)
-        if cut is not None:
-            left = bins < cut
-            return (split_at_gaps(members[left], xy[left], gap, min_length)
-                    + split_at_gaps(members[~left], xy[~left], gap, min_length))
+        lo, hi = np.minimum(bins[links[:, 0]], bins[links[:, 1]]), np.maximum(bins[links[:, 0]], bins[links[:, 1]])
+        for start, end in _gaps(~occupied, need):
+            if np.any((lo < start) & (hi >= end)):
+                continue  # one ring's consecutive returns span it
+            left = bins < (start + end) / 2
+            local = np.cumsum(left) - 1, np.cumsum(~left) - 1
+            side = left[links[:, 0]]
+            return (split_at_gaps(members[left], xy[left], gap, min_length, local[0][links[side]])
+                    + split_at_gaps(members[~left], xy[~left], gap, min_length, local[1][links[~side]]))
     return [members]
 
 
-def _first_gap(empty: np.ndarray, need: int) -> float | None:
-    """Return the middle (in bins) of the first run of at least `need` True values in `empty`, None if none."""
-    run_start = None
-    for b, is_empty in enumerate(empty):
-        if is_empty and run_start is None:
-            run_start = b
-        if not is_empty and run_start is not None:
-            if b - run_start >= need:
-                return (run_start + b) / 2
-            run_start = None
-    return None
+def _gaps(empty: np.ndarray, need: int) -> list[tuple[int, int]]:
+    """Return (first, past-last) bins of each run of at least `need` True values in `empty`."""
+    edges = np.diff(np.r_[0, empty.astype(np.int8), 0])
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return [(int(a), int(b)) for a, b in zip(starts, ends) if b - a >= need]
 
 
 def split_at_steps(members: np.ndarray, xy: np.ndarray, height: np.ndarray, min_step: float,
@@ -450,22 +460,110 @@ def occluded_below(points: np.ndarray, height: np.ndarray, center_xy: np.ndarray
     return int(near.sum()) >= min_points
 
 
+def _ring_scan_order(points: np.ndarray, ring: np.ndarray, sensor_xyz: np.ndarray):
+    """Return (order, range, azimuth, ring) of returns sorted as the lasers scanned them: by ring, then
+    azimuth about the sensor (measured from the points' mean direction, so a cluster straddling
+    +-pi stays contiguous)."""
+    rel = np.asarray(points, float) - np.asarray(sensor_xyz, float)[None]
+    dist = np.linalg.norm(rel, axis=1)
+    mean_dir = math.atan2(rel[:, 1].mean(), rel[:, 0].mean())
+    c, s_ = math.cos(mean_dir), math.sin(mean_dir)
+    azimuth = np.arctan2(rel[:, 1] * c - rel[:, 0] * s_, rel[:, 0] * c + rel[:, 1] * s_)
+    order = np.lexsort((azimuth, ring))
+    return order, dist[order], azimuth[order], np.asarray(ring)[order]
+
+
+def ring_links(points: np.ndarray, ring: np.ndarray, sensor_xyz: np.ndarray, kept: np.ndarray,
+               max_step_deg: float, max_range_step: float, see_through: float = 0.3) -> np.ndarray:
+    """Return [L, 2] indices of pairs of `kept` returns of one sweep that no beam between them saw past.
+
+    Two kept returns (object points, not ground) that follow each other in their laser ring,
+    at most `max_step_deg` apart in azimuth with ranges within `max_range_step` (m), lie on one
+    surface unless a return between them in the ring (ground, or anything not kept) lies
+    farther than the nearer of the two less `see_through` (m): that beam saw through a gap.
+    Beams between them that returned nothing (black paint, glass) or hit something nearer (an
+    occluder) do not break the link.
+
+    Args:
+        points: [N, 3] one sweep's returns (ego frame); ring: [N] their rings; kept: [N] bool.
+        sensor_xyz: [3] the LiDAR's position.
+    """
+    kept = np.asarray(kept, bool)
+    if int(kept.sum()) < 2:
+        return np.zeros((0, 2), np.int64)
+    order, r, a, k = _ring_scan_order(points, ring, sensor_xyz)
+    pos = np.flatnonzero(kept[order])  # sequence positions of the kept returns
+    p, q = pos[:-1], pos[1:]
+    near = np.minimum(r[p], r[q])
+    ok = ((k[p] == k[q]) & (a[q] > a[p]) & (a[q] - a[p] <= math.radians(max_step_deg))
+          & (np.abs(r[q] - r[p]) <= max_range_step))
+    between = q - p - 1
+    # Links this short span only a few beams: look at each of them.
+    for offset in range(1, int(between[ok].max(initial=0)) + 1):
+        has = ok & (between >= offset)
+        ok[has] &= r[p[has] + offset] < near[has] - see_through
+    return np.stack([order[p[ok]], order[q[ok]]], 1).astype(np.int64)
+
+
+def ring_roughness(points: np.ndarray, ring: np.ndarray, sensor_xyz: np.ndarray, max_step_deg: float = 0.75,
+                   min_triplets: int = 5) -> float:
+    """Return how far a cluster's returns depart from a smooth surface along each laser ring (m).
+
+    Along one ring the returns of a hard surface (a car's panels, a wall, a barrier) trace a
+    smooth curve in range: each return's range differs from the value interpolated between
+    its two neighbours by little more than the sensor's range noise (HDL-32E: 2 cm). Leaves and
+    twigs scatter the beam, so a hedge's or a tree crown's neighbouring returns jump by
+    decimetres. The measure is the median, over all runs of three consecutive returns of one
+    ring whose azimuth steps are at most `max_step_deg`, of |range - interpolated range|.
+
+    Args:
+        points: [N, 3] the cluster's returns of one sweep (ego frame); ring: [N] their laser ring.
+        sensor_xyz: [3] the LiDAR's position in the same frame.
+        min_triplets: fewer such runs give `ROUGHNESS_UNKNOWN` (-1).
+
+    Returns:
+        the median deviation in metres, or -1 (unknown).
+    """
+    from ovrecon.proposals.shape import ROUGHNESS_UNKNOWN
+
+    if len(points) < 3:
+        return ROUGHNESS_UNKNOWN
+    _, r, a, k = _ring_scan_order(points, ring, sensor_xyz)
+    step = np.diff(a)
+    linked = (k[1:] == k[:-1]) & (step > 0) & (step <= math.radians(max_step_deg))
+    ok = linked[:-1] & linked[1:]
+    if int(ok.sum()) < min_triplets:
+        return ROUGHNESS_UNKNOWN
+    left, right = step[:-1][ok], step[1:][ok]
+    t = left / (left + right)  # where the middle return lies between its neighbours
+    middle = np.flatnonzero(ok) + 1
+    expected = (1 - t) * r[middle - 1] + t * r[middle + 1]
+    return float(np.median(np.abs(r[middle] - expected)))
+
+
 def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
-                    time_lag: np.ndarray | None = None) -> list[Detection]:
+                    time_lag: np.ndarray | None = None, ring: np.ndarray | None = None,
+                    sensor_xyz: np.ndarray | None = None) -> list[Detection]:
     """Return the clusters of an ego cloud [N, 3] as `Detection` values (UNION's filters not yet applied).
 
     Points of several sweeps carry their `time_lag` (s); a cluster whose sweeps drift is moved
-    to the keyframe's time with its estimated velocity before its box is fitted.
+    to the keyframe's time with its estimated velocity before its box is fitted. Where the
+    points carry their laser `ring` [N] and the LiDAR's ego position `sensor_xyz` [3] is given,
+    each cluster's surface roughness along the rings of the keyframe's own sweep is measured
+    (`ring_roughness`); else it is unknown.
     """
-    from ovrecon.proposals.shape import SPEED_UNKNOWN, shape_features
+    from ovrecon.proposals.shape import ROUGHNESS_UNKNOWN, SPEED_UNKNOWN, shape_features
 
     config = config or ClusterConfig()
     points_ego = require_finite("points_ego", require_shape("points_ego", points_ego, (None, 3))).astype(np.float64)
     if len(points_ego) == 0:
         log.warning("propose: empty point cloud, no proposals")
         return []
-    pre = preprocess_points(points_ego, config, time_lag)
+    pre = preprocess_points(points_ego, config, time_lag, ring)
     points, height, ground = pre.points, pre.height, pre.ground
+    # The keyframe's own sweep, in the order its lasers scanned it: the roughness measure.
+    own_sweep = (pre.ring >= 0) & (pre.time_lag <= 1e-6) if sensor_xyz is not None else np.zeros(len(points), bool)
+    lag_in = np.zeros(len(points_ego)) if time_lag is None else np.asarray(time_lag, float)
     if len(points) < config.min_points:
         log.warning("propose: %d points above the ground (of %d), no proposals", len(points), len(points_ego))
         return []
@@ -493,16 +591,34 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
     moved = points.copy()
     velocity_of = np.zeros((len(points), 2))
     groups = []
+    # Consecutive returns of one ring of the keyframe's sweep on one surface: a gap they span is
+    # the scan's spacing, not space between two objects (`split_at_gaps`). Only where that sweep
+    # is all there is: earlier sweeps, seen from elsewhere along the ego's path, fill the spacing
+    # in, and a gap that stays is one.
+    links = np.zeros((0, 2), np.int64)
+    if own_sweep.any() and config.split_link_step > 0 and span <= 1e-6:
+        sweep = np.flatnonzero((np.asarray(ring) >= 0) & (lag_in <= 1e-6))  # the whole keyframe sweep
+        pre_of = np.full(len(points_ego), -1, np.int64)
+        pre_of[pre.index] = np.arange(len(points))
+        kept = pre_of[sweep] >= 0
+        links = pre_of[sweep[ring_links(points_ego[sweep], np.asarray(ring)[sweep], sensor_xyz, kept,
+                                        config.split_link_step, config.split_link_range)]]
+        links = links[(labels[links[:, 0]] == labels[links[:, 1]]) & (labels[links[:, 0]] >= 0)]
+    link_label = labels[links[:, 0]]
+    local_of = np.full(len(points), -1, np.int64)
     for start, end in zip(starts, ends):
         if end - start < config.min_points:
             continue
         members = idx[start:end]
+        local_of[members] = np.arange(len(members))
+        member_links = local_of[links[link_label == labels[members[0]]]]
         if moving_sweeps:
             velocity = estimate_cluster_velocity(points[members], pre.time_lag[members], config)
             if velocity.any():
                 moved[members, :2] += velocity[None] * pre.time_lag[members, None]
                 velocity_of[members] = velocity
-        for piece in split_at_gaps(members, moved[members, :2], config.split_gap, config.split_min_length):
+        for piece in split_at_gaps(members, moved[members, :2], config.split_gap, config.split_min_length,
+                                   member_links):
             groups += split_at_steps(piece, moved[piece, :2], height[piece], config.split_step, config.split_step_length)
     for members in groups:
         if len(members) < config.min_points:
@@ -515,7 +631,11 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
         fit = fit_box_closeness(xyz[:, :2], config.yaw_step, config.closeness_d0, search)
         bottom = float(ground.ground_z(np.asarray(fit.center, float)[None])[0])
         speed = float(np.hypot(*velocity)) if speed_known else SPEED_UNKNOWN
-        features = shape_features(xyz, h, np.asarray(fit.center, float), fit.yaw, pre.high_xy, speed=speed)
+        scan = members[own_sweep[members]]
+        roughness = (ring_roughness(points[scan], pre.ring[scan], sensor_xyz, config.roughness_max_step,
+                                    config.roughness_min_triplets) if len(scan) else ROUGHNESS_UNKNOWN)
+        features = shape_features(xyz, h, np.asarray(fit.center, float), fit.yaw, pre.high_xy, speed=speed,
+                                  roughness=roughness)
         occluded = bool(h.min() > config.max_bottom) and occluded_below(
             points, height, np.asarray(fit.center, float), float(h.min()), config.occlusion_azimuth)
         detections.append(Detection(xyz, h, fit, bottom, float(xyz[:, 2].max()), features, velocity, occluded))
@@ -534,7 +654,8 @@ def passes_filters(length: float, width: float, height: float, lowest: float, di
 
 
 def propose_from_points(points_ego: np.ndarray, config: ClusterConfig | None = None,
-                        source: str = "cluster", time_lag: np.ndarray | None = None) -> list[Proposal]:
+                        source: str = "cluster", time_lag: np.ndarray | None = None,
+                        ring: np.ndarray | None = None, sensor_xyz: np.ndarray | None = None) -> list[Proposal]:
     """Return class-agnostic proposals of one keyframe's ego points [N, 3], best score first.
 
     The visible footprint of each cluster is widened to ``min_extent`` away from the sensor;
@@ -543,7 +664,7 @@ def propose_from_points(points_ego: np.ndarray, config: ClusterConfig | None = N
     """
     config = config or ClusterConfig()
     proposals = []
-    for det in detect_clusters(points_ego, config, time_lag):
+    for det in detect_clusters(points_ego, config, time_lag, ring, sensor_xyz):
         proposal = _box_from_detection(det, config, source)
         if proposal is not None:
             proposals.append(proposal)
@@ -607,4 +728,5 @@ def propose_sample(sample: "Sample", config: ClusterConfig | None = None,
     if len(cloud) == 0:
         log.warning("sample %s: empty LiDAR sweep, no proposals", sample.token)
         return []
-    return propose_from_points(cloud.xyz, config, time_lag=cloud.time_lag)
+    return propose_from_points(cloud.xyz, config, time_lag=cloud.time_lag, ring=cloud.ring,
+                               sensor_xyz=sample.T_ego_lidar.matrix[:3, 3])

@@ -10,7 +10,8 @@ the sweeps' time lags) velocity. The clusters are tracked across keyframes in th
    static track takes the long side of its best view (most points).
 2. **Fused evidence.** Visible extents along and across the axis are fused over the track's
    hits (the largest, or the second largest with three or more hits, against outliers); the
-   shape features come from the best view.
+   shape features come from the best view, speed and ring roughness from the median over the
+   views that measured them.
 3. **Naming and rejection.** The `ShapeModel` scores the fused features against the vocabulary
    and background; tracks more likely background than any object are dropped.
 4. **Completion.** The amodal size is the posterior mean of the true size of the most likely
@@ -161,7 +162,8 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
     frames: list[list[TrackInput]] = []
     for sample in progress(samples, desc="cluster", unit="keyframe"):
         cloud = sample.load_lidar(nsweeps=sweep_count(sample, config))
-        dets = detect_clusters(cloud.xyz, config, cloud.time_lag) if len(cloud) else []
+        dets = (detect_clusters(cloud.xyz, config, cloud.time_lag, cloud.ring, sample.T_ego_lidar.matrix[:3, 3])
+                if len(cloud) else [])
         detections.append(dets)
         R = sample.T_global_ego.matrix[:3, :3]
         centers = np.array([[*d.fit.center, 0.0] for d in dets]).reshape(-1, 3)
@@ -268,7 +270,10 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     high = int(np.median([d.features.high_points for _, d in hits]))
     speeds = [d.features.speed for _, d in hits if d.features.speed >= 0]  # scored per view; the median is the record
     speed = float(np.median(speeds)) if speeds else f.speed
-    features = ShapeFeatures(lwh, f.clearance, f.top_spread, high, len(best.points), f.range, f.edge_fit, speed)
+    rough = [d.features.roughness for _, d in hits if d.features.roughness >= 0]
+    roughness = float(np.median(rough)) if rough else f.roughness
+    features = ShapeFeatures(lwh, f.clearance, f.top_spread, high, len(best.points), f.range, f.edge_fit, speed,
+                             roughness)
     if not moving and lwh[1] > lwh[0]:  # keep the convention: a static axis is the visible long side
         features = features.replace(visible_lwh=(lwh[1], lwh[0], lwh[2]))
         yaw_global += math.pi / 2

@@ -61,6 +61,17 @@ class ClusterConfig:
         split_gap: a cluster is split where its points leave an empty stretch this long (m) along
             its long axis (DBSCAN chains parked cars and pedestrians side by side; 0 disables).
         split_min_length: only clusters at least this long (m) are split.
+        split_link_step, split_link_range: a gap that two consecutive object returns of one ring
+            of the keyframe's sweep span (at most `split_link_step` degrees apart, ranges within
+            `split_link_range` m) is the scan's spacing, not a gap, unless a beam between them saw
+            past them (a farther return: the ground or a wall behind); beams that returned nothing
+            (black paint, glass) or hit an occluder in front do not open a gap (`ring_links`). A
+            car's side at 20 m seen at a grazing angle shows 0.3-0.4 m between the returns of one
+            sweep, and lost returns at its dark corners leave more. 1.0 deg: three azimuth steps
+            of nuScenes' HDL-32E at 20 Hz. Applied to single-sweep clouds only: where several
+            sweeps are aggregated, those seen from elsewhere on the ego's path fill the spacing,
+            and one sweep's links would join objects its beams could not resolve (measured: -1.2
+            base mIoU on the 28 tuning datasets with 10 sweeps). 0 disables the test.
         split_step, split_step_length: a cluster is also split where its roof line steps by at least
             `split_step` (m) with at least `split_step_length` (m) on either side (a car beside a
             trailer; a truck's cab-to-box step is ~0.5 m, a car's hood-to-roof ~0.7 m). 0 disables.
@@ -85,6 +96,10 @@ class ClusterConfig:
         speed_min_span: a cluster's speed is a shape feature (`ShapeFeatures.speed`) only when its
             sweeps span at least this many seconds; over less (a single sweep, 2 sweeps 0.05 s
             apart) "no motion found" does not say the object stands, so the speed is unknown.
+        roughness_max_step, roughness_min_triplets: the ring roughness (`ring_roughness`,
+            `ShapeFeatures.roughness`) links consecutive returns of one ring at most
+            `roughness_max_step` degrees apart (nuScenes' HDL-32E at 20 Hz steps 0.33 deg: one
+            lost return is bridged) and is unknown with fewer than `roughness_min_triplets` runs.
         min_extent: a fitted footprint side shorter than this (m) is widened to it, away from the
             sensor: a LiDAR sees only an object's near faces, so a pedestrian or pole seen from
             one side otherwise gets a sliver box that the area filter drops (0 disables). 0.5
@@ -129,6 +144,8 @@ class ClusterConfig:
     min_area: float = 0.25
     split_gap: float = 0.3
     split_min_length: float = 1.0
+    split_link_step: float = 1.0
+    split_link_range: float = 1.0
     split_step: float = 1.5
     split_step_length: float = 1.5
     occlusion_azimuth: float = 2.0
@@ -138,6 +155,8 @@ class ClusterConfig:
     motion_small_extent: float = 1.5
     motion_small_shift: float = 0.4
     speed_min_span: float = 0.3
+    roughness_max_step: float = 0.75
+    roughness_min_triplets: int = 5
     motion_thin_width: float = 1.0
     motion_thin_extent: float = 4.0
     motion_thin_height: float = 2.2
@@ -150,15 +169,19 @@ class ClusterConfig:
     def __post_init__(self):
         positive = ("max_range", "max_height", "ground_disc", "ground_residual", "sector_residual", "sector_band",
                     "ground_threshold", "dbscan_eps", "yaw_step", "closeness_d0", "max_length", "max_width",
-                    "max_aspect", "score_points")
+                    "max_aspect", "score_points", "roughness_max_step")
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise ConfigError(f"ClusterConfig.{name}: must be > 0, got {getattr(self, name)}")
         for name in ("nsweeps", "sector_count", "ransac_iterations", "ransac_max_points", "dbscan_min_points",
-                     "min_points", "fit_max_points", "sector_min_points", "motion_min_sweep_points"):
+                     "min_points", "fit_max_points", "sector_min_points", "motion_min_sweep_points",
+                     "roughness_min_triplets"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ConfigError(f"ClusterConfig.{name}: must be an integer >= 1, got {value!r}")
+        if self.split_link_step < 0 or not self.split_link_range > 0:
+            raise ConfigError(f"ClusterConfig: split_link_step must be >= 0 and split_link_range > 0, "
+                              f"got {self.split_link_step} and {self.split_link_range}")
         if self.voxel_size < 0:
             raise ConfigError(f"ClusterConfig.voxel_size: must be >= 0, got {self.voxel_size}")
         if self.backend not in ("auto", "open3d", "sklearn"):

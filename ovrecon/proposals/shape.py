@@ -17,6 +17,10 @@ outcome) from what the points do show:
   footprint's width: returns of a vehicle lie on its faces, a tree's or a hedge's fill its outline;
 - **high points**: LiDAR returns above 4.6 m over the footprint: tree canopies,
   building faces and lamp posts continue upwards, vehicles do not;
+- **ring roughness** (one-sided): along a laser ring a hard surface's returns trace a smooth
+  range profile, leaves scatter them by decimetres; a cluster rougher than `ShapePrior.rough_surface`
+  is unlikely to be a rigid object (`ShapePrior.rigid_classes`: a hedge or a tree crown is no car).
+  A smooth profile says nothing (walls, poles and cars are all smooth);
 - **speed** measured from the sweeps' time lags, where they span enough time: trailers and
   construction machines stand, cyclists ride at 3-6 m/s, motorcycles at traffic speed, clutter
   does not move (a per-class histogram with a "standing" first bin);
@@ -45,6 +49,7 @@ BACKGROUND = "background"
 _LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
 _SLICE = 0.5  # metres per slice along the long side for clearance and roof-line features
 SPEED_UNKNOWN = -1.0  # ShapeFeatures.speed of a cluster whose sweeps cannot tell (see ClusterConfig.speed_min_span)
+ROUGHNESS_UNKNOWN = -1.0  # ShapeFeatures.roughness without ring data or with too few returns per ring
 
 
 @dataclass(frozen=True)
@@ -59,12 +64,14 @@ class ShapeFeatures:
     range: float
     edge_fit: float = 0.1
     speed: float = -1.0  # m/s from the sweeps; SPEED_UNKNOWN where they span too little time
+    roughness: float = -1.0  # m along the rings (see `ring_roughness`); ROUGHNESS_UNKNOWN where unmeasured
 
     def to_dict(self) -> dict:
         return {"visible_lwh": [round(float(v), 4) for v in self.visible_lwh], "clearance": round(self.clearance, 4),
                 "top_spread": round(self.top_spread, 4), "high_points": int(self.high_points),
                 "num_points": int(self.num_points), "range": round(self.range, 3),
-                "edge_fit": round(self.edge_fit, 4), "speed": round(float(self.speed), 3)}
+                "edge_fit": round(self.edge_fit, 4), "speed": round(float(self.speed), 3),
+                "roughness": round(float(self.roughness), 4)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ShapeFeatures":
@@ -73,7 +80,7 @@ class ShapeFeatures:
             raise ValueError(f"visible_lwh: expected 3 numbers, got {d['visible_lwh']!r}")
         return cls(lwh, float(d["clearance"]), float(d["top_spread"]), int(d["high_points"]),
                    int(d["num_points"]), float(d["range"]), float(d.get("edge_fit", 0.1)),
-                   float(d.get("speed", SPEED_UNKNOWN)))
+                   float(d.get("speed", SPEED_UNKNOWN)), float(d.get("roughness", ROUGHNESS_UNKNOWN)))
 
     def replace(self, **changes) -> "ShapeFeatures":
         import dataclasses
@@ -83,7 +90,7 @@ class ShapeFeatures:
 
 def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, yaw: float,
                    high_xy: np.ndarray | None = None, high_margin: float = 0.3,
-                   speed: float = SPEED_UNKNOWN) -> ShapeFeatures:
+                   speed: float = SPEED_UNKNOWN, roughness: float = ROUGHNESS_UNKNOWN) -> ShapeFeatures:
     """Return the shape features of one cluster.
 
     Args:
@@ -93,6 +100,7 @@ def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, y
         high_xy: [M, 2] xy of the points above the height cut (not clustered), or None.
         high_margin: the footprint is grown by this (m) when counting high points.
         speed: the cluster's speed (m/s) from its sweeps, or `SPEED_UNKNOWN`.
+        roughness: its ring roughness (m, `ovrecon.proposals.cluster.ring_roughness`), or `ROUGHNESS_UNKNOWN`.
     """
     e1 = np.array([math.cos(yaw), math.sin(yaw)])
     e2 = np.array([-e1[1], e1[0]])
@@ -127,7 +135,7 @@ def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, y
     half = max(min(np.ptp(q1), np.ptp(q2)) / 2, 0.05)
     edge_fit = float(np.mean(np.minimum(d1, d2)) / half)
     return ShapeFeatures((max(length, 0.05), max(width, 0.05), max(top, 0.05)), clearance, spread, high, len(xyz), rng,
-                         edge_fit, float(speed))
+                         edge_fit, float(speed), float(roughness))
 
 
 def gaussian_log_pdf(x, mean, std):
@@ -203,6 +211,14 @@ class ShapePrior:
         high_point_share: (object, background): share of clusters that continue upwards.
         smoothing: pseudo-observations of the pooled object histogram added to each class's.
         min_class_samples: a class's measured visible-height histogram is used from this many samples.
+        rigid_classes: classes with hard, continuous surfaces (vehicle bodies, barriers, cones); not
+            construction machines (booms, tracks and lattices are many small surfaces at other
+            depths), riders or pedestrians.
+        rough_surface: a cluster whose ring roughness is at least this (m) is not a hard surface.
+        rough_rigid_likelihood: the likelihood of a rigid class is multiplied by this where the
+            cluster is rough (the share of rigid objects that measure rough), and the background's
+            fitted size density (synthetic clutter: walls, poles, trunks) gives way to a scale-free
+            one (foliage comes in any size); nothing changes where it is smooth or unmeasured.
     """
 
     full_footprint: tuple[float, float, float, float] = (0.3, 0.3, 0.3, 0.1)
@@ -220,6 +236,9 @@ class ShapePrior:
     high_point_share: tuple[float, float] = (0.09, 0.82)
     smoothing: float = 20.0
     min_class_samples: int = 20
+    rigid_classes: tuple = ("car", "truck", "bus", "trailer", "barrier", "traffic_cone")
+    rough_surface: float = 0.05
+    rough_rigid_likelihood: float = 0.001
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None) -> "ShapePrior":
@@ -249,6 +268,8 @@ class ShapePrior:
             for key in ("full_footprint", "measurement_std", "high_point_share"):
                 if key in values:
                     values[key] = tuple(float(v) for v in values[key])
+            if "rigid_classes" in values:
+                values["rigid_classes"] = tuple(str(v) for v in values["rigid_classes"])
             if "frequency" in values:
                 values["frequency"] = {str(k): float(v) for k, v in values["frequency"].items()}
             if "size_std" in values:
@@ -272,6 +293,8 @@ class ShapePrior:
             raise ConfigError(f"{source}: full_footprint: expected 4 probabilities summing to 1")
         if not 0 < prior.background_prior < 1 or not 0 < prior.full_height < 1:
             raise ConfigError(f"{source}: background_prior and full_height must lie in (0, 1)")
+        if not 0 < prior.rough_rigid_likelihood <= 1 or not prior.rough_surface > 0:
+            raise ConfigError(f"{source}: rough_rigid_likelihood must lie in (0, 1] and rough_surface be > 0")
         missing = [f for f in HISTOGRAM_FEATURES + BACKGROUND_SIZE_FEATURES if f not in prior.histograms]
         if missing:
             raise ConfigError(f"{source}: histograms: missing {', '.join(missing)}")
@@ -411,16 +434,28 @@ class ShapeModel:
             for c, cls_name in enumerate(self.vocab.names):
                 shape[:, c] += average(hist.log_density(x[known], cls_name, p.smoothing))
             bg_ll += average(hist.log_density(x[known], "background"))
-        # The background's visible size, as densities in metres (d log x / dx = 1 / x).
-        bg_ll += p.histograms["log_length"].log_density(values["log_length"], "background") - values["log_length"]
-        bg_ll += p.histograms["log_width"].log_density(values["log_width"], "background") - values["log_width"]
-        bg_ll += p.histograms["height"].log_density(values["height"], "background")
+        # The background's visible size, as densities in metres (d log x / dx = 1 / x). Foliage
+        # (what measures rough) is not in the fitted background: any size is as likely for it.
+        fitted_size = (p.histograms["log_length"].log_density(values["log_length"], "background") - values["log_length"]
+                       + p.histograms["log_width"].log_density(values["log_width"], "background") - values["log_width"]
+                       + p.histograms["height"].log_density(values["height"], "background"))
+        rough = np.array([f.roughness >= p.rough_surface for f in features], bool)  # unknown (-1) is not rough
+        bg_ll += np.where(rough, self._any_size_log_density(lwh), fitted_size)
         obj_share, bg_share = p.high_point_share
         high_obj = np.where(high, math.log(obj_share), math.log(1 - obj_share))
         bg_ll += np.where(high, math.log(bg_share), math.log(1 - bg_share))
-        class_ll = size + shape + high_obj[:, None]
+        rigid = np.array([name in p.rigid_classes for name in self.vocab.names], bool)
+        class_ll = size + shape + high_obj[:, None] + np.where(rough[:, None] & rigid[None],
+                                                               math.log(p.rough_rigid_likelihood), 0.0)
         pi_bg = p.background_prior if background_prior is None else float(background_prior)
         return ShapeScores(class_ll, self._posterior(class_ll, bg_ll, pi_bg), swapped, bg_ll)
+
+    def _any_size_log_density(self, lwh: np.ndarray) -> np.ndarray:
+        """Return log densities [N] (metres) of visible sizes under a scale-free prior: log length and
+        log width uniform over what clustering yields (0.05-20 m, 0.05-6 m), height uniform up to the cut."""
+        log_l = -np.log(lwh[:, 0]) - math.log(math.log(20.0 / 0.05))
+        log_w = -np.log(lwh[:, 1]) - math.log(math.log(6.0 / 0.05))
+        return log_l + log_w - math.log(self.prior.height_cut)
 
     def _posterior(self, class_ll: np.ndarray, bg_ll: np.ndarray, pi_bg: float) -> np.ndarray:
         joint = np.concatenate([class_ll + self.log_class_prior[None] + math.log(1 - pi_bg),
@@ -480,4 +515,4 @@ class ShapeModel:
         return float(out[0]), float(out[1]), float(out[2])
 
 
-__all__ = ["BACKGROUND", "Histogram", "ShapeFeatures", "ShapeModel", "ShapePrior", "ShapeScores", "shape_features"]
+__all__ = ["BACKGROUND", "ROUGHNESS_UNKNOWN", "Histogram", "ShapeFeatures", "ShapeModel", "ShapePrior", "ShapeScores", "shape_features"]
