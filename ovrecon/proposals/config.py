@@ -70,7 +70,7 @@ class ClusterConfig:
             sweep, and lost returns at its dark corners leave more. 1.0 deg: three azimuth steps
             of nuScenes' HDL-32E at 20 Hz. Applied to single-sweep clouds only: where several
             sweeps are aggregated, those seen from elsewhere on the ego's path fill the spacing,
-            and one sweep's links would join objects its beams could not resolve (measured: -1.2
+            and one sweep's links would join objects its beams could not resolve (measured: -1.3
             base mIoU on the 28 tuning datasets with 10 sweeps). 0 disables the test.
         split_step, split_step_length: a cluster is also split where its roof line steps by at least
             `split_step` (m) with at least `split_step_length` (m) on either side (a car beside a
