@@ -293,6 +293,7 @@ class Detection:
         velocity: [2] ego-frame xy velocity (m/s) from the sweeps' time lags, zeros when none was found.
         occluded_below: other returns lie between the sensor and the cluster, lower than its lowest
             point: its bottom is hidden (a pedestrian behind a parked car), not floating.
+        time_lag: [N] the points' time lags (s) before the keyframe, or None (all from the keyframe).
     """
 
     points: np.ndarray
@@ -303,6 +304,7 @@ class Detection:
     features: "ShapeFeatures"
     velocity: np.ndarray
     occluded_below: bool = False
+    time_lag: np.ndarray | None = None
 
     @property
     def lowest(self) -> float:
@@ -638,7 +640,8 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
                                   roughness=roughness)
         occluded = bool(h.min() > config.max_bottom) and occluded_below(
             points, height, np.asarray(fit.center, float), float(h.min()), config.occlusion_azimuth)
-        detections.append(Detection(xyz, h, fit, bottom, float(xyz[:, 2].max()), features, velocity, occluded))
+        detections.append(Detection(xyz, h, fit, bottom, float(xyz[:, 2].max()), features, velocity, occluded,
+                                    pre.time_lag[members]))
     return detections
 
 

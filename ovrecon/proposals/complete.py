@@ -309,8 +309,13 @@ def _is_moving(track: Track, hits, samples, config: TrackConfig) -> bool:
 
 
 def _box_from_points(det: Detection, yaw_ego: float, length: float, width: float, height: float,
-                     sensor_xy: np.ndarray) -> Box3D:
-    center, l, w = amodal_footprint(det.points[:, :2], yaw_ego, length, width, sensor_xy)
+                     sensor_xy: np.ndarray, velocity_ego: np.ndarray | None = None) -> Box3D:
+    """Return a detection's amodal box; with `velocity_ego` [2] (m/s), its points are first moved to
+    the keyframe's time with that velocity instead of the one (if any) its own sweeps gave."""
+    xy = det.points[:, :2]
+    if velocity_ego is not None and det.time_lag is not None and len(det.time_lag) == len(xy):
+        xy = xy + (np.asarray(velocity_ego, float) - det.velocity)[None] * det.time_lag[:, None]
+    center, l, w = amodal_footprint(xy, yaw_ego, length, width, sensor_xy)
     h = max(height, det.top - det.bottom)
     return Box3D.from_yaw([center[0], center[1], det.bottom + h / 2], [w, l, h], yaw_ego, "ego")
 
@@ -345,7 +350,12 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
             continue
         sample = samples[k]
         sensor = sample.T_ego_lidar.matrix[:2, 3]
-        box = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width, height, sensor)
+        # The track's velocity (over keyframes 0.5 s apart) moves the points of its sweeps to the
+        # keyframe's time: a walking pedestrian's sweeps span less than the motion threshold of
+        # one keyframe, and without it the box lags 0.1 s behind (0.12 m at 1.2 m/s).
+        velocity_ego = sample.T_global_ego.matrix[:2, :2].T @ summary.velocity
+        box = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width, height, sensor,
+                               velocity_ego)
         placed[k] = box.transform(sample.T_global_ego)
         out.append((k, box, len(det.points), det.lowest))
     ks = sorted(placed)

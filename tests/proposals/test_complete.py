@@ -165,3 +165,32 @@ def test_a_cyclist_below_the_vehicle_shift_threshold_is_found_moving():
     side = cyclist.copy()
     side[:, 2] *= 2.8 / 1.8
     np.testing.assert_array_equal(estimate_cluster_velocity(side, lags, config), [0.0, 0.0])
+
+
+def test_a_moving_tracks_box_moves_its_sweeps_with_the_tracks_velocity():
+    """A pedestrian walking +x at 1.2 m/s: 0.54 m over ten sweeps, under what one keyframe's sweeps
+    call motion. The track (keyframes 0.5 s apart) knows its velocity; its box must not lag."""
+    from ovrecon.proposals.cluster import BoxFit2D, Detection
+    from ovrecon.proposals.complete import _box_from_points
+    from ovrecon.proposals.shape import shape_features
+
+    rng = np.random.default_rng(5)
+    lags = np.repeat(np.arange(10) * 0.05, 40)
+    body = rng.uniform([11.7, -0.3, 0.1], [12.3, 0.3, 1.7], (len(lags), 3))
+
+    def detection(own_velocity):
+        pts = body.copy()
+        pts[:, 0] += (own_velocity - 1.2) * lags  # where each sweep saw it, moved by what its sweeps found
+        fit = BoxFit2D(np.array([12.0, 0.0]), 0.6, 0.6, 0.0)
+        return Detection(pts, pts[:, 2], fit, 0.0, float(pts[:, 2].max()),
+                         shape_features(pts, pts[:, 2], fit.center, 0.0), np.array([own_velocity, 0.0]),
+                         time_lag=lags)
+
+    sensor = np.zeros(2)
+    for own in (0.0, 0.9):  # not found moving in its sweeps, or found too slow
+        det = detection(own)
+        box = _box_from_points(det, 0.0, 0.7, 0.7, 1.7, sensor, np.array([1.2, 0.0]))
+        # Its points back at the keyframe's time span 11.7-12.3 m; the box grows 0.1 m away from the sensor.
+        assert box.center[0] == pytest.approx(12.05, abs=0.02) and box.wlh[1] == pytest.approx(0.7, abs=0.02)
+    lagging = _box_from_points(detection(0.0), 0.0, 0.7, 0.7, 1.7, sensor)
+    assert lagging.center[0] < 11.8 and lagging.wlh[1] > 1.0  # smeared over 0.54 m behind it
