@@ -252,7 +252,10 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     along, across, tops = [], [], []
     for k, det in hits:
         yaw_ego = yaw_global - _yaw_of(samples[k].T_global_ego)
-        _, l, w = _extents(det.points[:, :2], yaw_ego)
+        # A moving track's extents from its points moved with its velocity: a bus at 5.5 m/s whose
+        # sweeps gave 4.8 m/s stays smeared, and its length would make it a trailer.
+        velocity_ego = samples[k].T_global_ego.matrix[:2, :2].T @ velocity if moving else None
+        _, l, w = _extents(_keyframe_xy(det, velocity_ego), yaw_ego)
         along.append(l)
         across.append(w)
         tops.append(det.features.visible_lwh[2])
@@ -308,14 +311,31 @@ def _is_moving(track: Track, hits, samples, config: TrackConfig) -> bool:
     return corrected >= config.moving_distance and speed >= config.moving_speed
 
 
+def _keyframe_xy(det: Detection, velocity_ego: np.ndarray | None) -> np.ndarray:
+    """Return a detection's points' xy [N, 2] at the keyframe's time.
+
+    With `velocity_ego` [2] (m/s, a moving track's), its sweeps are moved with that velocity
+    instead of the one (if any) they gave themselves, where that aligns them better: the points
+    span less along the motion. A walking pedestrian's sweeps show too little motion to be
+    moved in one keyframe; a parked object that a track took for moving (associated with a
+    passer-by) must not be smeared by the track's velocity.
+    """
+    xy = det.points[:, :2]
+    if velocity_ego is None or det.time_lag is None or len(det.time_lag) != len(xy):
+        return xy
+    velocity_ego = np.asarray(velocity_ego, float)
+    speed = float(np.hypot(*velocity_ego))
+    if speed < 1e-6:
+        return xy
+    moved = xy + (velocity_ego - det.velocity)[None] * det.time_lag[:, None]
+    axis = velocity_ego / speed
+    return moved if np.ptp(moved @ axis) < np.ptp(xy @ axis) else xy
+
+
 def _box_from_points(det: Detection, yaw_ego: float, length: float, width: float, height: float,
                      sensor_xy: np.ndarray, velocity_ego: np.ndarray | None = None) -> Box3D:
-    """Return a detection's amodal box; with `velocity_ego` [2] (m/s), its points are first moved to
-    the keyframe's time with that velocity instead of the one (if any) its own sweeps gave."""
-    xy = det.points[:, :2]
-    if velocity_ego is not None and det.time_lag is not None and len(det.time_lag) == len(xy):
-        xy = xy + (np.asarray(velocity_ego, float) - det.velocity)[None] * det.time_lag[:, None]
-    center, l, w = amodal_footprint(xy, yaw_ego, length, width, sensor_xy)
+    """Return a detection's amodal box from its points at the keyframe's time (`_keyframe_xy`)."""
+    center, l, w = amodal_footprint(_keyframe_xy(det, velocity_ego), yaw_ego, length, width, sensor_xy)
     h = max(height, det.top - det.bottom)
     return Box3D.from_yaw([center[0], center[1], det.bottom + h / 2], [w, l, h], yaw_ego, "ego")
 

@@ -194,3 +194,10 @@ def test_a_moving_tracks_box_moves_its_sweeps_with_the_tracks_velocity():
         assert box.center[0] == pytest.approx(12.05, abs=0.02) and box.wlh[1] == pytest.approx(0.7, abs=0.02)
     lagging = _box_from_points(detection(0.0), 0.0, 0.7, 0.7, 1.7, sensor)
     assert lagging.center[0] < 11.8 and lagging.wlh[1] > 1.0  # smeared over 0.54 m behind it
+    # A standing object that a track took for moving (associated with a passer-by): the track's
+    # velocity would smear its aligned sweeps, so they stay as they are.
+    standing = detection(1.2)  # its sweeps, moved by 1.2 m/s, are where a standing object's would be
+    standing = Detection(body, body[:, 2], standing.fit, 0.0, standing.top, standing.features, np.zeros(2),
+                         time_lag=lags)
+    box = _box_from_points(standing, 0.0, 0.7, 0.7, 1.7, sensor, np.array([3.5, 0.0]))
+    assert box.center[0] == pytest.approx(12.05, abs=0.02) and box.wlh[1] == pytest.approx(0.7, abs=0.02)
