@@ -219,6 +219,9 @@ class ShapePrior:
             cluster is rough (the share of rigid objects that measure rough), and the background's
             fitted size density (synthetic clutter: walls, poles, trunks) gives way to a scale-free
             one (foliage comes in any size); nothing changes where it is smooth or unmeasured.
+        rough_class_likelihood: {class: factor} for classes in between: a construction machine's
+            boom and tracks are many small surfaces (a synthetic excavator measures rough in some
+            views), but a hedge is no excavator either (0.1).
     """
 
     full_footprint: tuple[float, float, float, float] = (0.3, 0.3, 0.3, 0.1)
@@ -239,6 +242,7 @@ class ShapePrior:
     rigid_classes: tuple = ("car", "truck", "bus", "trailer", "barrier", "traffic_cone")
     rough_surface: float = 0.05
     rough_rigid_likelihood: float = 0.001
+    rough_class_likelihood: dict = field(default_factory=lambda: {"construction_vehicle": 0.1})
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None) -> "ShapePrior":
@@ -270,6 +274,8 @@ class ShapePrior:
                     values[key] = tuple(float(v) for v in values[key])
             if "rigid_classes" in values:
                 values["rigid_classes"] = tuple(str(v) for v in values["rigid_classes"])
+            if "rough_class_likelihood" in values:
+                values["rough_class_likelihood"] = {str(k): float(v) for k, v in values["rough_class_likelihood"].items()}
             if "frequency" in values:
                 values["frequency"] = {str(k): float(v) for k, v in values["frequency"].items()}
             if "size_std" in values:
@@ -293,8 +299,10 @@ class ShapePrior:
             raise ConfigError(f"{source}: full_footprint: expected 4 probabilities summing to 1")
         if not 0 < prior.background_prior < 1 or not 0 < prior.full_height < 1:
             raise ConfigError(f"{source}: background_prior and full_height must lie in (0, 1)")
-        if not 0 < prior.rough_rigid_likelihood <= 1 or not prior.rough_surface > 0:
-            raise ConfigError(f"{source}: rough_rigid_likelihood must lie in (0, 1] and rough_surface be > 0")
+        if not 0 < prior.rough_rigid_likelihood <= 1 or not prior.rough_surface > 0 \
+                or not all(0 < v <= 1 for v in prior.rough_class_likelihood.values()):
+            raise ConfigError(f"{source}: rough_rigid_likelihood and rough_class_likelihood must lie in (0, 1] "
+                              "and rough_surface be > 0")
         missing = [f for f in HISTOGRAM_FEATURES + BACKGROUND_SIZE_FEATURES if f not in prior.histograms]
         if missing:
             raise ConfigError(f"{source}: histograms: missing {', '.join(missing)}")
@@ -339,6 +347,9 @@ class ShapeModel:
         for c, name in enumerate(vocab.names):
             if name in self.prior.size_std:
                 self.std_lwh[c] = np.asarray(self.prior.size_std[name], float)[[1, 0, 2]]
+        p = self.prior
+        self._rough_log_factor = np.log([p.rough_class_likelihood.get(n, p.rough_rigid_likelihood if n in p.rigid_classes
+                                                                     else 1.0) for n in vocab.names])
         freq = np.array([self.prior.frequency.get(n, self.prior.default_frequency) for n in vocab.names], float)
         freq = freq / freq.sum()
         self.log_class_prior = self.prior.frequency_power * np.log(freq)
@@ -444,9 +455,7 @@ class ShapeModel:
         obj_share, bg_share = p.high_point_share
         high_obj = np.where(high, math.log(obj_share), math.log(1 - obj_share))
         bg_ll += np.where(high, math.log(bg_share), math.log(1 - bg_share))
-        rigid = np.array([name in p.rigid_classes for name in self.vocab.names], bool)
-        class_ll = size + shape + high_obj[:, None] + np.where(rough[:, None] & rigid[None],
-                                                               math.log(p.rough_rigid_likelihood), 0.0)
+        class_ll = size + shape + high_obj[:, None] + np.where(rough[:, None], self._rough_log_factor[None], 0.0)
         pi_bg = p.background_prior if background_prior is None else float(background_prior)
         return ShapeScores(class_ll, self._posterior(class_ll, bg_ll, pi_bg), swapped, bg_ll)
 

@@ -137,7 +137,9 @@ def test_a_rough_cluster_is_unlikely_to_be_a_rigid_object(model):
     assert rigid[names.index("car")] and not any(rigid[names.index(n)] for n in ("pedestrian", "bicycle", "construction_vehicle"))
     drop = rough.class_log_likelihood - smooth.class_log_likelihood
     np.testing.assert_allclose(drop[0, rigid], math.log(model.prior.rough_rigid_likelihood))
-    np.testing.assert_allclose(drop[0, ~rigid], 0.0)
+    between = np.array([n in model.prior.rough_class_likelihood for n in names])
+    np.testing.assert_allclose(drop[0, between], math.log(0.1))  # a construction machine: in between
+    np.testing.assert_allclose(drop[0, ~rigid & ~between], 0.0)
     assert names[int(np.argmax(smooth.posterior[0, :-1]))] == "car"
     assert int(np.argmax(rough.posterior[0])) == len(names)  # background: a car-sized hedge
     assert rough.posterior[0, names.index("car")] < 0.3 * smooth.posterior[0, names.index("car")]
@@ -151,8 +153,9 @@ def test_rough_prior_values_are_checked():
     base = {k: v for k, v in prior.items()}
     base["histograms"] = {k: {"edges": list(h.edges), "counts": {g: list(c) for g, c in h.counts.items()}}
                           for k, h in prior["histograms"].items()}
-    for bad in ({"rough_rigid_likelihood": 0.0}, {"rough_surface": -0.01}):
-        with pytest.raises(ConfigError, match=r"^p: rough_rigid_likelihood must lie in \(0, 1\] and rough_surface be > 0$"):
+    for bad in ({"rough_rigid_likelihood": 0.0}, {"rough_surface": -0.01}, {"rough_class_likelihood": {"car": 2.0}}):
+        with pytest.raises(ConfigError, match=r"^p: rough_rigid_likelihood and rough_class_likelihood must lie in "
+                                              r"\(0, 1\] and rough_surface be > 0$"):
             ShapePrior.from_dict({**base, **bad}, "p")
     assert ShapePrior.from_dict({**base, "rigid_classes": ["car"]}, "p").rigid_classes == ("car",)
 
