@@ -13,7 +13,7 @@ and prints per dataset and as a mean:
   of car and pedestrian.
 
 Report on seeds the defaults were neither fitted nor tuned on (`ovrecon/data/shape_prior.yaml`
-was fitted on seeds 101-104 and 109-112; the defaults were tuned on 105-108, 201-204, 301-304 and
+was fitted on seeds 101-104 and 109-128; the defaults were tuned on 105-108, 201-204, 301-304 and
 601-616, see docs/quality.md). `--real` adds the real keyframe (an mmdet3d .pkl) for the vehicle figures.
 """
 
