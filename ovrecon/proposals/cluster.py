@@ -565,7 +565,6 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
     points, height, ground = pre.points, pre.height, pre.ground
     # The keyframe's own sweep, in the order its lasers scanned it: the roughness measure.
     own_sweep = (pre.ring >= 0) & (pre.time_lag <= 1e-6) if sensor_xyz is not None else np.zeros(len(points), bool)
-    lag_in = np.zeros(len(points_ego)) if time_lag is None else np.asarray(time_lag, float)
     if len(points) < config.min_points:
         log.warning("propose: %d points above the ground (of %d), no proposals", len(points), len(points_ego))
         return []
@@ -599,6 +598,7 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
     # in, and a gap that stays is one.
     links = np.zeros((0, 2), np.int64)
     if own_sweep.any() and config.split_link_step > 0 and span <= 1e-6:
+        lag_in = np.zeros(len(points_ego)) if time_lag is None else np.asarray(time_lag, float)
         sweep = np.flatnonzero((np.asarray(ring) >= 0) & (lag_in <= 1e-6))  # the whole keyframe sweep
         pre_of = np.full(len(points_ego), -1, np.int64)
         pre_of[pre.index] = np.arange(len(points))

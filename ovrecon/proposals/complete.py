@@ -108,6 +108,11 @@ def suppress_overlaps(proposals: list[Proposal], max_iou: float, max_cover: floa
     return sorted(kept, key=lambda p: (-p.score, -p.num_points))
 
 
+def _velocity_in_ego(sample, velocity_global: np.ndarray) -> np.ndarray:
+    """Return a global xy velocity [2] in a keyframe's ego frame."""
+    return sample.T_global_ego.matrix[:2, :2].T @ np.asarray(velocity_global, float)
+
+
 def _yaw_of(T) -> float:
     m = T.matrix
     return math.atan2(m[1, 0], m[0, 0])
@@ -203,8 +208,7 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
                 score *= completion.gap_score
             velocity = None
             if summary.moving:
-                R_ego_global = samples[k].T_global_ego.matrix[:3, :3].T
-                velocity = tuple(float(v) for v in (R_ego_global[:2, :2] @ summary.velocity))
+                velocity = tuple(float(v) for v in _velocity_in_ego(samples[k], summary.velocity))
             features = {**summary.features.to_dict(), "axis_known": summary.axis_known,
                         "class_posterior": {name: round(float(v), 6)
                                             for name, v in zip(vocab.names, scores.posterior[n, :-1])}}
@@ -254,7 +258,7 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
         yaw_ego = yaw_global - _yaw_of(samples[k].T_global_ego)
         # A moving track's extents from its points moved with its velocity: a bus at 5.5 m/s whose
         # sweeps gave 4.8 m/s stays smeared, and its length would make it a trailer.
-        velocity_ego = samples[k].T_global_ego.matrix[:2, :2].T @ velocity if moving else None
+        velocity_ego = _velocity_in_ego(samples[k], velocity) if moving else None
         _, l, w = _extents(_keyframe_xy(det, velocity_ego), yaw_ego)
         along.append(l)
         across.append(w)
@@ -373,7 +377,7 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         # The track's velocity (over keyframes 0.5 s apart) moves the points of its sweeps to the
         # keyframe's time: a walking pedestrian's sweeps span less than the motion threshold of
         # one keyframe, and without it the box lags 0.1 s behind (0.12 m at 1.2 m/s).
-        velocity_ego = sample.T_global_ego.matrix[:2, :2].T @ summary.velocity
+        velocity_ego = _velocity_in_ego(sample, summary.velocity)
         box = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width, height, sensor,
                                velocity_ego)
         placed[k] = box.transform(sample.T_global_ego)
