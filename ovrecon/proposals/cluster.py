@@ -324,6 +324,23 @@ def principal_coordinates(xy: np.ndarray) -> np.ndarray:
     return principal_frame(xy)[0]
 
 
+def motion_shift_threshold(points: np.ndarray, config: ClusterConfig) -> float:
+    """Return the shift (m) over a cluster's sweeps below which `estimate_cluster_velocity` finds no motion.
+
+    A static object's centroid drifts with the viewpoint by up to a metre (other faces come into
+    view as the ego passes); a small one's hardly does, and a walking pedestrian's 0.6 m over
+    0.45 s is motion.
+    """
+    along, across = principal_frame(points[:, :2]) if len(points) > 2 else (np.zeros(1), np.zeros(1))
+    extent, width = float(np.ptp(along)), float(np.ptp(across))
+    if extent <= config.motion_small_extent:
+        return config.motion_small_shift
+    if (width <= config.motion_thin_width and extent <= config.motion_thin_extent
+            and np.ptp(points[:, 2]) <= config.motion_thin_height):
+        return config.motion_thin_shift  # a cyclist smeared along its path
+    return config.motion_min_shift
+
+
 def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: ClusterConfig) -> np.ndarray:
     """Return the xy velocity [2] (m/s) of a cluster from the centroids of its sweeps, zeros if it looks static.
 
@@ -344,19 +361,7 @@ def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: 
     slope = (w[:, None] * (t - tm)[:, None] * (centroids - cm)).sum(0) / (w * (t - tm) ** 2).sum()
     velocity = -slope
     shift = float(np.hypot(*velocity) * np.ptp(t))
-    # A static object's centroid drifts with the viewpoint by up to a metre (other faces come
-    # into view as the ego passes); a small one's hardly does, and a walking pedestrian's 0.6 m
-    # over 0.45 s is motion.
-    along, across = principal_frame(points[:, :2]) if len(points) > 2 else (np.zeros(1), np.zeros(1))
-    extent, width = float(np.ptp(along)), float(np.ptp(across))
-    if extent <= config.motion_small_extent:
-        threshold = config.motion_small_shift
-    elif (width <= config.motion_thin_width and extent <= config.motion_thin_extent
-          and np.ptp(points[:, 2]) <= config.motion_thin_height):
-        threshold = config.motion_thin_shift  # a cyclist smeared along its path
-    else:
-        threshold = config.motion_min_shift
-    if shift < threshold:
+    if shift < motion_shift_threshold(points, config):
         return np.zeros(2)
     residual = centroids - (cm + slope * (t - tm)[:, None])
     static = centroids - cm

@@ -34,7 +34,8 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from ovrecon.geometry import Box3D
-from ovrecon.proposals.cluster import Detection, detect_clusters, grow_away_from_sensor, passes_filters, sweep_count
+from ovrecon.proposals.cluster import (Detection, detect_clusters, grow_away_from_sensor, motion_shift_threshold,
+                                      passes_filters, sweep_count)
 from ovrecon.proposals.config import ClusterConfig
 from ovrecon.proposals.model import Proposal
 from ovrecon.proposals.shape import ShapeFeatures, ShapeModel, ShapePrior
@@ -108,6 +109,21 @@ def suppress_overlaps(proposals: list[Proposal], max_iou: float, max_cover: floa
     return sorted(kept, key=lambda p: (-p.score, -p.num_points))
 
 
+def _static_speed_bound(det: Detection, config: ClusterConfig) -> float:
+    """Return the speed (m/s) a small or thin detection moves below where its own sweeps span enough
+    time to show motion and showed none (the shift they would have shown over their span), else infinity."""
+    lag = det.time_lag
+    if det.velocity.any() or lag is None or len(lag) == 0:
+        return math.inf
+    span = float(np.ptp(lag))
+    threshold = motion_shift_threshold(det.points, config)
+    # A large object's visible centroid is no measure of its motion: a bus passing beside the ego
+    # shows 2.8 of its 5.4 m/s as the side it shows is cut by the view.
+    if span < config.speed_min_span or threshold >= config.motion_min_shift:
+        return math.inf
+    return threshold / span
+
+
 def _velocity_in_ego(sample, velocity_global: np.ndarray) -> np.ndarray:
     """Return a global xy velocity [2] in a keyframe's ego frame."""
     return sample.T_global_ego.matrix[:2, :2].T @ np.asarray(velocity_global, float)
@@ -174,7 +190,8 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
         centers = np.array([[*d.fit.center, 0.0] for d in dets]).reshape(-1, 3)
         centers_global = sample.T_global_ego.apply(centers)[:, :2] if len(dets) else np.zeros((0, 2))
         frames.append([TrackInput(c, (R[:2, :2] @ d.velocity) if d.velocity.any() else np.zeros(2),
-                                  d.fit.length * d.fit.width) for c, d in zip(centers_global, dets)])
+                                  d.fit.length * d.fit.width, _static_speed_bound(d, config))
+                       for c, d in zip(centers_global, dets)])
         counts["clusters"] += len(dets)
     times = [(s.timestamp - samples[0].timestamp) / 1e6 for s in samples] if samples else []
     tracks = track_detections(frames, times, track_config)

@@ -3,7 +3,9 @@
 Each track is a constant-velocity Kalman filter on the BEV centre, state (x, y, vx, vy) in the
 `global` frame. Keyframe by keyframe the tracks are predicted, then matched one-to-one to the
 keyframe's detections by the Hungarian method on centre distance (plus a size-change term),
-within a gate. A detection whose sweeps gave it a velocity also measures the velocity. Unmatched
+within a gate. A detection whose sweeps gave it a velocity also measures the velocity, and one
+whose sweeps span enough time to show motion but found none measures it as about zero (so a
+static object's track neither drifts nor leaps to a passer-by's detection). Unmatched
 detections start tracks; a track that misses more than ``max_misses`` keyframes in a row ends.
 Offline, every track is kept, even one seen once: tracking here fuses evidence over time, it
 does not gate detections.
@@ -36,6 +38,8 @@ class TrackConfig:
         max_misses: a track ends after this many keyframes in a row without a detection.
         position_std: measurement std of a detection's centre (partial views move it).
         velocity_std: measurement std of a sweep-derived velocity (m/s).
+        static_velocity_share: a detection whose sweeps found no motion (`TrackInput.max_speed`)
+            measures a zero velocity with this share of its speed bound as std.
         accel_std: process noise (m/s^2) of the constant-velocity model.
         moving_speed: a track whose mean speed over its hits exceeds this (m/s) and that moved
             more than ``moving_distance`` is moving: its heading is its direction of motion.
@@ -52,6 +56,7 @@ class TrackConfig:
     max_misses: int = 2
     position_std: float = 0.4
     velocity_std: float = 1.0
+    static_velocity_share: float = 0.5
     accel_std: float = 2.0
     moving_speed: float = 1.0
     moving_distance: float = 1.5
@@ -60,7 +65,7 @@ class TrackConfig:
     small_moving_distance: float = 0.8
 
     def __post_init__(self):
-        for name in ("gate", "new_track_gate", "position_std", "velocity_std", "accel_std"):
+        for name in ("gate", "new_track_gate", "position_std", "velocity_std", "static_velocity_share", "accel_std"):
             if not float(getattr(self, name)) > 0:
                 raise ConfigError(f"TrackConfig.{name}: must be > 0, got {getattr(self, name)}")
         if int(self.max_misses) < 0:
@@ -74,11 +79,17 @@ class TrackConfig:
 
 @dataclass(frozen=True)
 class TrackInput:
-    """One detection as the tracker sees it: global xy centre, global xy velocity (zeros: none), footprint area."""
+    """One detection as the tracker sees it: global xy centre, global xy velocity (zeros: none), footprint area.
+
+    ``max_speed`` (m/s) is finite for a detection whose sweeps span enough time to show motion
+    and found none: it moves slower than that, so its velocity is measured as zero
+    (std `TrackConfig.static_velocity_share` x max_speed), not unknown.
+    """
 
     center: np.ndarray  # [2]
     velocity: np.ndarray  # [2]
     area: float
+    max_speed: float = math.inf
 
 
 @dataclass(eq=False)
@@ -122,12 +133,20 @@ def _predict(track: Track, dt: float, config: TrackConfig) -> None:
     track.cov = F @ track.cov @ F.T + q * G @ G.T
 
 
+def _velocity_measurement(det: TrackInput, config: TrackConfig) -> float | None:
+    """Return the std (m/s) of the velocity a detection measures, None where it measures none."""
+    if np.any(det.velocity):
+        return config.velocity_std
+    return config.static_velocity_share * det.max_speed if math.isfinite(det.max_speed) else None
+
+
 def _update(track: Track, det: TrackInput, config: TrackConfig) -> None:
-    measured_velocity = bool(np.any(det.velocity))
+    velocity_std = _velocity_measurement(det, config)
+    measured_velocity = velocity_std is not None
     if measured_velocity:
         H = np.eye(4)
         z = np.r_[det.center, det.velocity]
-        R = np.diag([config.position_std ** 2] * 2 + [config.velocity_std ** 2] * 2)
+        R = np.diag([config.position_std ** 2] * 2 + [velocity_std ** 2] * 2)
     else:
         H = np.eye(4)[:2]
         z = det.center
@@ -199,9 +218,10 @@ def track_detections(frames: list[list[TrackInput]], times: list[float],
             track = Track(next_id)
             next_id += 1
             track.state = np.r_[det.center, det.velocity]
-            v_var = config.velocity_std ** 2 if np.any(det.velocity) else 10.0 ** 2
+            velocity_std = _velocity_measurement(det, config)
+            v_var = (velocity_std if velocity_std is not None else 10.0) ** 2
             track.cov = np.diag([config.position_std ** 2] * 2 + [v_var] * 2)
-            track.has_velocity = bool(np.any(det.velocity))
+            track.has_velocity = velocity_std is not None
             track.hits.append((k, c))
             track.area = det.area
             track.centers.append(det.center.copy())

@@ -84,3 +84,28 @@ def test_a_slow_pedestrian_moves_where_a_car_of_the_same_drift_stands():
         track = Track(0, hits=[(k, 0) for k in range(8)], centers=centers, times=times)
         hits = [(k, det(length)) for k in range(8)]
         assert _is_moving(track, hits, samples, config) is moving
+
+
+def _static(x, y, area=0.5, max_speed=0.9):
+    return TrackInput(np.array([x, y], float), np.zeros(2), area, max_speed)
+
+
+def test_a_static_detection_keeps_its_track_from_leaping_to_a_passer_by():
+    times = [0.0, 0.5, 1.0]
+    # A standing pedestrian is seen at keyframe 0 only; a second one, 3.5 m away, stands there
+    # from keyframe 1. Unknown velocities: the first track's new-track gate (4 m) takes the second
+    # (a leap of 7 m/s).
+    unknown = [[_det(0.0, 0.0, area=0.5)], [_det(3.5, 0.0, area=0.5)], [_det(3.5, 0.0, area=0.5)]]
+    tracks = track_detections(unknown, times)
+    assert tracks[0].hits == [(0, 0), (1, 0)]
+    # Sweeps that found no motion (a pedestrian: below 0.4 m over 0.45 s) measure a velocity of
+    # about zero: gate 2.5 m, two tracks.
+    static = [[_static(0.0, 0.0)], [_static(3.5, 0.0)], [_static(3.5, 0.0)]]
+    tracks = track_detections(static, times)
+    assert [[k for k, _ in tr.hits] for tr in tracks] == [[0], [1, 2]]
+    assert not any(tr.is_moving(TrackConfig()) for tr in tracks)
+
+
+def test_static_velocity_share_must_be_positive():
+    with pytest.raises(ConfigError, match=r"TrackConfig.static_velocity_share: must be > 0, got 0"):
+        TrackConfig(static_velocity_share=0)
