@@ -22,7 +22,8 @@ from pathlib import Path
 HEADER = """\
 # ovrecon's shape-model parameters (ovrecon/proposals/shape.py), written by scripts/fit_shape_prior.py
 # from synthetic training datasets that are not used for reporting (see docs/quality.md).
-# Size means are not here: the vocabulary's (nuScenes class means) are used; size_std: std of the
+# size_mean: mean of the annotated (w, l, h) per class, used only for kinds a vocabulary does not list
+# (a vocabulary's classes keep its means, the nuScenes class means); size_std: std of the
 # annotated (w, l, h) per class (per annotation, so long-lived objects weigh more).
 # frequency: share of each class among LiDAR clusters matched to GT; background_prior: share of
 # clusters matched to no object; high_point_share: share of (object, background) clusters with >= 5
@@ -112,9 +113,12 @@ def summarise(rows, sizes) -> dict:
         histograms[name] = {"edges": [float(e) for e in BINS[name]], "counts": groups}
     size_std = {c: [round(max(float(v), 0.02), 3) for v in np.std(np.array(w), axis=0)]
                 for c, w in sorted(sizes.items()) if len(w) >= 10}
+    size_mean = {c: [round(float(v), 3) for v in np.mean(np.array(w), axis=0)]
+                 for c, w in sorted(sizes.items()) if len(w) >= 10}
     share = lambda fs: round(float(np.mean([f.high_points >= HIGH_POINT_MIN for f in fs])), 3) if fs else 0.5  # noqa: E731
     return {
         "size_std": size_std,
+        "size_mean": size_mean,
         "frequency": {c: round(n / total, 4) for c, n in counts.items()},
         "background_prior": round(len(background) / max(1, len(rows)), 3),
         "high_point_share": [max(share(objects), 0.002), min(share(background), 0.998)],

@@ -1,6 +1,7 @@
 # ovrecon's shape-model parameters (ovrecon/proposals/shape.py), written by scripts/fit_shape_prior.py
 # from synthetic training datasets that are not used for reporting (see docs/quality.md).
-# Size means are not here: the vocabulary's (nuScenes class means) are used; size_std: std of the
+# size_mean: mean of the annotated (w, l, h) per class, used only for kinds a vocabulary does not list
+# (a vocabulary's classes keep its means, the nuScenes class means); size_std: std of the
 # annotated (w, l, h) per class (per annotation, so long-lived objects weigh more).
 # frequency: share of each class among LiDAR clusters matched to GT; background_prior: share of
 # clusters matched to no object; high_point_share: share of (object, background) clusters with >= 5
@@ -22,6 +23,19 @@ size_std:
   trailer: [0.106, 1.208, 0.253]
   truck: [0.215, 1.338, 0.462]
   wheelchair: [0.032, 0.085, 0.054]
+size_mean:
+  barrier: [2.472, 0.505, 0.963]
+  bicycle: [0.596, 1.715, 1.262]
+  bus: [2.911, 10.923, 3.481]
+  car: [1.942, 4.557, 1.735]
+  construction_vehicle: [2.769, 6.124, 3.212]
+  motorcycle: [0.787, 2.108, 1.443]
+  pedestrian: [0.672, 0.729, 1.763]
+  stroller: [0.597, 0.933, 1.07]
+  traffic_cone: [0.404, 0.405, 1.065]
+  trailer: [2.877, 11.74, 3.936]
+  truck: [2.501, 6.89, 2.921]
+  wheelchair: [0.683, 1.097, 1.301]
 frequency: {barrier: 0.0313, bicycle: 0.0185, bus: 0.0583, car: 0.4315, construction_vehicle: 0.0351, motorcycle: 0.0201, pedestrian: 0.1833, stroller: 0.0125, traffic_cone: 0.0273, trailer: 0.0744, truck: 0.0955,
   wheelchair: 0.0123}
 background_prior: 0.462

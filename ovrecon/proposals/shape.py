@@ -26,6 +26,12 @@ outcome) from what the points do show:
   does not move (a per-class histogram with a "standing" first bin);
 - class-frequency priors and a background prior.
 
+The outcome besides the vocabulary's classes is "no object of the vocabulary": background
+clutter, or an object of a kind the prior was fitted on that the vocabulary does not list (with
+the default vocabulary, strollers and wheelchairs; with a vocabulary of cars and pedestrians, also
+trucks and cyclists). Such a kind is scored like a class, from the prior's fitted mean and std
+(`ShapePrior.size_mean`), so a wheelchair is not named the pedestrian it resembles most.
+
 Convention:
     ``visible_lwh`` is (length, width, height): length >= width are the extents of the points
     along the fitted footprint's long and short sides, height the top (98th percentile) above
@@ -199,6 +205,10 @@ class ShapePrior:
         measurement_std: (footprint, height) std (m) of a fully seen extent around the true one.
         size_std: {class: (w, l, h) std (m)} replacing the vocabulary's size std in this model
             (spreads measured on annotated boxes; the vocabulary's are broad guesses).
+        size_mean: {class: (w, l, h) mean (m)} of the annotated boxes: the size of the kinds of
+            object the vocabulary does not list (`ShapeModel.other_names`), which are scored as
+            alternatives that count as "no object of the vocabulary". A vocabulary class keeps
+            the vocabulary's mean.
         histograms: {feature: Histogram} of clearance, top spread and edge fit per class, for
             all objects ("objects") and for background; and of the background's visible log
             length, log width and height. Optional: ``visible_height`` per class, and ``speed``
@@ -230,6 +240,7 @@ class ShapePrior:
     height_cut: float = 4.0
     measurement_std: tuple[float, float] = (0.15, 0.15)
     size_std: dict = field(default_factory=dict)
+    size_mean: dict = field(default_factory=dict)
     histograms: dict = field(default_factory=dict)
     frequency: dict = field(default_factory=dict)
     default_frequency: float = 0.01
@@ -278,10 +289,11 @@ class ShapePrior:
                 values["rough_class_likelihood"] = {str(k): float(v) for k, v in values["rough_class_likelihood"].items()}
             if "frequency" in values:
                 values["frequency"] = {str(k): float(v) for k, v in values["frequency"].items()}
-            if "size_std" in values:
-                values["size_std"] = {str(k): tuple(float(x) for x in v) for k, v in values["size_std"].items()}
-                if any(len(v) != 3 or min(v) <= 0 for v in values["size_std"].values()):
-                    raise ConfigError(f"{source}: size_std: expected 3 positive numbers (w, l, h) per class")
+            for key in ("size_std", "size_mean"):
+                if key in values:
+                    values[key] = {str(k): tuple(float(x) for x in v) for k, v in values[key].items()}
+                    if any(len(v) != 3 or min(v) <= 0 for v in values[key].values()):
+                        raise ConfigError(f"{source}: {key}: expected 3 positive numbers (w, l, h) per class")
             if "histograms" in values:
                 hists = {}
                 for name, h in values["histograms"].items():
@@ -315,15 +327,19 @@ class ShapeScores:
 
     Attributes:
         class_log_likelihood: [N, C] log p(features | class), best orientation mixture.
-        posterior: [N, C + 1] posterior over the classes and, last, background.
+        posterior: [N, C + 1] posterior over the classes and, last, no object of the vocabulary
+            (background, or a kind of object it does not list).
         swapped: [N, C] bool, True where the class fits better with the visible long side as its width.
         background_log_likelihood: [N] log p(features | background).
+        other_log_likelihood: [N, O] log p(features | kind) of the kinds the vocabulary does not
+            list (`ShapeModel.other_names`).
     """
 
     class_log_likelihood: np.ndarray
     posterior: np.ndarray
     swapped: np.ndarray
     background_log_likelihood: np.ndarray | None = None
+    other_log_likelihood: np.ndarray | None = None
 
     @property
     def background(self) -> np.ndarray:  # [N]
@@ -341,18 +357,25 @@ class ShapeModel:
     def __init__(self, vocab, prior: ShapePrior | None = None):
         self.vocab = vocab
         self.prior = prior or ShapePrior.load()
-        mean, std = vocab.size_priors()  # [C, 3] w, l, h
-        self.mean_lwh = mean[:, [1, 0, 2]]
-        self.std_lwh = std[:, [1, 0, 2]].copy()
-        for c, name in enumerate(vocab.names):
-            if name in self.prior.size_std:
-                self.std_lwh[c] = np.asarray(self.prior.size_std[name], float)[[1, 0, 2]]
         p = self.prior
+        # Kinds of object the prior knows (fitted size, frequency) that the vocabulary lacks:
+        # scored after the vocabulary's classes, counted as "no object of the vocabulary".
+        listed = set(vocab.names)
+        self.other_names = [n for n in sorted(p.size_mean) if n not in listed and n in p.size_std and n in p.frequency]
+        self.names = list(vocab.names) + self.other_names  # every scored kind, vocabulary first
+        mean, std = vocab.size_priors()  # [C, 3] w, l, h
+        other_mean = np.array([p.size_mean[n] for n in self.other_names], float).reshape(-1, 3)
+        other_std = np.array([p.size_std[n] for n in self.other_names], float).reshape(-1, 3)
+        self.mean_lwh = np.concatenate([mean, other_mean])[:, [1, 0, 2]]
+        self.std_lwh = np.concatenate([std, other_std])[:, [1, 0, 2]].copy()
+        for c, name in enumerate(vocab.names):
+            if name in p.size_std:
+                self.std_lwh[c] = np.asarray(p.size_std[name], float)[[1, 0, 2]]
         self._rough_log_factor = np.log([p.rough_class_likelihood.get(n, p.rough_rigid_likelihood if n in p.rigid_classes
-                                                                     else 1.0) for n in vocab.names])
-        freq = np.array([self.prior.frequency.get(n, self.prior.default_frequency) for n in vocab.names], float)
+                                                                     else 1.0) for n in self.names])
+        freq = np.array([p.frequency.get(n, p.default_frequency) for n in self.names], float)
         freq = freq / freq.sum()
-        self.log_class_prior = self.prior.frequency_power * np.log(freq)
+        self.log_class_prior = p.frequency_power * np.log(freq)
 
     def _dim_terms(self, v: np.ndarray, mean: np.ndarray, std: np.ndarray, noise: float):
         """Return log densities [N, C] of visible extents v [N] being the full extent, and being cut short."""
@@ -381,7 +404,7 @@ class ShapeModel:
         # returns nothing, roofs missed end-on) are mixed in half and half.
         hist = p.histograms.get("visible_height")
         if hist is not None:
-            for c, name in enumerate(self.vocab.names):
+            for c, name in enumerate(self.names):
                 if sum(hist.counts.get(name, ())) >= p.min_class_samples:
                     model[:, c] = np.logaddexp(model[:, c], hist.log_density(h, name, p.smoothing)) - math.log(2.0)
         return model
@@ -419,9 +442,10 @@ class ShapeModel:
             axis_known: [N] bool, True where the visible length is known to lie along the object's
                 length (a moving track): the swapped footprint orientation is then not tried.
         """
-        C = len(self.vocab)
+        C, O = len(self.vocab), len(self.other_names)
         if not features:
-            return ShapeScores(np.zeros((0, C)), np.zeros((0, C + 1)), np.zeros((0, C), bool), np.zeros(0))
+            return ShapeScores(np.zeros((0, C)), np.zeros((0, C + 1)), np.zeros((0, C), bool), np.zeros(0),
+                               np.zeros((0, O)))
         p = self.prior
         lwh = np.array([f.visible_lwh for f in features], float)
         values = {"log_length": np.log(lwh[:, 0]), "log_width": np.log(lwh[:, 1]), "height": lwh[:, 2]}
@@ -442,7 +466,7 @@ class ShapeModel:
             known = x >= 0 if name == "speed" else np.ones(len(x), bool)
             n_known = np.maximum(np.bincount(owner[known], minlength=len(features)), 1).astype(float)
             average = lambda a: np.bincount(owner[known], a, minlength=len(features)) / n_known  # noqa: E731
-            for c, cls_name in enumerate(self.vocab.names):
+            for c, cls_name in enumerate(self.names):
                 shape[:, c] += average(hist.log_density(x[known], cls_name, p.smoothing))
             bg_ll += average(hist.log_density(x[known], "background"))
         # The background's visible size, as densities in metres (d log x / dx = 1 / x). Foliage
@@ -455,9 +479,11 @@ class ShapeModel:
         obj_share, bg_share = p.high_point_share
         high_obj = np.where(high, math.log(obj_share), math.log(1 - obj_share))
         bg_ll += np.where(high, math.log(bg_share), math.log(1 - bg_share))
-        class_ll = size + shape + high_obj[:, None] + np.where(rough[:, None], self._rough_log_factor[None], 0.0)
+        kind_ll = size + shape + high_obj[:, None] + np.where(rough[:, None], self._rough_log_factor[None], 0.0)
         pi_bg = p.background_prior if background_prior is None else float(background_prior)
-        return ShapeScores(class_ll, self._posterior(class_ll, bg_ll, pi_bg), swapped, bg_ll)
+        class_ll, other_ll = kind_ll[:, :C], kind_ll[:, C:]
+        posterior, _ = self._posterior(class_ll, bg_ll, pi_bg, other_ll)
+        return ShapeScores(class_ll, posterior, swapped[:, :C], bg_ll, other_ll)
 
     def _any_size_log_density(self, lwh: np.ndarray) -> np.ndarray:
         """Return log densities [N] (metres) of visible sizes under a scale-free prior: log length and
@@ -466,12 +492,17 @@ class ShapeModel:
         log_w = -np.log(lwh[:, 1]) - math.log(math.log(6.0 / 0.05))
         return log_l + log_w - math.log(self.prior.height_cut)
 
-    def _posterior(self, class_ll: np.ndarray, bg_ll: np.ndarray, pi_bg: float) -> np.ndarray:
-        joint = np.concatenate([class_ll + self.log_class_prior[None] + math.log(1 - pi_bg),
-                                (bg_ll + math.log(pi_bg))[:, None]], axis=1)
+    def _posterior(self, class_ll: np.ndarray, bg_ll: np.ndarray, pi_bg: float,
+                   other_ll: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Return the posterior [N, C + 1] (last: background or an unlisted kind) and that of background alone [N]."""
+        other_ll = np.zeros((len(class_ll), 0)) if other_ll is None else other_ll
+        joint = np.concatenate([np.concatenate([class_ll, other_ll], axis=1) + self.log_class_prior[None]
+                                + math.log(1 - pi_bg), (bg_ll + math.log(pi_bg))[:, None]], axis=1)
         joint -= joint.max(axis=1, keepdims=True)
         posterior = np.exp(joint)
-        return posterior / posterior.sum(axis=1, keepdims=True)
+        posterior /= posterior.sum(axis=1, keepdims=True)
+        C = class_ll.shape[1]
+        return np.concatenate([posterior[:, :C], posterior[:, C:].sum(1, keepdims=True)], axis=1), posterior[:, -1]
 
     def fit_background_prior(self, features: list[ShapeFeatures], iterations: int = 20,
                              bounds: tuple[float, float] = (0.05, 0.95),
@@ -489,8 +520,9 @@ class ShapeModel:
             return pi
         scores = self.score(features, pi, views, axis_known)
         for _ in range(iterations):
-            posterior = self._posterior(scores.class_log_likelihood, scores.background_log_likelihood, pi)
-            new = float(np.clip(posterior[:, -1].mean(), *bounds))
+            _, background = self._posterior(scores.class_log_likelihood, scores.background_log_likelihood, pi,
+                                            scores.other_log_likelihood)
+            new = float(np.clip(background.mean(), *bounds))
             if abs(new - pi) < 1e-4:
                 return new
             pi = new

@@ -77,6 +77,9 @@ def test_prior_file_errors(tmp_path):
     bad.write_text("colour: red\n")
     with pytest.raises(ConfigError, match="unknown key\\(s\\) colour"):
         ShapePrior.load(bad)
+    bad.write_text("size_mean: {wheelchair: [0.7, 1.1]}\n")
+    with pytest.raises(ConfigError, match=r"p.yaml: size_mean: expected 3 positive numbers \(w, l, h\) per class"):
+        ShapePrior.load(bad)
     with pytest.raises(ConfigError, match="cannot read shape prior"):
         ShapePrior.load(tmp_path / "absent.yaml")
 
@@ -143,3 +146,29 @@ def test_an_unmeasured_speed_adds_no_term(model):
     assert ShapeFeatures.from_dict({**f.to_dict(), "speed": 8.0}).speed == 8.0
     legacy = {k: v for k, v in f.to_dict().items() if k != "speed"}  # proposals written before the feature
     assert ShapeFeatures.from_dict(legacy).speed == -1.0
+
+
+def test_kinds_the_vocabulary_does_not_list_count_as_no_object_of_it(model):
+    import dataclasses
+
+    assert model.other_names == ["stroller", "wheelchair"]
+    ped = model.vocab.names.index("pedestrian")
+    # A wheelchair with its occupant, fully seen (1.1 x 0.68 x 1.3 m), rolling slowly: a
+    # pedestrian is the vocabulary's nearest class, but no object of it is likelier.
+    wheelchair = _f(1.1, 0.68, 1.3).replace(speed=0.8)
+    s = model.score([wheelchair])
+    assert s.posterior[0, -1] > 0.5 > s.posterior[0, ped]
+    assert s.other_log_likelihood.shape == (1, 2) and s.class_log_likelihood.shape == (1, len(model.vocab))
+    np.testing.assert_allclose(s.posterior.sum(1), 1.0)
+    # Listed, it is named.
+    listed = ShapeModel(Vocabulary.load(extra_classes=["wheelchair"]))
+    assert listed.other_names == ["stroller"]
+    named = listed.score([wheelchair]).posterior[0]
+    assert listed.vocab.names[int(np.argmax(named[:-1]))] == "wheelchair" and named[-1] < 0.5
+    # A prior without fitted means knows no other kinds: the same cluster is a pedestrian.
+    plain = ShapeModel(model.vocab, dataclasses.replace(model.prior, size_mean={}))
+    assert plain.other_names == []
+    assert plain.score([wheelchair]).posterior[0, ped] > 0.5
+    # A walking pedestrian stays one.
+    walker = model.score([_f(0.7, 0.6, 1.75).replace(speed=1.3)]).posterior[0]
+    assert walker[ped] > 0.8
