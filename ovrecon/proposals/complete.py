@@ -190,7 +190,8 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
         centers = np.array([[*d.fit.center, 0.0] for d in dets]).reshape(-1, 3)
         centers_global = sample.T_global_ego.apply(centers)[:, :2] if len(dets) else np.zeros((0, 2))
         frames.append([TrackInput(c, (R[:2, :2] @ d.velocity) if d.velocity.any() else np.zeros(2),
-                                  d.fit.length * d.fit.width, _static_speed_bound(d, config))
+                                  d.fit.length * d.fit.width, _static_speed_bound(d, config),
+                                  d.features.visible_lwh[2])
                        for c, d in zip(centers_global, dets)])
         counts["clusters"] += len(dets)
     times = [(s.timestamp - samples[0].timestamp) / 1e6 for s in samples] if samples else []

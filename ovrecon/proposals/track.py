@@ -38,6 +38,11 @@ class TrackConfig:
         max_misses: a track ends after this many keyframes in a row without a detection.
         position_std: measurement std of a detection's centre (partial views move it).
         velocity_std: measurement std of a sweep-derived velocity (m/s).
+        height_gate, height_gate_area: a track whose median footprint is at most
+            `height_gate_area` (m^2: a pedestrian, a cyclist) takes no detection whose visible height
+            differs from the median of its hits' by more than `height_gate` (m): a 4 m pole does not
+            continue a pedestrian's track. Larger objects show parts of their height (a trailer's
+            side behind a parked car), so their tracks are not gated.
         static_velocity_share: a detection whose sweeps found no motion (`TrackInput.max_speed`)
             measures a zero velocity with this share of its speed bound as std.
         accel_std: process noise (m/s^2) of the constant-velocity model.
@@ -57,6 +62,8 @@ class TrackConfig:
     position_std: float = 0.4
     velocity_std: float = 1.0
     static_velocity_share: float = 0.5
+    height_gate: float = 1.5
+    height_gate_area: float = 1.5
     accel_std: float = 2.0
     moving_speed: float = 1.0
     moving_distance: float = 1.5
@@ -65,7 +72,8 @@ class TrackConfig:
     small_moving_distance: float = 0.8
 
     def __post_init__(self):
-        for name in ("gate", "new_track_gate", "position_std", "velocity_std", "static_velocity_share", "accel_std"):
+        for name in ("gate", "new_track_gate", "position_std", "velocity_std", "static_velocity_share", "height_gate",
+                     "height_gate_area", "accel_std"):
             if not float(getattr(self, name)) > 0:
                 raise ConfigError(f"TrackConfig.{name}: must be > 0, got {getattr(self, name)}")
         if int(self.max_misses) < 0:
@@ -90,6 +98,7 @@ class TrackInput:
     velocity: np.ndarray  # [2]
     area: float
     max_speed: float = math.inf
+    height: float = math.nan  # visible height (m) above the ground; NaN: unknown
 
 
 @dataclass(eq=False)
@@ -105,6 +114,8 @@ class Track:
     area: float = 0.0
     centers: list[np.ndarray] = field(default_factory=list)  # filtered global centre after each hit
     times: list[float] = field(default_factory=list)
+    heights: list[float] = field(default_factory=list)  # visible heights of the hits (known ones)
+    areas: list[float] = field(default_factory=list)  # footprint areas of the hits
 
     @property
     def velocity(self) -> np.ndarray:
@@ -138,6 +149,15 @@ def _velocity_measurement(det: TrackInput, config: TrackConfig) -> float | None:
     if np.any(det.velocity):
         return config.velocity_std
     return config.static_velocity_share * det.max_speed if math.isfinite(det.max_speed) else None
+
+
+def _height_change(tracks: list[Track], dets: list[TrackInput], max_area: float) -> np.ndarray:
+    """Return [T, D] |detection height - median height of the track's hits| (m) for tracks whose
+    median footprint is at most `max_area` (m^2), NaN elsewhere and where a height is unknown."""
+    track_h = np.array([np.median(tr.heights) if tr.heights and np.median(tr.areas) <= max_area else math.nan
+                        for tr in tracks], float)
+    det_h = np.array([d.height for d in dets], float)
+    return np.abs(track_h[:, None] - det_h[None])
 
 
 def _update(track: Track, det: TrackInput, config: TrackConfig) -> None:
@@ -193,7 +213,8 @@ def track_detections(frames: list[list[TrackInput]], times: list[float],
                               for tr in active])
             cost = dist + config.size_weight * size
             big = 1e6
-            cost = np.where(dist <= gates[:, None], cost, big)
+            ok = (dist <= gates[:, None]) & ~(_height_change(active, dets, config.height_gate_area) > config.height_gate)
+            cost = np.where(ok, cost, big)
             rows, cols = linear_sum_assignment(cost)
             matches = [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < big]
         taken_tracks = {r for r, _ in matches}
@@ -204,6 +225,9 @@ def track_detections(frames: list[list[TrackInput]], times: list[float],
             track.hits.append((k, c))
             track.misses = 0
             track.area = max(track.area, det.area)
+            track.areas.append(float(det.area))
+            if math.isfinite(det.height):
+                track.heights.append(float(det.height))
             track.centers.append(track.state[:2].copy())
             track.times.append(float(t))
         still = []
@@ -224,6 +248,9 @@ def track_detections(frames: list[list[TrackInput]], times: list[float],
             track.has_velocity = velocity_std is not None
             track.hits.append((k, c))
             track.area = det.area
+            track.areas.append(float(det.area))
+            if math.isfinite(det.height):
+                track.heights.append(float(det.height))
             track.centers.append(det.center.copy())
             track.times.append(float(t))
             active.append(track)

@@ -109,3 +109,21 @@ def test_a_static_detection_keeps_its_track_from_leaping_to_a_passer_by():
 def test_static_velocity_share_must_be_positive():
     with pytest.raises(ConfigError, match=r"TrackConfig.static_velocity_share: must be > 0, got 0"):
         TrackConfig(static_velocity_share=0)
+
+
+def test_a_detection_of_another_height_does_not_continue_a_track():
+    times = [0.0, 0.5, 1.0]
+    # A pedestrian (1.8 m) missed at keyframe 1, where a 4 m pole stands 1 m away.
+    ped = lambda x: TrackInput(np.array([x, 0.0]), np.zeros(2), 0.4, height=1.8)  # noqa: E731
+    pole = TrackInput(np.array([1.0, 0.0]), np.zeros(2), 0.3, height=4.0)
+    tracks = track_detections([[ped(0.0)], [pole], [ped(0.2)]], times)
+    assert [tr.hits for tr in tracks] == [[(0, 0), (2, 0)], [(1, 0)]]
+    assert tracks[0].heights == [1.8, 1.8]
+    # Unknown heights (NaN) are no reason to part.
+    unknown = TrackInput(np.array([1.0, 0.0]), np.zeros(2), 0.3)
+    assert len(track_detections([[ped(0.0)], [unknown]], times[:2])) == 1
+    # A large object's track is not gated: a trailer's side seen over a parked car is 1.6 m tall.
+    trailer = lambda h: TrackInput(np.array([0.0, 0.0]), np.zeros(2), 30.0, height=h)  # noqa: E731
+    assert len(track_detections([[trailer(3.9)], [trailer(1.6)]], times[:2])) == 1
+    with pytest.raises(ConfigError, match=r"TrackConfig.height_gate: must be > 0, got -1"):
+        TrackConfig(height_gate=-1)
