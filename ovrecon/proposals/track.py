@@ -39,10 +39,11 @@ class TrackConfig:
         position_std: measurement std of a detection's centre (partial views move it).
         velocity_std: measurement std of a sweep-derived velocity (m/s).
         height_gate, height_gate_area: a track whose median footprint is at most
-            `height_gate_area` (m^2: a pedestrian, a cyclist) takes no detection whose visible height
-            differs from the median of its hits' by more than `height_gate` (m): a 4 m pole does not
-            continue a pedestrian's track. Larger objects show parts of their height (a trailer's
-            side behind a parked car), so their tracks are not gated.
+            `height_gate_area` (m^2: a pedestrian, a cyclist) takes no detection as small whose
+            visible height differs from the median of its hits' by more than `height_gate` (m): a
+            4 m pole does not continue a pedestrian's track. Larger objects show parts of their
+            height (a trailer's side behind a parked car, a distant bus's corner), so they are not
+            gated, neither as tracks nor as detections.
         static_velocity_share: a detection whose sweeps found no motion (`TrackInput.max_speed`)
             measures a zero velocity with this share of its speed bound as std.
         accel_std: process noise (m/s^2) of the constant-velocity model.
@@ -152,11 +153,12 @@ def _velocity_measurement(det: TrackInput, config: TrackConfig) -> float | None:
 
 
 def _height_change(tracks: list[Track], dets: list[TrackInput], max_area: float) -> np.ndarray:
-    """Return [T, D] |detection height - median height of the track's hits| (m) for tracks whose
-    median footprint is at most `max_area` (m^2), NaN elsewhere and where a height is unknown."""
+    """Return [T, D] |detection height - median height of the track's hits| (m) for tracks whose median
+    footprint and detections whose footprint are at most `max_area` (m^2), NaN elsewhere and where a
+    height is unknown."""
     track_h = np.array([np.median(tr.heights) if tr.heights and np.median(tr.areas) <= max_area else math.nan
                         for tr in tracks], float)
-    det_h = np.array([d.height for d in dets], float)
+    det_h = np.array([d.height if d.area <= max_area else math.nan for d in dets], float)
     return np.abs(track_h[:, None] - det_h[None])
 
 

@@ -125,5 +125,9 @@ def test_a_detection_of_another_height_does_not_continue_a_track():
     # A large object's track is not gated: a trailer's side seen over a parked car is 1.6 m tall.
     trailer = lambda h: TrackInput(np.array([0.0, 0.0]), np.zeros(2), 30.0, height=h)  # noqa: E731
     assert len(track_detections([[trailer(3.9)], [trailer(1.6)]], times[:2])) == 1
+    # Nor is a large detection: a distant bus's corner (small) and then its side (large).
+    corner = TrackInput(np.array([0.0, 0.0]), np.zeros(2), 0.5, height=1.4)
+    side = TrackInput(np.array([0.5, 0.0]), np.zeros(2), 12.0, height=3.4)
+    assert len(track_detections([[corner], [side]], times[:2])) == 1
     with pytest.raises(ConfigError, match=r"TrackConfig.height_gate: must be > 0, got -1"):
         TrackConfig(height_gate=-1)
