@@ -172,3 +172,14 @@ def test_kinds_the_vocabulary_does_not_list_count_as_no_object_of_it(model):
     # A walking pedestrian stays one.
     walker = model.score([_f(0.7, 0.6, 1.75).replace(speed=1.3)]).posterior[0]
     assert walker[ped] > 0.8
+    # A vocabulary of cars and pedestrians alone does not call a truck a car.
+    full = Vocabulary.load()
+    small = Vocabulary(tuple(c for c in full.classes if c.name in ("car", "pedestrian")), full.templates,
+                       full.template_set, full.extras)
+    two = ShapeModel(small, model.prior)
+    assert "truck" in two.other_names and "car" not in two.other_names
+    back = _f(2.3, 2.0, 2.4).replace(speed=8.0)  # a box truck seen end-on at traffic speed
+    car = small.names.index("car")
+    truck = two.score([back]).posterior[0]
+    assert truck[-1] > 0.9 > 0.1 > truck[car]
+    assert ShapeModel(small, dataclasses.replace(model.prior, size_mean={})).score([back]).posterior[0, car] > 0.9
