@@ -207,7 +207,8 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
     for n, (track, summary) in enumerate(zip(tracks, summaries)):
         p_bg = float(scores.background[n])
         if p_bg >= completion.background_threshold:
-            counts["background"] += 1
+            # an object of a kind the vocabulary does not list (a wheelchair), or clutter
+            counts["unlisted_kind" if scores.unlisted[n] > p_bg / 2 else "background"] += 1
             continue
         c = int(np.argmax(scores.posterior[n, :-1]))
         swapped = False if summary.axis_known else bool(scores.swapped[n, c])

@@ -333,6 +333,7 @@ class ShapeScores:
         background_log_likelihood: [N] log p(features | background).
         other_log_likelihood: [N, O] log p(features | kind) of the kinds the vocabulary does not
             list (`ShapeModel.other_names`).
+        unlisted: [N] the share of the last outcome's posterior that is such a kind, not clutter.
     """
 
     class_log_likelihood: np.ndarray
@@ -340,6 +341,7 @@ class ShapeScores:
     swapped: np.ndarray
     background_log_likelihood: np.ndarray | None = None
     other_log_likelihood: np.ndarray | None = None
+    unlisted: np.ndarray | None = None
 
     @property
     def background(self) -> np.ndarray:  # [N]
@@ -445,7 +447,7 @@ class ShapeModel:
         C, O = len(self.vocab), len(self.other_names)
         if not features:
             return ShapeScores(np.zeros((0, C)), np.zeros((0, C + 1)), np.zeros((0, C), bool), np.zeros(0),
-                               np.zeros((0, O)))
+                               np.zeros((0, O)), np.zeros(0))
         p = self.prior
         lwh = np.array([f.visible_lwh for f in features], float)
         values = {"log_length": np.log(lwh[:, 0]), "log_width": np.log(lwh[:, 1]), "height": lwh[:, 2]}
@@ -482,8 +484,9 @@ class ShapeModel:
         kind_ll = size + shape + high_obj[:, None] + np.where(rough[:, None], self._rough_log_factor[None], 0.0)
         pi_bg = p.background_prior if background_prior is None else float(background_prior)
         class_ll, other_ll = kind_ll[:, :C], kind_ll[:, C:]
-        posterior, _ = self._posterior(class_ll, bg_ll, pi_bg, other_ll)
-        return ShapeScores(class_ll, posterior, swapped[:, :C], bg_ll, other_ll)
+        posterior, background = self._posterior(class_ll, bg_ll, pi_bg, other_ll)
+        unlisted = np.clip(posterior[:, -1] - background, 0.0, 1.0)
+        return ShapeScores(class_ll, posterior, swapped[:, :C], bg_ll, other_ll, unlisted)
 
     def _any_size_log_density(self, lwh: np.ndarray) -> np.ndarray:
         """Return log densities [N] (metres) of visible sizes under a scale-free prior: log length and

@@ -158,6 +158,7 @@ def test_kinds_the_vocabulary_does_not_list_count_as_no_object_of_it(model):
     wheelchair = _f(1.1, 0.68, 1.3).replace(speed=0.8)
     s = model.score([wheelchair])
     assert s.posterior[0, -1] > 0.5 > s.posterior[0, ped]
+    assert s.unlisted[0] > s.posterior[0, -1] / 2  # mostly a wheelchair, not clutter
     assert s.other_log_likelihood.shape == (1, 2) and s.class_log_likelihood.shape == (1, len(model.vocab))
     np.testing.assert_allclose(s.posterior.sum(1), 1.0)
     # Listed, it is named.
