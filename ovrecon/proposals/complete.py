@@ -52,14 +52,16 @@ class CompletionConfig:
     """How tracks become proposals.
 
     Attributes:
-        background_threshold: tracks whose background posterior is at least this are dropped.
+        background_threshold: tracks whose posterior of being no object of the vocabulary
+            (clutter or an unlisted kind) is at least this are dropped. Chosen on the tuning
+            datasets (docs/quality.md): 0.25-0.35 name best, 0.5 keeps more doubtful tracks.
         fill_gaps: place a track's box into the keyframes between its hits where it was missed.
         gap_score: score factor of a box placed into a gap (no points of its own there).
         nms_iou, nms_cover: a keyframe's proposal is dropped when its footprint IoU with a better one
             exceeds `nms_iou`, or more than `nms_cover` of the smaller footprint lies inside it.
     """
 
-    background_threshold: float = 0.5
+    background_threshold: float = 0.35
     fill_gaps: bool = True
     gap_score: float = 0.8
     nms_iou: float = 0.3
