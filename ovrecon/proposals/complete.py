@@ -118,12 +118,12 @@ def _static_speed_bound(det: Detection, config: ClusterConfig) -> float:
     if det.velocity.any() or lag is None or len(lag) == 0:
         return math.inf
     span = float(np.ptp(lag))
+    if span < config.speed_min_span:  # a single sweep (the real keyframe) needs no principal axes
+        return math.inf
     threshold = motion_shift_threshold(det.points, config)
     # A large object's visible centroid is no measure of its motion: a bus passing beside the ego
     # shows 2.8 of its 5.4 m/s as the side it shows is cut by the view.
-    if span < config.speed_min_span or threshold >= config.motion_min_shift:
-        return math.inf
-    return threshold / span
+    return math.inf if threshold >= config.motion_min_shift else threshold / span
 
 
 def _velocity_in_ego(sample, velocity_global: np.ndarray) -> np.ndarray:

@@ -112,11 +112,15 @@ class Track:
     cov: np.ndarray = field(default_factory=lambda: np.eye(4))
     misses: int = 0
     has_velocity: bool = False
-    area: float = 0.0
     centers: list[np.ndarray] = field(default_factory=list)  # filtered global centre after each hit
     times: list[float] = field(default_factory=list)
     heights: list[float] = field(default_factory=list)  # visible heights of the hits (known ones)
     areas: list[float] = field(default_factory=list)  # footprint areas of the hits
+
+    @property
+    def area(self) -> float:
+        """The largest visible footprint area of the track's hits (m^2)."""
+        return max(self.areas, default=0.0)
 
     @property
     def velocity(self) -> np.ndarray:
@@ -160,6 +164,16 @@ def _height_change(tracks: list[Track], dets: list[TrackInput], max_area: float)
                         for tr in tracks], float)
     det_h = np.array([d.height if d.area <= max_area else math.nan for d in dets], float)
     return np.abs(track_h[:, None] - det_h[None])
+
+
+def _add_hit(track: Track, k: int, c: int, det: TrackInput, center: np.ndarray, t: float) -> None:
+    """Record detection `c` of keyframe `k` (time `t`) as a hit of `track`, filtered centre `center`."""
+    track.hits.append((k, c))
+    track.areas.append(float(det.area))
+    if math.isfinite(det.height):
+        track.heights.append(float(det.height))
+    track.centers.append(np.array(center, float))
+    track.times.append(float(t))
 
 
 def _update(track: Track, det: TrackInput, config: TrackConfig) -> None:
@@ -224,14 +238,8 @@ def track_detections(frames: list[list[TrackInput]], times: list[float],
         for r, c in matches:
             track, det = active[r], dets[c]
             _update(track, det, config)
-            track.hits.append((k, c))
             track.misses = 0
-            track.area = max(track.area, det.area)
-            track.areas.append(float(det.area))
-            if math.isfinite(det.height):
-                track.heights.append(float(det.height))
-            track.centers.append(track.state[:2].copy())
-            track.times.append(float(t))
+            _add_hit(track, k, c, det, track.state[:2], t)
         still = []
         for r, track in enumerate(active):
             if r not in taken_tracks:
@@ -248,13 +256,7 @@ def track_detections(frames: list[list[TrackInput]], times: list[float],
             v_var = (velocity_std if velocity_std is not None else 10.0) ** 2
             track.cov = np.diag([config.position_std ** 2] * 2 + [v_var] * 2)
             track.has_velocity = velocity_std is not None
-            track.hits.append((k, c))
-            track.area = det.area
-            track.areas.append(float(det.area))
-            if math.isfinite(det.height):
-                track.heights.append(float(det.height))
-            track.centers.append(det.center.copy())
-            track.times.append(float(t))
+            _add_hit(track, k, c, det, det.center, t)
             active.append(track)
     tracks = finished + active
     tracks.sort(key=lambda tr: tr.id)
