@@ -415,6 +415,48 @@ def _gaps(empty: np.ndarray, need: int) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(starts, ends) if b - a >= need]
 
 
+def split_overhangs(members: np.ndarray, xyz: np.ndarray, height: np.ndarray,
+                    config: ClusterConfig) -> tuple[list[np.ndarray], list[bool]]:
+    """Return `members` with the low objects standing under an overhang split off, and which pieces are such objects.
+
+    DBSCAN in (x, y) joins a pedestrian walking under a tree's crown, an awning or a signboard
+    to what hangs above. Within the cluster, points are connected again in (x, y, height x
+    eps / gap) (`dbscan_eps`, `overhang_gap`), so that points one above the other connect
+    only when less than the gap apart. A component that then stands apart is split off when
+    it stands on the ground (lowest point at most `max_bottom` up), has `min_points` points,
+    is no taller than `overhang_max_top` and no longer than `overhang_max_extent`, and
+    everything of the cluster over its footprint (grown by eps) starts at least the gap above
+    its top. The rest stays one piece: a trailer's wheels under its body, an excavator's
+    tracks under its boom are nearer than that to what hangs over them.
+    """
+    eps, gap, max_top = config.dbscan_eps, config.overhang_gap, config.overhang_max_top
+    if gap <= 0 or len(members) < 2 * config.min_points or float(height.min()) > max_top \
+            or float(height.max()) < max_top + gap:
+        return [members], [False]
+    scaled = np.column_stack([xyz[:, :2], height * (eps / gap)])
+    voxels, voxel_of_point = voxel_downsample(scaled, config.voxel_size)
+    labels = cluster_dbscan(voxels, eps, 1)[voxel_of_point]
+    pieces, rest = [], np.ones(len(members), bool)
+    for label in np.unique(labels[labels >= 0]):
+        part = labels == label
+        top = float(height[part].max())
+        if (top > max_top or float(height[part].min()) > config.max_bottom or part.sum() < config.min_points
+                or part.all()):
+            continue
+        xy = xyz[part, :2]
+        along, across = principal_frame(xy)
+        if max(np.ptp(along), np.ptp(across)) > config.overhang_max_extent:
+            continue
+        lo, hi = xy.min(axis=0) - eps, xy.max(axis=0) + eps
+        above = ~part & np.all((xyz[:, :2] >= lo) & (xyz[:, :2] <= hi), axis=1)
+        if above.any() and float(height[above].min()) >= top + gap:
+            pieces.append(members[part])
+            rest &= ~part
+    if not pieces:
+        return [members], [False]
+    return [members[rest]] + pieces, [False] + [True] * len(pieces)
+
+
 def split_at_steps(members: np.ndarray, xy: np.ndarray, height: np.ndarray, min_step: float,
                    min_length: float) -> list[np.ndarray]:
     """Return `members` split where their roof line steps by at least `min_step` (m) along the long axis.
@@ -596,7 +638,7 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
     # then split at gaps (objects in one lane at one speed smear into each other before that).
     moved = points.copy()
     velocity_of = np.zeros((len(points), 2))
-    groups = []
+    groups, overhung = [], []
     # Consecutive returns of one ring of the keyframe's sweep on one surface: a gap they span is
     # the scan's spacing, not space between two objects (`split_at_gaps`). Only where that sweep
     # is all there is: earlier sweeps, seen from elsewhere along the ego's path, fill the spacing
@@ -626,8 +668,12 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
                 velocity_of[members] = velocity
         for piece in split_at_gaps(members, moved[members, :2], config.split_gap, config.split_min_length,
                                    member_links):
-            groups += split_at_steps(piece, moved[piece, :2], height[piece], config.split_step, config.split_step_length)
-    for members in groups:
+            for part in split_at_steps(piece, moved[piece, :2], height[piece], config.split_step,
+                                       config.split_step_length):
+                parts, under = split_overhangs(part, moved[part], height[part], config)
+                groups += parts
+                overhung += under
+    for members, under in zip(groups, overhung):
         if len(members) < config.min_points:
             continue
         xyz, h = moved[members], height[members]
@@ -641,8 +687,9 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
         scan = members[own_sweep[members]]
         roughness = (ring_roughness(points[scan], pre.ring[scan], sensor_xyz, config.roughness_max_step,
                                     config.roughness_min_triplets) if len(scan) else ROUGHNESS_UNKNOWN)
-        features = shape_features(xyz, h, np.asarray(fit.center, float), fit.yaw, pre.high_xy, speed=speed,
-                                  roughness=roughness)
+        # What rises above an object split from its overhang is the overhang's.
+        features = shape_features(xyz, h, np.asarray(fit.center, float), fit.yaw, None if under else pre.high_xy,
+                                  speed=speed, roughness=roughness)
         occluded = bool(h.min() > config.max_bottom) and occluded_below(
             points, height, np.asarray(fit.center, float), float(h.min()), config.occlusion_azimuth)
         detections.append(Detection(xyz, h, fit, bottom, float(xyz[:, 2].max()), features, velocity, occluded,

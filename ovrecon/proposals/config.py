@@ -75,6 +75,10 @@ class ClusterConfig:
         split_step, split_step_length: a cluster is also split where its roof line steps by at least
             `split_step` (m) with at least `split_step_length` (m) on either side (a car beside a
             trailer; a truck's cab-to-box step is ~0.5 m, a car's hood-to-roof ~0.7 m). 0 disables.
+        overhang_gap, overhang_max_top, overhang_max_extent: a low object (at most
+            `overhang_max_top` m tall and `overhang_max_extent` m long) under an overhang that
+            starts at least `overhang_gap` m above its top (a pedestrian under a tree's crown, an
+            awning) is split from it (`split_overhangs`); 0 disables.
         occlusion_azimuth: a cluster whose lowest point fails the bottom test passes it when at
             least 3 returns within this many degrees of its azimuth, nearer to the sensor, lie
             below that point (its legs or wheels are hidden behind a parked car, not floating).
@@ -148,6 +152,9 @@ class ClusterConfig:
     split_link_range: float = 1.0
     split_step: float = 1.5
     split_step_length: float = 1.5
+    overhang_gap: float = 0.8
+    overhang_max_top: float = 2.3
+    overhang_max_extent: float = 2.5
     occlusion_azimuth: float = 2.0
     bottom_slope: float = 0.02
     motion_min_sweep_points: int = 5
@@ -182,6 +189,9 @@ class ClusterConfig:
         if self.split_link_step < 0 or not self.split_link_range > 0:
             raise ConfigError(f"ClusterConfig: split_link_step must be >= 0 and split_link_range > 0, "
                               f"got {self.split_link_step} and {self.split_link_range}")
+        if self.overhang_gap < 0 or not (self.overhang_max_top > 0 and self.overhang_max_extent > 0):
+            raise ConfigError(f"ClusterConfig: overhang_gap must be >= 0 and overhang_max_top, overhang_max_extent > 0, "
+                              f"got {self.overhang_gap}, {self.overhang_max_top} and {self.overhang_max_extent}")
         if self.voxel_size < 0:
             raise ConfigError(f"ClusterConfig.voxel_size: must be >= 0, got {self.voxel_size}")
         if self.backend not in ("auto", "open3d", "sklearn"):

@@ -201,3 +201,61 @@ def test_a_moving_tracks_box_moves_its_sweeps_with_the_tracks_velocity():
                          time_lag=lags)
     box = _box_from_points(standing, 0.0, 0.7, 0.7, 1.7, sensor, np.array([3.5, 0.0]))
     assert box.center[0] == pytest.approx(12.05, abs=0.02) and box.wlh[1] == pytest.approx(0.7, abs=0.02)
+
+
+def _tree_over(person_xy, rng, person_top=1.8):
+    """Points (xyz with z = height) and heights of a pedestrian under a tree's crown, the trunk 1.2 m away."""
+    person = np.c_[rng.uniform(-0.25, 0.25, (150, 2)) + person_xy, rng.uniform(0.3, person_top, 150)]
+    trunk = np.c_[rng.normal(0.0, 0.05, (150, 2)) + [1.2, 0.0], rng.uniform(0.3, 3.2, 150)]
+    r, a = 1.6 * np.sqrt(rng.uniform(0, 1, 600)), rng.uniform(0, 2 * np.pi, 600)
+    crown = np.c_[1.2 + r * np.cos(a), r * np.sin(a), rng.uniform(3.2, 4.0, 600)]
+    xyz = np.vstack([person, trunk, crown])
+    return xyz, xyz[:, 2].copy()
+
+
+def test_split_overhangs_parts_a_pedestrian_from_the_crown_above():
+    from ovrecon.proposals.cluster import split_overhangs
+
+    rng = np.random.default_rng(4)
+    xyz, height = _tree_over(np.array([0.0, 0.0]), rng)
+    parts, under = split_overhangs(np.arange(len(xyz)), xyz, height, ClusterConfig())
+    assert [len(p) for p in parts] == [750, 150] and under == [False, True]
+    assert parts[1].tolist() == list(range(150))  # the pedestrian, whole
+    # without the split, or when the gap to the crown is under 0.8 m, one cluster as DBSCAN in (x, y) gave it
+    assert len(split_overhangs(np.arange(len(xyz)), xyz, height, ClusterConfig(overhang_gap=0.0))[0]) == 1
+    xyz, height = _tree_over(np.array([0.0, 0.0]), rng, person_top=2.5)
+    assert len(split_overhangs(np.arange(len(xyz)), xyz, height, ClusterConfig(overhang_max_top=2.6))[0]) == 1
+
+
+def test_split_overhangs_keeps_a_trailer_over_its_wheels_whole():
+    from ovrecon.proposals.cluster import split_overhangs
+
+    rng = np.random.default_rng(5)
+    body = rng.uniform([0, 0, 1.2], [12.0, 2.5, 3.9], (1500, 3))
+    wheels = rng.uniform([9.0, 0.1, 0.3], [11.0, 2.4, 1.05], (200, 3))  # under the body, 0.15 m below it
+    xyz = np.vstack([body, wheels])
+    parts, under = split_overhangs(np.arange(len(xyz)), xyz, xyz[:, 2].copy(), ClusterConfig())
+    assert len(parts) == 1 and under == [False]
+
+
+def test_detect_clusters_finds_a_pedestrian_under_a_tree_without_the_crowns_high_points():
+    from ovrecon.proposals.cluster import detect_clusters
+
+    rng = np.random.default_rng(6)
+    xyz, _ = _tree_over(np.array([0.0, 0.0]), rng)
+    xyz[:, :2] += [8.0, 5.0]
+    ground = np.c_[rng.uniform(-20, 20, (4000, 2)), rng.normal(0.0, 0.01, 4000)]
+    high = np.c_[rng.normal([9.2, 5.0], 0.6, (50, 2)), rng.uniform(4.7, 6.0, 50)]  # the crown's top, over both
+    dets = detect_clusters(np.vstack([ground, xyz, high]), ClusterConfig(nsweeps=1))
+    person = [d for d in dets if d.features.visible_lwh[2] < 2.0]
+    assert len(person) == 1 and len(person[0].points) == 150 and person[0].features.high_points == 0
+    tree = [d for d in dets if d.features.visible_lwh[2] > 3.0]
+    assert len(tree) == 1 and tree[0].features.high_points > 0
+
+
+def test_cluster_config_rejects_a_negative_overhang_gap():
+    from ovrecon.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"^ClusterConfig: overhang_gap must be >= 0 and overhang_max_top, "
+                                          r"overhang_max_extent > 0, got -1.0, 2.3 and 2.5$"):
+        ClusterConfig(overhang_gap=-1.0)
