@@ -24,7 +24,9 @@ HEADER = """\
 # from synthetic training datasets that are not used for reporting (see docs/quality.md).
 # size_mean: mean of the annotated (w, l, h) per class, used only for kinds a vocabulary does not list
 # (a vocabulary's classes keep its means, the nuScenes class means); size_std: std of the
-# annotated (w, l, h) per class (per annotation, so long-lived objects weigh more).
+# annotated (w, l, h) per class (per annotation, so long-lived objects weigh more); full_view_ratio:
+# the 90th percentile of visible over annotated footprint extent (w, l) per class, at most 1
+# (FULL_VIEW_QUANTILE: the best-seen views show what a fully seen object spans).
 # frequency: share of each class among LiDAR clusters matched to GT; background_prior: share of
 # clusters matched to no object; high_point_share: share of (object, background) clusters with >= 5
 # returns above 4.6 m over their footprint (ClusterConfig.high_point_height); histograms: counts of
@@ -34,6 +36,8 @@ HEADER = """\
 """
 
 HIGH_POINT_MIN = 5  # ShapePrior.high_point_min
+FULL_VIEW_QUANTILE = 90
+MIN_CLASS_CLUSTERS = 30  # matched clusters a class needs for its full_view_ratio
 
 
 def collect(roots, nsweeps: int = 10):
@@ -42,7 +46,7 @@ def collect(roots, nsweeps: int = 10):
     from ovrecon.proposals.config import ClusterConfig
 
     config = ClusterConfig(nsweeps=nsweeps)
-    rows = []  # (class or "background", features)
+    rows = []  # (class or "background", features, GT wlh or None)
     sizes = defaultdict(list)  # class -> GT wlh of every annotation
     for root in roots:
         dataset = open_dataset(root)
@@ -60,8 +64,9 @@ def collect(roots, nsweeps: int = 10):
                         n = int(a.box.contains(det.points, margin=0.2).sum())
                         if n > best_n:
                             best, best_n = a, n
-                    label = best.detection_class if best is not None and best_n >= 0.5 * len(det.points) else "background"
-                    rows.append((label, det.features))
+                    matched = best is not None and best_n >= 0.5 * len(det.points)
+                    rows.append((best.detection_class, det.features, best.box.wlh) if matched
+                                else ("background", det.features, None))
     return rows, sizes
 
 
@@ -98,9 +103,11 @@ def histogram(fs, name: str) -> list[int]:
 
 
 def summarise(rows, sizes) -> dict:
-    by = defaultdict(list)
-    for label, f in rows:
+    by, ratios = defaultdict(list), defaultdict(list)
+    for label, f, wlh in rows:
         by[label].append(f)
+        if wlh is not None:  # visible short / true width, visible long / true length
+            ratios[label].append((f.visible_lwh[1] / min(wlh[0], wlh[1]), f.visible_lwh[0] / max(wlh[0], wlh[1])))
     objects = [f for c, fs in by.items() if c != "background" for f in fs]
     background = by.get("background", [])
     counts = {c: len(fs) for c, fs in sorted(by.items()) if c != "background"}
@@ -115,10 +122,13 @@ def summarise(rows, sizes) -> dict:
                 for c, w in sorted(sizes.items()) if len(w) >= 10}
     size_mean = {c: [round(float(v), 3) for v in np.mean(np.array(w), axis=0)]
                  for c, w in sorted(sizes.items()) if len(w) >= 10}
+    full_view_ratio = {c: [round(float(min(1.0, v)), 3) for v in np.percentile(np.array(r), FULL_VIEW_QUANTILE, axis=0)]
+                       for c, r in sorted(ratios.items()) if len(r) >= MIN_CLASS_CLUSTERS}
     share = lambda fs: round(float(np.mean([f.high_points >= HIGH_POINT_MIN for f in fs])), 3) if fs else 0.5  # noqa: E731
     return {
         "size_std": size_std,
         "size_mean": size_mean,
+        "full_view_ratio": full_view_ratio,
         "frequency": {c: round(n / total, 4) for c, n in counts.items()},
         "background_prior": round(len(background) / max(1, len(rows)), 3),
         "high_point_share": [max(share(objects), 0.002), min(share(background), 0.998)],

@@ -15,8 +15,10 @@ the sweeps' time lags) velocity. The clusters are tracked across keyframes in th
 3. **Naming and rejection.** The `ShapeModel` scores the fused features against the vocabulary
    and background; tracks more likely background than any object are dropped.
 4. **Completion.** The amodal size is the posterior mean of the true size of the most likely
-   class given the visible (lower-bound) extents; the visible rectangle grows by the missing
-   length on its sides away from the sensor (the LiDAR sees the near faces).
+   class given the visible (lower-bound) extents; the visible rectangle grows about its centre
+   by what even a full view of the class falls short (`ShapePrior.full_view_ratio`: a
+   pedestrian's returns span 0.78 of its box's width), and by the rest of the missing length
+   on its sides away from the sensor (the LiDAR sees the near faces).
 5. **Boxes per keyframe.** A static track gets one box in the global frame (from its best view),
    placed into every keyframe between its first and last hit, gaps included; a moving track
    gets one box per hit, and interpolated boxes in its gaps. UNION's size and shape filters are
@@ -151,14 +153,18 @@ def _robust_max(values: list[float]) -> float:
 
 
 def amodal_footprint(points_xy: np.ndarray, yaw: float, length: float, width: float,
-                     sensor_xy: np.ndarray) -> tuple[np.ndarray, float, float]:
+                     sensor_xy: np.ndarray, full_view_ratio: tuple[float, float] = (1.0, 1.0)) -> tuple[np.ndarray, float, float]:
     """Return (centre [2], length, width) of the amodal footprint of visible points along `yaw`.
 
-    The points' rectangle along (yaw, yaw + 90 deg) grows to at least (length, width); each
-    side grows away from the sensor, which sees only the near faces.
+    The points' rectangle along (yaw, yaw + 90 deg) grows to at least (length, width). It first
+    grows about its centre to its extents over `full_view_ratio` (length, width): what any
+    view falls short of the whole object on every side (`ShapePrior.full_view_ratio`). The
+    rest grows away from the sensor, which sees only the near faces.
     """
     center, vis_l, vis_w = _extents(points_xy, yaw)
-    return grow_away_from_sensor(center, yaw, vis_l, vis_w, length, width, sensor_xy)
+    full_l = min(max(length, vis_l), vis_l / full_view_ratio[0])
+    full_w = min(max(width, vis_w), vis_w / full_view_ratio[1])
+    return grow_away_from_sensor(center, yaw, full_l, full_w, length, width, sensor_xy)
 
 
 def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | None = None, vocab=None,
@@ -217,7 +223,8 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
         length, width, height = model.complete(summary.features.visible_lwh, c, swapped)
         if swapped:
             summary = summary.turned()
-        boxes = _track_boxes(track, summary, samples, detections, length, width, height, completion)
+        boxes = _track_boxes(track, summary, samples, detections, length, width, height, completion,
+                             tuple(model.full_ratio_lw[c]))
         kept = 0
         for k, box, num_points, lowest in boxes:
             distance = float(np.hypot(*box.center[:2]))
@@ -358,15 +365,18 @@ def _keyframe_xy(det: Detection, velocity_ego: np.ndarray | None) -> np.ndarray:
 
 
 def _box_from_points(det: Detection, yaw_ego: float, length: float, width: float, height: float,
-                     sensor_xy: np.ndarray, velocity_ego: np.ndarray | None = None) -> Box3D:
+                     sensor_xy: np.ndarray, velocity_ego: np.ndarray | None = None,
+                     full_view_ratio: tuple[float, float] = (1.0, 1.0)) -> Box3D:
     """Return a detection's amodal box from its points at the keyframe's time (`_keyframe_xy`)."""
-    center, l, w = amodal_footprint(_keyframe_xy(det, velocity_ego), yaw_ego, length, width, sensor_xy)
+    center, l, w = amodal_footprint(_keyframe_xy(det, velocity_ego), yaw_ego, length, width, sensor_xy,
+                                    full_view_ratio)
     h = max(height, det.top - det.bottom)
     return Box3D.from_yaw([center[0], center[1], det.bottom + h / 2], [w, l, h], yaw_ego, "ego")
 
 
 def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, length, width, height,
-                 completion: CompletionConfig) -> list[tuple[int, Box3D, int, float]]:
+                 completion: CompletionConfig, full_view_ratio: tuple[float, float] = (1.0, 1.0)
+                 ) -> list[tuple[int, Box3D, int, float]]:
     """Return (keyframe, box in its ego frame, points of its own, lowest point height) of a track's keyframes."""
     hit_of = {k: detections[k][i] for k, i in track.hits}
     first, last = track.hits[0][0], track.hits[-1][0]
@@ -378,7 +388,7 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         sample = samples[k]
         sensor = sample.T_ego_lidar.matrix[:2, 3]
         box_global = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width,
-                                      height, sensor).transform(sample.T_global_ego)
+                                      height, sensor, full_view_ratio=full_view_ratio).transform(sample.T_global_ego)
         # One object in one place: where a keyframe sees only its upper part (a trailer's wheels
         # hidden behind parked cars), its lowest return in the view that saw it lowest stands.
         lowest = float(min(d.lowest for d in hit_of.values()))
@@ -400,7 +410,7 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         # one keyframe, and without it the box lags 0.1 s behind (0.12 m at 1.2 m/s).
         velocity_ego = _velocity_in_ego(sample, summary.velocity)
         box = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width, height, sensor,
-                               velocity_ego)
+                               velocity_ego, full_view_ratio)
         placed[k] = box.transform(sample.T_global_ego)
         out.append((k, box, len(det.points), det.lowest))
     ks = sorted(placed)

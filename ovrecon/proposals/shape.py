@@ -209,6 +209,9 @@ class ShapePrior:
             object the vocabulary does not list (`ShapeModel.other_names`), which are scored as
             alternatives that count as "no object of the vocabulary". A vocabulary class keeps
             the vocabulary's mean.
+        full_view_ratio: {class: (width, length)} the share of each true footprint extent that
+            a fully seen one spans (the LiDAR's returns lie inside the annotated box: a
+            pedestrian's arms and far side, a bicycle's handlebar ends); 1 where not listed.
         histograms: {feature: Histogram} of clearance, top spread and edge fit per class, for
             all objects ("objects") and for background; and of the background's visible log
             length, log width and height. Optional: ``visible_height`` per class, and ``speed``
@@ -241,6 +244,7 @@ class ShapePrior:
     measurement_std: tuple[float, float] = (0.15, 0.15)
     size_std: dict = field(default_factory=dict)
     size_mean: dict = field(default_factory=dict)
+    full_view_ratio: dict = field(default_factory=dict)
     histograms: dict = field(default_factory=dict)
     frequency: dict = field(default_factory=dict)
     default_frequency: float = 0.01
@@ -294,6 +298,11 @@ class ShapePrior:
                     values[key] = {str(k): tuple(float(x) for x in v) for k, v in values[key].items()}
                     if any(len(v) != 3 or min(v) <= 0 for v in values[key].values()):
                         raise ConfigError(f"{source}: {key}: expected 3 positive numbers (w, l, h) per class")
+            if "full_view_ratio" in values:
+                values["full_view_ratio"] = {str(k): tuple(float(x) for x in v)
+                                             for k, v in values["full_view_ratio"].items()}
+                if any(len(v) != 2 or not all(0 < x <= 1 for x in v) for v in values["full_view_ratio"].values()):
+                    raise ConfigError(f"{source}: full_view_ratio: expected 2 numbers in (0, 1] (w, l) per class")
             if "histograms" in values:
                 hists = {}
                 for name, h in values["histograms"].items():
@@ -373,6 +382,8 @@ class ShapeModel:
         for c, name in enumerate(vocab.names):
             if name in p.size_std:
                 self.std_lwh[c] = np.asarray(p.size_std[name], float)[[1, 0, 2]]
+        # [C + O, 2] (length, width): what a fully seen footprint spans of the true one
+        self.full_ratio_lw = np.array([p.full_view_ratio.get(n, (1.0, 1.0))[::-1] for n in self.names], float)
         self._rough_log_factor = np.log([p.rough_class_likelihood.get(n, p.rough_rigid_likelihood if n in p.rigid_classes
                                                                      else 1.0) for n in self.names])
         freq = np.array([p.frequency.get(n, p.default_frequency) for n in self.names], float)
@@ -418,8 +429,11 @@ class ShapeModel:
         terms = []
         for swap in (False, True):
             a, b = (lwh[:, 0], lwh[:, 1]) if not swap else (lwh[:, 1], lwh[:, 0])
-            la_full, la_cut = self._dim_terms(a, self.mean_lwh[:, 0], self.std_lwh[:, 0], p.measurement_std[0])
-            lb_full, lb_cut = self._dim_terms(b, self.mean_lwh[:, 1], self.std_lwh[:, 1], p.measurement_std[0])
+            k = self.full_ratio_lw  # the visible extents of a fully seen object
+            la_full, la_cut = self._dim_terms(a, k[:, 0] * self.mean_lwh[:, 0], k[:, 0] * self.std_lwh[:, 0],
+                                              p.measurement_std[0])
+            lb_full, lb_cut = self._dim_terms(b, k[:, 1] * self.mean_lwh[:, 1], k[:, 1] * self.std_lwh[:, 1],
+                                              p.measurement_std[0])
             w = np.log(np.asarray(p.full_footprint))
             foot = np.logaddexp.reduce(np.stack([w[0] + la_full + lb_full, w[1] + la_full + lb_cut,
                                                  w[2] + la_cut + lb_full, w[3] + la_cut + lb_cut]), axis=0)
@@ -534,9 +548,9 @@ class ShapeModel:
     def complete(self, visible_lwh, class_index: int, swapped: bool) -> tuple[float, float, float]:
         """Return the amodal (length, width, height) of a cluster of class `class_index`.
 
-        Each extent is the posterior mean of the true extent: the visible one where the model
-        believes it fully seen, else the class prior's mean truncated below at the visible
-        extent (E[s | s >= v]), weighted by how likely each case is.
+        Each extent is the posterior mean of the true extent: the visible one over the class's
+        `full_view_ratio` where the model believes it fully seen, else the class prior's mean
+        truncated below at that (E[s | s >= v / ratio]), weighted by how likely each case is.
         `swapped` says the visible long side is the object's width.
         """
         from scipy.special import ndtr
@@ -546,16 +560,18 @@ class ShapeModel:
         out = []
         noise = (self.prior.measurement_std[0],) * 2 + (self.prior.measurement_std[1],)
         q = (0.5, 0.5, self.prior.full_height)
+        ratio = (*self.full_ratio_lw[class_index], 1.0)
         for d in range(3):
             mu, sd = self.mean_lwh[class_index, d], self.std_lwh[class_index, d]
-            x = along[d]
-            full, cut = self._dim_terms(np.array([x]), np.array([mu]), np.array([sd]), noise[d])
+            k, seen = ratio[d], along[d]
+            full, cut = self._dim_terms(np.array([seen]), np.array([k * mu]), np.array([k * sd]), noise[d])
+            x = seen / k  # the true extent a full view of this size shows
             lf, lc = math.log(q[d]) + float(full[0, 0]), math.log(1 - q[d]) + float(cut[0, 0])
             r = 1.0 / (1.0 + math.exp(min(50.0, lc - lf)))
             alpha = (x - mu) / sd
             tail = max(1.0 - float(ndtr(alpha)), 1e-12)
             truncated = mu + sd * math.exp(-0.5 * alpha * alpha - _LOG_SQRT_2PI) / tail
-            out.append(max(x, r * x + (1 - r) * max(truncated, x)))
+            out.append(max(x, r * x + (1 - r) * max(truncated, x)))  # x >= seen
         return float(out[0]), float(out[1]), float(out[2])
 
 

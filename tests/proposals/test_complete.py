@@ -19,6 +19,21 @@ def test_amodal_footprint_grows_away_from_the_sensor():
     assert center[0] == pytest.approx(-12.3, abs=1e-9)
 
 
+def test_amodal_footprint_grows_a_full_views_shortfall_about_its_centre():
+    # A pedestrian 10 m ahead seen 0.4 m deep and 0.52 m across; its class's full views span
+    # 0.8 of its width: 0.65 m about the centre, the rest of the 0.7 m away from the sensor.
+    xy = np.stack(np.meshgrid(np.linspace(10.0, 10.4, 5), np.linspace(-0.26, 0.26, 14)), -1).reshape(-1, 2)
+    sensor = np.array([0.0, -1.0])
+    center, length, width = amodal_footprint(xy, 0.0, 0.7, 0.7, sensor, full_view_ratio=(1.0, 0.8))
+    assert (length, width) == pytest.approx((0.7, 0.7), abs=1e-9)
+    assert center[0] == pytest.approx(10.2 + 0.15, abs=1e-9)  # depth: all of it grows away from the sensor
+    assert center[1] == pytest.approx((0.7 - 0.65) / 2, abs=1e-9)  # across: 0.65 centred, 0.05 away
+    center, _, width = amodal_footprint(xy, 0.0, 0.7, 0.55, sensor, full_view_ratio=(1.0, 0.8))
+    assert width == pytest.approx(0.55, abs=1e-9) and center[1] == pytest.approx(0.0, abs=1e-9)
+    center, _, width = amodal_footprint(xy, 0.0, 0.7, 0.7, sensor)  # without the ratio: all away
+    assert center[1] == pytest.approx(0.09, abs=1e-9)
+
+
 def test_split_at_gaps_separates_a_row_of_parked_cars():
     rng = np.random.default_rng(0)
     a = rng.uniform([0, 0], [4.5, 1.9], (300, 2))

@@ -80,6 +80,9 @@ def test_prior_file_errors(tmp_path):
     bad.write_text("size_mean: {wheelchair: [0.7, 1.1]}\n")
     with pytest.raises(ConfigError, match=r"p.yaml: size_mean: expected 3 positive numbers \(w, l, h\) per class"):
         ShapePrior.load(bad)
+    bad.write_text("full_view_ratio: {pedestrian: [0.78, 1.2]}\n")
+    with pytest.raises(ConfigError, match=r"p.yaml: full_view_ratio: expected 2 numbers in \(0, 1\] \(w, l\) per class$"):
+        ShapePrior.load(bad)
     with pytest.raises(ConfigError, match="cannot read shape prior"):
         ShapePrior.load(tmp_path / "absent.yaml")
 
@@ -184,3 +187,21 @@ def test_kinds_the_vocabulary_does_not_list_count_as_no_object_of_it(model):
     truck = two.score([back]).posterior[0]
     assert truck[-1] > 0.9 > 0.1 > truck[car]
     assert ShapeModel(small, dataclasses.replace(model.prior, size_mean={})).score([back]).posterior[0, car] > 0.9
+
+
+def test_a_fully_seen_pedestrian_completes_to_its_width_over_the_full_view_ratio():
+    import dataclasses
+
+    vocab = Vocabulary.load()
+    ped = vocab.names.index("pedestrian")
+    base = ShapePrior.load()
+    assert base.full_view_ratio["pedestrian"][0] < 0.9  # fitted: the returns span less than the annotated box
+    plain = ShapeModel(vocab, dataclasses.replace(base, full_view_ratio={}))
+    fitted = ShapeModel(vocab, dataclasses.replace(base, full_view_ratio={"pedestrian": (0.8, 1.0)}))
+    seen = (0.7, 0.54, 1.7)  # a pedestrian's 0.54 m across, as a full view shows it
+    _, width_plain, _ = plain.complete(seen, ped, False)
+    _, width_fitted, _ = fitted.complete(seen, ped, False)
+    assert width_plain < 0.62 and width_fitted == pytest.approx(0.54 / 0.8, abs=0.03)
+    # the car's fitted ratio is near 1: a fully seen car keeps its size
+    length, width, _ = ShapeModel(vocab).complete((4.6, 1.95, 1.7), vocab.names.index("car"), False)
+    assert length == pytest.approx(4.6, abs=0.15) and width == pytest.approx(1.95, abs=0.1)
