@@ -457,6 +457,63 @@ def split_overhangs(members: np.ndarray, xyz: np.ndarray, height: np.ndarray,
     return [members[rest]] + pieces, [False] + [True] * len(pieces)
 
 
+def join_across_hoods(groups: list[np.ndarray], points: np.ndarray, height: np.ndarray, sensor_xy: np.ndarray,
+                      config: ClusterConfig) -> list[np.ndarray]:
+    """Return `groups` (index arrays into `points` [N, 3]) with each vehicle's front face joined to the body behind it.
+
+    Seen from the front or the back, a car's bumper is one or two laser rings, and the next ring
+    up passes over the hood (or the boot) to the windshield 1-1.5 m farther: nothing between
+    them was seen, yet DBSCAN and `split_at_gaps` part them, and the body alone is completed
+    backwards from there. A group is joined to the one behind it along the line of sight when
+    it is low (its top at most `hood_max_top` m), shallow (at most `hood_max_depth` m in
+    range) and as wide as a car's front (at least `hood_min_width` m across the line of
+    sight), and the other begins at most `hood_gap` m farther in range over the same
+    azimuths, rises at least `hood_rise` m above it and no higher than a car
+    (`hood_max_body_top`), and both together are no deeper than a car (`hood_max_length`). A car queued behind another rises no higher than the first; a
+    pedestrian in front of a bus is taller than a bumper, a cone or a bicycle seen end-on
+    narrower, a trailer behind them higher than a car. 0 disables.
+    """
+    if config.hood_gap <= 0 or len(groups) < 2:
+        return groups
+    rel = points[:, :2] - np.asarray(sensor_xy, float)[None, :2]
+    rng = np.hypot(rel[:, 0], rel[:, 1])
+    az = np.arctan2(rel[:, 1], rel[:, 0])
+    stats = []
+    for g in groups:
+        a = az[g]
+        ref = float(np.median(a))
+        d = np.angle(np.exp(1j * (a - ref)))  # azimuths about the group's own (no wrap at +-pi)
+        stats.append((float(rng[g].min()), float(rng[g].max()), ref, float(d.min()), float(d.max()),
+                      float(np.percentile(height[g], 98)), float(np.median(rng[g]))))
+    S = np.array(stats)
+    across = (S[:, 4] - S[:, 3]) * S[:, 6]  # metres across the line of sight
+    near = np.flatnonzero((S[:, 5] <= config.hood_max_top) & (S[:, 1] - S[:, 0] <= config.hood_max_depth)
+                          & (across >= config.hood_min_width))
+    joined = {}
+    for i in near:
+        gap = S[:, 0] - S[i, 1]
+        offset = np.angle(np.exp(1j * (S[:, 2] - S[i, 2])))
+        lo, hi = offset + S[:, 3], offset + S[:, 4]  # the others' azimuth spans about group i's
+        overlap = np.minimum(hi, S[i, 4]) - np.maximum(lo, S[i, 3])
+        ok = ((gap > 0) & (gap <= config.hood_gap) & (overlap >= 0.5 * (S[i, 4] - S[i, 3]))
+              & (S[:, 5] >= S[i, 5] + config.hood_rise) & (S[:, 5] <= config.hood_max_body_top)
+              & (S[:, 1] - S[i, 0] <= config.hood_max_length))
+        ok[i] = False
+        if ok.any():
+            joined[int(i)] = int(np.flatnonzero(ok)[np.argmin(gap[ok])])
+    if not joined:
+        return groups
+    # Each front face goes to the nearest group behind it; a chain ends at the farthest (every
+    # link leads farther in range, so there are no cycles).
+    merged: dict[int, list[np.ndarray]] = {}
+    for i, g in enumerate(groups):
+        end = i
+        while end in joined:
+            end = joined[end]
+        merged.setdefault(end, []).append(g)
+    return [np.concatenate(parts) for parts in merged.values()]
+
+
 def split_at_steps(members: np.ndarray, xy: np.ndarray, height: np.ndarray, min_step: float,
                    min_length: float) -> list[np.ndarray]:
     """Return `members` split where their roof line steps by at least `min_step` (m) along the long axis.
@@ -673,6 +730,11 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
                 parts, under = split_overhangs(part, moved[part], height[part], config)
                 groups += parts
                 overhung += under
+    if sensor_xyz is not None:
+        under_groups = [g for g, u in zip(groups, overhung) if u]
+        plain = join_across_hoods([g for g, u in zip(groups, overhung) if not u], moved, height,
+                                  np.asarray(sensor_xyz, float)[:2], config)
+        groups, overhung = plain + under_groups, [False] * len(plain) + [True] * len(under_groups)
     for members, under in zip(groups, overhung):
         if len(members) < config.min_points:
             continue

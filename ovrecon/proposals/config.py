@@ -79,6 +79,14 @@ class ClusterConfig:
             `overhang_max_top` m tall and `overhang_max_extent` m long) under an overhang that
             starts at least `overhang_gap` m above its top (a pedestrian under a tree's crown, an
             awning) is split from it (`split_overhangs`); 0 disables.
+        hood_gap, hood_max_top, hood_max_depth, hood_min_width, hood_rise, hood_max_body_top: a
+            low, shallow, wide group (top at most `hood_max_top` m, at most `hood_max_depth` m
+            deep in range, at least `hood_min_width` m across: a car's bumper seen from the front
+            or back) joins the group at most `hood_gap` m behind it along the line of sight that
+            rises at least `hood_rise` m above it and at most to `hood_max_body_top` m (the
+            windshield and roof past the hood the rings skip; `join_across_hoods`), when both
+            together are at most `hood_max_length` m deep in range. Needs the LiDAR's position;
+            `hood_gap` 0 disables.
         occlusion_azimuth: a cluster whose lowest point fails the bottom test passes it when at
             least 3 returns within this many degrees of its azimuth, nearer to the sensor, lie
             below that point (its legs or wheels are hidden behind a parked car, not floating).
@@ -155,6 +163,13 @@ class ClusterConfig:
     overhang_gap: float = 0.8
     overhang_max_top: float = 2.3
     overhang_max_extent: float = 2.5
+    hood_gap: float = 1.5
+    hood_max_top: float = 1.2
+    hood_max_depth: float = 1.0
+    hood_min_width: float = 1.0
+    hood_rise: float = 0.2
+    hood_max_body_top: float = 2.2
+    hood_max_length: float = 6.0
     occlusion_azimuth: float = 2.0
     bottom_slope: float = 0.02
     motion_min_sweep_points: int = 5
@@ -192,6 +207,11 @@ class ClusterConfig:
         if self.overhang_gap < 0 or not (self.overhang_max_top > 0 and self.overhang_max_extent > 0):
             raise ConfigError(f"ClusterConfig: overhang_gap must be >= 0 and overhang_max_top, overhang_max_extent > 0, "
                               f"got {self.overhang_gap}, {self.overhang_max_top} and {self.overhang_max_extent}")
+        hood = ("hood_gap", "hood_max_top", "hood_max_depth", "hood_min_width", "hood_rise", "hood_max_body_top",
+                "hood_max_length")
+        if any(getattr(self, name) < 0 for name in hood):
+            raise ConfigError("ClusterConfig: " + ", ".join(hood) + " must be >= 0, got "
+                              + ", ".join(str(getattr(self, name)) for name in hood))
         if self.voxel_size < 0:
             raise ConfigError(f"ClusterConfig.voxel_size: must be >= 0, got {self.voxel_size}")
         if self.backend not in ("auto", "open3d", "sklearn"):

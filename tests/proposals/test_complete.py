@@ -274,3 +274,39 @@ def test_cluster_config_rejects_a_negative_overhang_gap():
     with pytest.raises(ConfigError, match=r"^ClusterConfig: overhang_gap must be >= 0 and overhang_max_top, "
                                           r"overhang_max_extent > 0, got -1.0, 2.3 and 2.5$"):
         ClusterConfig(overhang_gap=-1.0)
+
+
+def test_a_cars_bumper_joins_the_windshield_past_the_hood_the_rings_skip():
+    from ovrecon.proposals.cluster import detect_clusters
+
+    rng = np.random.default_rng(7)
+    ground = np.c_[rng.uniform(-30, 30, (6000, 2)), rng.normal(0.0, 0.01, 6000)]
+    # A car 20 m ahead facing the ego: its bumper (0.4-0.7 m), then 1.3 m of hood with no return,
+    # then the windshield and roof (1.0-1.5 m) up to its far end.
+    bumper = np.c_[rng.uniform(20.0, 20.2, 120), rng.uniform(-0.9, 0.9, 120), rng.uniform(0.4, 0.7, 120)]
+    body = np.c_[rng.uniform(21.5, 24.6, 300), rng.uniform(-0.9, 0.9, 300), rng.uniform(1.0, 1.5, 300)]
+    sensor = np.array([0.0, 0.0, 1.8])
+    car = np.vstack([ground, bumper, body])
+    dets = detect_clusters(car, ClusterConfig(nsweeps=1), sensor_xyz=sensor)
+    assert [len(d.points) for d in dets] == [420]
+    assert dets[0].fit.length == pytest.approx(4.6, abs=0.1)
+    assert len(detect_clusters(car, ClusterConfig(nsweeps=1, hood_gap=0.0), sensor_xyz=sensor)) == 2
+    # A car queued 1 m behind another, seen from behind: the first's rear face reaches its roof
+    # (no bumper), the second shows its roof above the first's shadow: two cars.
+    rear = np.c_[rng.uniform(20.0, 20.3, 200), rng.uniform(-0.9, 0.9, 200), rng.uniform(0.4, 1.5, 200)]
+    roof = np.c_[rng.uniform(25.9, 26.5, 150), rng.uniform(-0.8, 0.8, 150), rng.uniform(1.3, 1.5, 150)]
+    queue = np.vstack([ground, rear, roof])
+    assert len(detect_clusters(queue, ClusterConfig(nsweeps=1), sensor_xyz=sensor)) == 2
+    # A pedestrian 1 m in front of a bus is taller than a bumper: two objects.
+    person = np.c_[rng.uniform(20.0, 20.3, 100), rng.uniform(-0.2, 0.2, 100), rng.uniform(0.3, 1.8, 100)]
+    bus = np.c_[rng.uniform(21.3, 21.5, 500), rng.uniform(-1.2, 1.2, 500), rng.uniform(0.3, 3.2, 500)]
+    assert len(detect_clusters(np.vstack([ground, person, bus]), ClusterConfig(nsweeps=1), sensor_xyz=sensor)) == 2
+
+
+def test_cluster_config_rejects_a_negative_hood_gap():
+    from ovrecon.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"^ClusterConfig: hood_gap, hood_max_top, hood_max_depth, hood_min_width, "
+                                          r"hood_rise, hood_max_body_top, hood_max_length must be >= 0, got -1.0, 1.2, 1.0, 1.0, 0.2, "
+                                          r"2.2, 6.0$"):
+        ClusterConfig(hood_gap=-1.0)
