@@ -656,7 +656,9 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
     to the keyframe's time with its estimated velocity before its box is fitted. Where the
     points carry their laser `ring` [N] and the LiDAR's ego position `sensor_xyz` [3] is given,
     each cluster's surface roughness along the rings of the keyframe's own sweep is measured
-    (`ring_roughness`); else it is unknown.
+    (`ring_roughness`); else it is unknown. Clusters are split at gaps, roof-line steps and
+    overhangs (`split_at_gaps`, `split_at_steps`, `split_overhangs`); with `sensor_xyz`, a car's
+    bumper is then joined to the body behind its hood (`join_across_hoods`).
     """
     from ovrecon.proposals.shape import ROUGHNESS_UNKNOWN, SPEED_UNKNOWN, shape_features
 
