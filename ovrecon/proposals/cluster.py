@@ -324,6 +324,11 @@ def principal_coordinates(xy: np.ndarray) -> np.ndarray:
     return principal_frame(xy)[0]
 
 
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Return angles (rad) wrapped to [-pi, pi)."""
+    return (np.asarray(angle, float) + np.pi) % (2 * np.pi) - np.pi
+
+
 def motion_shift_threshold(points: np.ndarray, config: ClusterConfig) -> float:
     """Return the shift (m) over a cluster's sweeps below which `estimate_cluster_velocity` finds no motion.
 
@@ -469,9 +474,10 @@ def join_across_hoods(groups: list[np.ndarray], points: np.ndarray, height: np.n
     range) and as wide as a car's front (at least `hood_min_width` m across the line of
     sight), and the other begins at most `hood_gap` m farther in range over the same
     azimuths, rises at least `hood_rise` m above it and no higher than a car
-    (`hood_max_body_top`), and both together are no deeper than a car (`hood_max_length`). A car queued behind another rises no higher than the first; a
-    pedestrian in front of a bus is taller than a bumper, a cone or a bicycle seen end-on
-    narrower, a trailer behind them higher than a car. 0 disables.
+    (`hood_max_body_top`), and both together are no deeper than a car (`hood_max_length`).
+    A car queued behind another rises no higher than the first; a pedestrian in front of a
+    bus is taller than a bumper, a cone or a bicycle seen end-on narrower, a trailer behind
+    them higher than a car. `hood_gap` 0 disables.
     """
     if config.hood_gap <= 0 or len(groups) < 2:
         return groups
@@ -482,7 +488,7 @@ def join_across_hoods(groups: list[np.ndarray], points: np.ndarray, height: np.n
     for g in groups:
         a = az[g]
         ref = float(np.median(a))
-        d = np.angle(np.exp(1j * (a - ref)))  # azimuths about the group's own (no wrap at +-pi)
+        d = wrap_angle(a - ref)  # azimuths about the group's own (no wrap at +-pi)
         stats.append((float(rng[g].min()), float(rng[g].max()), ref, float(d.min()), float(d.max()),
                       float(np.percentile(height[g], 98)), float(np.median(rng[g]))))
     S = np.array(stats)
@@ -492,7 +498,7 @@ def join_across_hoods(groups: list[np.ndarray], points: np.ndarray, height: np.n
     joined = {}
     for i in near:
         gap = S[:, 0] - S[i, 1]
-        offset = np.angle(np.exp(1j * (S[:, 2] - S[i, 2])))
+        offset = wrap_angle(S[:, 2] - S[i, 2])
         lo, hi = offset + S[:, 3], offset + S[:, 4]  # the others' azimuth spans about group i's
         overlap = np.minimum(hi, S[i, 4]) - np.maximum(lo, S[i, 3])
         ok = ((gap > 0) & (gap <= config.hood_gap) & (overlap >= 0.5 * (S[i, 4] - S[i, 3]))
@@ -561,7 +567,7 @@ def occluded_below(points: np.ndarray, height: np.ndarray, center_xy: np.ndarray
         return False
     azimuth = np.arctan2(center_xy[1], center_xy[0])
     r = np.hypot(points[:, 0], points[:, 1])
-    d_az = np.abs((np.arctan2(points[:, 1], points[:, 0]) - azimuth + np.pi) % (2 * np.pi) - np.pi)
+    d_az = np.abs(wrap_angle(np.arctan2(points[:, 1], points[:, 0]) - azimuth))
     near = (r < distance - 0.5) & (d_az <= np.radians(half_angle_deg)) & (height < lowest)
     return int(near.sum()) >= min_points
 

@@ -79,14 +79,14 @@ class ClusterConfig:
             `overhang_max_top` m tall and `overhang_max_extent` m long) under an overhang that
             starts at least `overhang_gap` m above its top (a pedestrian under a tree's crown, an
             awning) is split from it (`split_overhangs`); 0 disables.
-        hood_gap, hood_max_top, hood_max_depth, hood_min_width, hood_rise, hood_max_body_top: a
-            low, shallow, wide group (top at most `hood_max_top` m, at most `hood_max_depth` m
-            deep in range, at least `hood_min_width` m across: a car's bumper seen from the front
-            or back) joins the group at most `hood_gap` m behind it along the line of sight that
-            rises at least `hood_rise` m above it and at most to `hood_max_body_top` m (the
-            windshield and roof past the hood the rings skip; `join_across_hoods`), when both
-            together are at most `hood_max_length` m deep in range. Needs the LiDAR's position;
-            `hood_gap` 0 disables.
+        hood_gap, hood_max_top, hood_max_depth, hood_min_width, hood_rise, hood_max_body_top,
+        hood_max_length: a low, shallow, wide group (top at most `hood_max_top` m, at most
+            `hood_max_depth` m deep in range, at least `hood_min_width` m across: a car's bumper
+            seen from the front or back) joins the group at most `hood_gap` m behind it along the
+            line of sight that rises at least `hood_rise` m above it and at most to
+            `hood_max_body_top` m (the windshield and roof past the hood the rings skip;
+            `join_across_hoods`), when both together are at most `hood_max_length` m deep in
+            range. Needs the LiDAR's position; `hood_gap` 0 disables.
         occlusion_azimuth: a cluster whose lowest point fails the bottom test passes it when at
             least 3 returns within this many degrees of its azimuth, nearer to the sensor, lie
             below that point (its legs or wheels are hidden behind a parked car, not floating).
