@@ -346,17 +346,21 @@ def motion_shift_threshold(points: np.ndarray, config: ClusterConfig) -> float:
     return config.motion_min_shift
 
 
-def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: ClusterConfig) -> np.ndarray:
+def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: ClusterConfig,
+                              centroids_too: bool = True) -> np.ndarray:
     """Return the xy velocity [2] (m/s) of a cluster from the centroids of its sweeps, zeros if it looks static.
 
     Each sweep's centroid is regressed on its time lag (c(lag) = c0 - v lag, weighted by the
     sweep's point count); the motion is kept when it spans more than ``motion_min_shift`` metres
-    over the sweeps and explains the centroids better than a static object would.
+    over the sweeps and explains the centroids better than a static object would. Else (and
+    with `centroids_too` False, only) the cluster's two ends are tried (`edge_velocity`).
     """
     lags, inverse, counts = np.unique(np.round(time_lag, 3), return_inverse=True, return_counts=True)
     ok = counts >= config.motion_min_sweep_points
     if ok.sum() < 3 or np.ptp(lags[ok]) < 0.1:
         return np.zeros(2)
+    if not centroids_too:
+        return edge_velocity(points, inverse, np.flatnonzero(ok), lags[ok], config)
     centroids = np.zeros((len(lags), 2))
     np.add.at(centroids, inverse, points[:, :2])
     centroids = centroids[ok] / counts[ok, None]
@@ -366,13 +370,46 @@ def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: 
     slope = (w[:, None] * (t - tm)[:, None] * (centroids - cm)).sum(0) / (w * (t - tm) ** 2).sum()
     velocity = -slope
     shift = float(np.hypot(*velocity) * np.ptp(t))
-    if shift < motion_shift_threshold(points, config):
-        return np.zeros(2)
     residual = centroids - (cm + slope * (t - tm)[:, None])
     static = centroids - cm
-    if (w * (residual ** 2).sum(1)).sum() > 0.25 * (w * (static ** 2).sum(1)).sum():
-        return np.zeros(2)
+    if (shift < motion_shift_threshold(points, config)
+            or (w * (residual ** 2).sum(1)).sum() > 0.25 * (w * (static ** 2).sum(1)).sum()):
+        return edge_velocity(points, inverse, np.flatnonzero(ok), t, config)
     return velocity
+
+
+def edge_velocity(points: np.ndarray, sweep_of: np.ndarray, sweeps: np.ndarray, lags: np.ndarray,
+                  config: ClusterConfig) -> np.ndarray:
+    """Return the xy velocity [2] (m/s) of a cluster from its two ends along its principal axis, zeros if they disagree.
+
+    The centroid of a car passing close by wanders: each sweep sees other faces of it, and other
+    objects of the cluster show more or fewer points as it moves. Its ends do not: per sweep
+    (`sweeps` of the `sweep_of` indices, at time `lags`), the 2nd and 98th percentiles of the
+    points along the cluster's axis are regressed on the lag. The cluster moves along that axis
+    when both ends move the same way at speeds within ``motion_edge_agreement`` (relative) of each
+    other, each fit leaves at most ``motion_edge_residual`` m RMS, the shift passes
+    `motion_shift_threshold` and a sweep spans at most ``motion_edge_max_length`` m (a wall's
+    ends, in and out of view as the ego passes, do not move together).
+    """
+    if config.motion_edge_agreement <= 0 or len(points) < 3:
+        return np.zeros(2)
+    xy = points[:, :2]
+    centred = xy - xy.mean(axis=0)
+    axis = np.linalg.svd(centred, full_matrices=False)[2][0]
+    along = centred @ axis
+    ends = np.array([np.percentile(along[sweep_of == k], [2, 98]) for k in sweeps])  # [K, 2]
+    if float(np.median(ends[:, 1] - ends[:, 0])) > config.motion_edge_max_length:
+        return np.zeros(2)
+    design = np.column_stack([np.ones_like(lags), lags])
+    coef, *_ = np.linalg.lstsq(design, ends, rcond=None)  # [2, 2]: intercepts, slopes of both ends
+    rms = np.sqrt(np.mean((ends - design @ coef) ** 2, axis=0))
+    speeds = -coef[1]
+    mean = float(speeds.mean())
+    if (np.sign(speeds[0]) != np.sign(speeds[1]) or abs(speeds[0] - speeds[1]) > config.motion_edge_agreement * abs(mean)
+            or rms.max() > config.motion_edge_residual
+            or abs(mean) * float(np.ptp(lags)) < motion_shift_threshold(points, config)):
+        return np.zeros(2)
+    return mean * axis
 
 
 def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: float,
@@ -731,8 +768,20 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
             if velocity.any():
                 moved[members, :2] += velocity[None] * pre.time_lag[members, None]
                 velocity_of[members] = velocity
-        for piece in split_at_gaps(members, moved[members, :2], config.split_gap, config.split_min_length,
-                                   member_links):
+        pieces = split_at_gaps(members, moved[members, :2], config.split_gap, config.split_min_length, member_links)
+        if moving_sweeps and not velocity_of[members[0]].any() and len(pieces) > 1:
+            # A car passing a parked one smears into it; apart, its ends may show its motion.
+            again = []
+            for piece in pieces:
+                velocity = estimate_cluster_velocity(points[piece], pre.time_lag[piece], config, centroids_too=False)
+                if velocity.any():
+                    moved[piece, :2] += velocity[None] * pre.time_lag[piece, None]
+                    velocity_of[piece] = velocity
+                    again += split_at_gaps(piece, moved[piece, :2], config.split_gap, config.split_min_length)
+                else:
+                    again.append(piece)
+            pieces = again
+        for piece in pieces:
             for part in split_at_steps(piece, moved[piece, :2], height[piece], config.split_step,
                                        config.split_step_length):
                 parts, under = split_overhangs(part, moved[part], height[part], config)

@@ -105,6 +105,13 @@ class ClusterConfig:
             `motion_thin_shift` (m): a cyclist at 3 m/s shifts 1.35 m over 0.45 s of sweeps and
             smears to 3 m, which the vehicle threshold would leave uncompensated (and the cyclist
             named a car); a thin object's visible centre drifts little with the viewpoint.
+        motion_edge_agreement, motion_edge_residual, motion_edge_max_length: where the centroid
+            fit finds no motion, a cluster moves when its two ends along its axis move at speeds
+            within `motion_edge_agreement` (relative; 0 disables) of each other, each fit within
+            `motion_edge_residual` m RMS, and a sweep spans at most `motion_edge_max_length` m
+            (`edge_velocity`): a car passing close by shows other faces each sweep and its centroid
+            wanders. The pieces a still cluster splits into are tried the same way (a car
+            smeared into a parked truck beside it).
         speed_min_span: a cluster's speed is a shape feature (`ShapeFeatures.speed`) only when its
             sweeps span at least this many seconds; over less (a single sweep, 2 sweeps 0.05 s
             apart) "no motion found" does not say the object stands, so the speed is unknown.
@@ -183,6 +190,9 @@ class ClusterConfig:
     motion_thin_extent: float = 4.0
     motion_thin_height: float = 2.2
     motion_thin_shift: float = 0.8
+    motion_edge_agreement: float = 0.25
+    motion_edge_residual: float = 0.2
+    motion_edge_max_length: float = 20.0
     min_extent: float = 0.5
     score_points: float = 100.0
     seed: int = 0
@@ -212,6 +222,10 @@ class ClusterConfig:
         if any(getattr(self, name) < 0 for name in hood):
             raise ConfigError("ClusterConfig: " + ", ".join(hood) + " must be >= 0, got "
                               + ", ".join(str(getattr(self, name)) for name in hood))
+        if self.motion_edge_agreement < 0 or not (self.motion_edge_residual > 0 and self.motion_edge_max_length > 0):
+            raise ConfigError("ClusterConfig: motion_edge_agreement must be >= 0 and motion_edge_residual, "
+                              f"motion_edge_max_length > 0, got {self.motion_edge_agreement}, "
+                              f"{self.motion_edge_residual} and {self.motion_edge_max_length}")
         if self.voxel_size < 0:
             raise ConfigError(f"ClusterConfig.voxel_size: must be >= 0, got {self.voxel_size}")
         if self.backend not in ("auto", "open3d", "sklearn"):

@@ -310,3 +310,64 @@ def test_cluster_config_rejects_a_negative_hood_gap():
                                           r"hood_rise, hood_max_body_top, hood_max_length must be >= 0, got -1.0, 1.2, 1.0, 1.0, 0.2, "
                                           r"2.2, 6.0$"):
         ClusterConfig(hood_gap=-1.0)
+
+
+def test_a_passing_cars_velocity_comes_from_its_ends_where_its_centroid_wanders():
+    config = ClusterConfig()
+    rng = np.random.default_rng(4)
+    lags = np.arange(10) * 0.05
+    side = rng.uniform([0, 0, 0.3], [4.5, 0.05, 1.5], (200, 3))
+    sweeps = []
+    for k, t in enumerate(lags):
+        # Each sweep sees the side and, densely, the front face, then the rear one, then the front
+        # again (other objects hiding them in turn): the centroid swings, the ends move 10 m/s.
+        face = rng.uniform([4.4, 0, 0.3], [4.5, 1.9, 1.5], (300, 3)) if k not in (3, 4, 5, 6) else \
+            rng.uniform([0.0, 0, 0.3], [0.1, 1.9, 1.5], (300, 3))
+        sweeps.append(np.vstack([side, face]) - [10.0 * t, 0.0, 0.0])
+    points = np.vstack(sweeps)
+    time_lag = np.repeat(lags, [len(s) for s in sweeps])
+    np.testing.assert_allclose(estimate_cluster_velocity(points, time_lag, config), [10.0, 0.0], atol=0.3)
+    assert not estimate_cluster_velocity(points, time_lag, config.replace(motion_edge_agreement=0.0)).any()
+    # A wall's far end comes into view as the ego drives along it while its near end stands: its
+    # ends disagree (its centroid's drift is what the centroid fit weighs).
+    wall = np.vstack([rng.uniform([0, 0, 0], [12.0 + 8.0 * (0.45 - t), 0.1, 2.0], (300, 3)) for t in lags])
+    wall_lag = np.repeat(lags, 300)
+    assert not estimate_cluster_velocity(wall, wall_lag, config, centroids_too=False).any()
+    np.testing.assert_allclose(estimate_cluster_velocity(points, time_lag, config, centroids_too=False), [10.0, 0.0],
+                               atol=0.3)
+
+
+def test_a_car_passing_a_parked_truck_is_moved_to_the_keyframe_apart_from_it():
+    from ovrecon.geometry import Box3D
+    from ovrecon.proposals.cluster import detect_clusters
+    from tests.proposals.synthetic_lidar import box_surface_points, ground_points
+
+    rng = np.random.default_rng(5)
+    car = Box3D.from_yaw([14.0, 6.0, 0.85], [1.9, 4.5, 1.7], 0.0, "ego")
+    truck = Box3D.from_yaw([14.0, 8.8, 1.5], [2.5, 9.0, 3.0], 0.0, "ego")  # 0.6 m beyond the car's far side
+    body = box_surface_points(car, rng, visible_from=np.array([8.0, 0.0]))
+    parked = box_surface_points(truck, rng, spacing=0.05, visible_from=np.array([8.0, 0.0]))
+    lags = np.arange(10) * 0.05
+    ground = ground_points(rng)
+    # The car drives +x at 10 m/s; DBSCAN joins its 4.5 m smear to the truck, whose points
+    # outnumber it so far that the whole cluster's centroid barely moves.
+    sweeps = [np.vstack([body - [10.0 * t, 0.0, 0.0], parked]) for t in lags]
+    cloud = np.concatenate([ground] + sweeps)
+    time_lag = np.concatenate([np.zeros(len(ground))] + [np.full(len(s), t) for s, t in zip(sweeps, lags)])
+    dets = detect_clusters(cloud, config := ClusterConfig(), time_lag)
+    (moving,) = [d for d in dets if abs(d.fit.center[1] - 6.0) < 1.0]
+    assert moving.features.speed == pytest.approx(10.0, abs=0.5)
+    assert moving.features.visible_lwh[0] == pytest.approx(4.5, abs=0.3)  # not smeared to 9 m
+    (standing,) = [d for d in dets if abs(d.fit.center[1] - 8.8) < 1.5]
+    assert standing.features.speed == 0.0
+    config = config.replace(motion_edge_agreement=0.0)
+    (smeared,) = [d for d in detect_clusters(cloud, config, time_lag) if abs(d.fit.center[1] - 6.0) < 1.0]
+    assert smeared.features.visible_lwh[0] > 8.0
+
+
+def test_edge_motion_config_errors():
+    from ovrecon.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"^ClusterConfig: motion_edge_agreement must be >= 0 and motion_edge_residual, "
+                                          r"motion_edge_max_length > 0, got -0.1, 0.2 and 20.0$"):
+        ClusterConfig(motion_edge_agreement=-0.1)
