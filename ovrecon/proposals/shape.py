@@ -7,7 +7,8 @@ outcome) from what the points do show:
 
 - **visible extents** (length along the fitted long side, width, height above ground), each
   either fully seen (Gaussian around the class's true size) or cut short by self-occlusion
-  (uniform below the true size), with both footprint orientations tried;
+  (uniform below the true size), with both footprint orientations tried; a footprint side may
+  also hold a touching neighbour (`ShapePrior.merge_share`: longer by up to `merge_span`);
 - **ground clearance**: the median, over 0.5 m slices along the long side, of the lowest point
   above ground (a trailer's container floats ~1 m above the road, a bus body ~0.3 m, crawler
   tracks touch it);
