@@ -28,9 +28,7 @@ HEADER = """\
 # the 90th percentile of visible over annotated footprint extent (w, l) per class, at most 1
 # (FULL_VIEW_QUANTILE: the best-seen views show what a fully seen object spans).
 # frequency: share of each class among LiDAR clusters matched to GT; background_prior: share of
-# clusters matched to no object; merge_share: share of the matched clusters' footprint sides that
-# exceed the annotated side by more than 0.5 m (the cluster holds a neighbour), merge_span: the
-# 95th percentile of that excess; high_point_share: share of (object, background) clusters with >= 5
+# clusters matched to no object; high_point_share: share of (object, background) clusters with >= 5
 # returns above 4.6 m over their footprint (ClusterConfig.high_point_height); histograms: counts of
 # ground clearance, top spread and edge fit per class, for all objects and for background, and of
 # the background clusters' visible log length, log width and height; visible_height: measured
@@ -39,8 +37,6 @@ HEADER = """\
 
 HIGH_POINT_MIN = 5  # ShapePrior.high_point_min
 FULL_VIEW_QUANTILE = 90
-MERGE_EXCESS = 0.5  # m a visible footprint side exceeds the annotated one by in a merged cluster
-MERGE_SPAN_QUANTILE = 95
 MIN_CLASS_CLUSTERS = 30  # matched clusters a class needs for its full_view_ratio
 
 
@@ -107,15 +103,11 @@ def histogram(fs, name: str) -> list[int]:
 
 
 def summarise(rows, sizes) -> dict:
-    by, ratios, excess = defaultdict(list), defaultdict(list), []
+    by, ratios = defaultdict(list), defaultdict(list)
     for label, f, wlh in rows:
         by[label].append(f)
         if wlh is not None:  # visible short / true width, visible long / true length
             ratios[label].append((f.visible_lwh[1] / min(wlh[0], wlh[1]), f.visible_lwh[0] / max(wlh[0], wlh[1])))
-            excess += [f.visible_lwh[0] - max(wlh[0], wlh[1]), f.visible_lwh[1] - min(wlh[0], wlh[1])]
-    # Footprint sides longer than the object's by more than MERGE_EXCESS: the cluster holds a neighbour.
-    excess = np.array(excess)
-    merged = excess[excess > MERGE_EXCESS]
     objects = [f for c, fs in by.items() if c != "background" for f in fs]
     background = by.get("background", [])
     counts = {c: len(fs) for c, fs in sorted(by.items()) if c != "background"}
@@ -139,8 +131,6 @@ def summarise(rows, sizes) -> dict:
         "full_view_ratio": full_view_ratio,
         "frequency": {c: round(n / total, 4) for c, n in counts.items()},
         "background_prior": round(len(background) / max(1, len(rows)), 3),
-        "merge_share": round(float(len(merged) / max(1, len(excess))), 4),
-        "merge_span": round(float(np.percentile(merged, MERGE_SPAN_QUANTILE)), 2) if len(merged) else 6.0,
         "high_point_share": [max(share(objects), 0.002), min(share(background), 0.998)],
         "histograms": histograms,
         "source": f"scripts/fit_shape_prior.py: {total} object and {len(background)} background clusters",

@@ -7,8 +7,7 @@ outcome) from what the points do show:
 
 - **visible extents** (length along the fitted long side, width, height above ground), each
   either fully seen (Gaussian around the class's true size) or cut short by self-occlusion
-  (uniform below the true size), with both footprint orientations tried; a footprint side may
-  also hold a touching neighbour (`ShapePrior.merge_share`: longer by up to `merge_span`);
+  (uniform below the true size), with both footprint orientations tried;
 - **ground clearance**: the median, over 0.5 m slices along the long side, of the lowest point
   above ground (a trailer's container floats ~1 m above the road, a bus body ~0.3 m, crawler
   tracks touch it);
@@ -145,13 +144,6 @@ def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, y
                          edge_fit, float(speed), float(roughness))
 
 
-def _norm_cdf(x):
-    """Return the standard normal CDF of x (scipy's ndtr)."""
-    from scipy.special import ndtr
-
-    return ndtr(x)
-
-
 def gaussian_log_pdf(x, mean, std):
     """Return log N(x; mean, std) elementwise (broadcasting)."""
     return -0.5 * ((x - mean) / std) ** 2 - np.log(std) - _LOG_SQRT_2PI
@@ -228,9 +220,6 @@ class ShapePrior:
         default_frequency: frequency of unlisted classes.
         frequency_power: the log prior is multiplied by this (0 = flat prior over classes).
         background_prior: prior probability that a cluster is no object of the vocabulary.
-        merge_share, merge_span: the share of a matched cluster's footprint sides that exceed
-            the object's by more than 0.5 m (it holds a neighbour it touches), and the 95th
-            percentile of that excess (m); fitted, see `ShapeModel._footprint_full`.
         high_point_min: a cluster "continues upwards" with at least this many points above the cut.
         high_point_share: (object, background): share of clusters that continue upwards.
         smoothing: pseudo-observations of the pooled object histogram added to each class's.
@@ -261,8 +250,6 @@ class ShapePrior:
     default_frequency: float = 0.01
     frequency_power: float = 1.0
     background_prior: float = 0.5
-    merge_share: float = 0.05
-    merge_span: float = 6.0
     high_point_min: int = 5
     high_point_share: tuple[float, float] = (0.09, 0.82)
     smoothing: float = 20.0
@@ -333,9 +320,6 @@ class ShapePrior:
             raise ConfigError(f"{source}: full_footprint: expected 4 probabilities summing to 1")
         if not 0 < prior.background_prior < 1 or not 0 < prior.full_height < 1:
             raise ConfigError(f"{source}: background_prior and full_height must lie in (0, 1)")
-        if not 0 <= prior.merge_share < 1 or not prior.merge_span > 0:
-            raise ConfigError(f"{source}: merge_share must lie in [0, 1) and merge_span be > 0, "
-                              f"got {prior.merge_share} and {prior.merge_span}")
         if not 0 < prior.rough_rigid_likelihood <= 1 or not prior.rough_surface > 0 \
                 or not all(0 < v <= 1 for v in prior.rough_class_likelihood.values()):
             raise ConfigError(f"{source}: rough_rigid_likelihood and rough_class_likelihood must lie in (0, 1] "
@@ -413,25 +397,6 @@ class ShapeModel:
         cut = _log_norm_cdf((mean[None] - v[:, None]) / std[None]) - np.log(mean[None])
         return full, cut
 
-    def _footprint_full(self, v: np.ndarray, mean: np.ndarray, std: np.ndarray, noise: float) -> np.ndarray:
-        """Return log densities [N, C] of visible footprint extents v [N] that span the whole object.
-
-        With probability `ShapePrior.merge_share` the cluster also holds a neighbour it touches (a
-        car and the pedestrian beside it, two parked cars bumper to bumper): the visible extent
-        is the true one plus a uniform 0 to `ShapePrior.merge_span` m. The box then covers both, named for
-        the object whose shape the rest of the features show, instead of for the one class
-        large enough to span them (a construction vehicle).
-        """
-        full, _ = self._dim_terms(v, mean, std, noise)
-        p = self.prior
-        if p.merge_share <= 0:
-            return full
-        sd = np.sqrt(std ** 2 + noise ** 2)[None]
-        x = v[:, None] - mean[None]
-        inside = np.maximum(_norm_cdf(x / sd) - _norm_cdf((x - p.merge_span) / sd), 1e-300)
-        over = np.log(inside) - math.log(p.merge_span)
-        return np.logaddexp(math.log(1 - p.merge_share) + full, math.log(p.merge_share) + over)
-
     def height_terms(self, h: np.ndarray, ranges: np.ndarray) -> np.ndarray:
         """Return log p(visible height | class) [N, C] of visible heights h [N] at xy ranges [N].
 
@@ -465,12 +430,10 @@ class ShapeModel:
         for swap in (False, True):
             a, b = (lwh[:, 0], lwh[:, 1]) if not swap else (lwh[:, 1], lwh[:, 0])
             k = self.full_ratio_lw  # the visible extents of a fully seen object
-            la_mean, la_std = k[:, 0] * self.mean_lwh[:, 0], k[:, 0] * self.std_lwh[:, 0]
-            lb_mean, lb_std = k[:, 1] * self.mean_lwh[:, 1], k[:, 1] * self.std_lwh[:, 1]
-            _, la_cut = self._dim_terms(a, la_mean, la_std, p.measurement_std[0])
-            _, lb_cut = self._dim_terms(b, lb_mean, lb_std, p.measurement_std[0])
-            la_full = self._footprint_full(a, la_mean, la_std, p.measurement_std[0])
-            lb_full = self._footprint_full(b, lb_mean, lb_std, p.measurement_std[0])
+            la_full, la_cut = self._dim_terms(a, k[:, 0] * self.mean_lwh[:, 0], k[:, 0] * self.std_lwh[:, 0],
+                                              p.measurement_std[0])
+            lb_full, lb_cut = self._dim_terms(b, k[:, 1] * self.mean_lwh[:, 1], k[:, 1] * self.std_lwh[:, 1],
+                                              p.measurement_std[0])
             w = np.log(np.asarray(p.full_footprint))
             foot = np.logaddexp.reduce(np.stack([w[0] + la_full + lb_full, w[1] + la_full + lb_cut,
                                                  w[2] + la_cut + lb_full, w[3] + la_cut + lb_cut]), axis=0)

@@ -205,30 +205,3 @@ def test_a_fully_seen_pedestrian_completes_to_its_width_over_the_full_view_ratio
     # the car's fitted ratio is near 1: a fully seen car keeps its size
     length, width, _ = ShapeModel(vocab).complete((4.6, 1.95, 1.7), vocab.names.index("car"), False)
     assert length == pytest.approx(4.6, abs=0.15) and width == pytest.approx(1.95, abs=0.1)
-
-
-def test_a_footprint_side_may_hold_a_touching_neighbour():
-    import dataclasses
-
-    from scipy.stats import norm
-
-    prior = ShapePrior.load()
-    model = ShapeModel(Vocabulary.load(), prior)
-    assert 0 < prior.merge_share < 0.1 and prior.merge_span > 1
-    v, mean, std = np.array([3.0, 4.6, 7.0]), np.array([4.6, 6.7]), np.array([0.45, 1.4])
-    got = model._footprint_full(v, mean, std, 0.15)
-    sd = np.sqrt(std ** 2 + 0.15 ** 2)
-    m, span = prior.merge_share, prior.merge_span
-    x = v[:, None] - mean[None]
-    want = np.log((1 - m) * norm.pdf(x / sd) / sd + m * (norm.cdf(x / sd) - norm.cdf((x - span) / sd)) / span)
-    np.testing.assert_allclose(got, want, rtol=1e-9)
-    # A parked car bumper to bumper with what stands behind it: 7 m of car-shaped cluster. As
-    # one object it could only be a construction vehicle or a truck; holding a neighbour, a car.
-    car = ShapeFeatures((7.0, 1.92, 1.53), 0.33, 0.47, 0, 2080, 7.7, 0.14, 0.0, 0.011)
-    names = model.vocab.names
-    assert names[int(np.argmax(model.score([car]).posterior[0, :-1]))] == "car"
-    alone = ShapeModel(Vocabulary.load(), dataclasses.replace(prior, merge_share=0.0))
-    assert names[int(np.argmax(alone.score([car]).posterior[0, :-1]))] == "construction_vehicle"
-    with pytest.raises(ConfigError, match=r"^p.yaml: merge_share must lie in \[0, 1\) and merge_span be > 0, "
-                                          r"got 1.0 and 6.0$"):
-        ShapePrior.from_dict({"merge_share": 1.0, "merge_span": 6.0}, "p.yaml")
