@@ -312,10 +312,15 @@ class Detection:
         return 0.0 if self.occluded_below else float(self.height.min())
 
 
+def principal_axes(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return (xy points [N, 2] less their mean, [2, 2] rows: unit principal axis, then the one across it)."""
+    centred = xy - xy.mean(axis=0)
+    return centred, np.linalg.svd(centred, full_matrices=False)[2]
+
+
 def principal_frame(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return each point's coordinates ([N] along, [N] across) the principal axis of xy points [N, 2] (origin at their mean)."""
-    centred = xy - xy.mean(axis=0)
-    vt = np.linalg.svd(centred, full_matrices=False)[2]
+    centred, vt = principal_axes(xy)
     return centred @ vt[0], centred @ vt[1]
 
 
@@ -359,8 +364,9 @@ def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: 
     ok = counts >= config.motion_min_sweep_points
     if ok.sum() < 3 or np.ptp(lags[ok]) < 0.1:
         return np.zeros(2)
+    min_shift = motion_shift_threshold(points, config)
     if not centroids_too:
-        return edge_velocity(points, inverse, np.flatnonzero(ok), lags[ok], config)
+        return edge_velocity(points, inverse, np.flatnonzero(ok), lags[ok], min_shift, config)
     centroids = np.zeros((len(lags), 2))
     np.add.at(centroids, inverse, points[:, :2])
     centroids = centroids[ok] / counts[ok, None]
@@ -372,14 +378,31 @@ def estimate_cluster_velocity(points: np.ndarray, time_lag: np.ndarray, config: 
     shift = float(np.hypot(*velocity) * np.ptp(t))
     residual = centroids - (cm + slope * (t - tm)[:, None])
     static = centroids - cm
-    if (shift < motion_shift_threshold(points, config)
+    if (shift < min_shift
             or (w * (residual ** 2).sum(1)).sum() > 0.25 * (w * (static ** 2).sum(1)).sum()):
-        return edge_velocity(points, inverse, np.flatnonzero(ok), t, config)
+        return edge_velocity(points, inverse, np.flatnonzero(ok), t, min_shift, config)
     return velocity
 
 
+def grouped_percentiles(values: np.ndarray, group: np.ndarray, groups: np.ndarray, q) -> np.ndarray:
+    """Return the percentiles `q` [Q] of `values` [N] within each of `groups` [G] of `group` [N]: [G, Q].
+
+    numpy's linear method, with one sort for all groups, where `np.percentile` per group would
+    scan all N values once each. Every one of `groups` must occur in `group`.
+    """
+    order = np.lexsort((values, group))
+    sorted_values, sorted_group = values[order], group[order]
+    start = np.searchsorted(sorted_group, groups, side="left")
+    count = np.searchsorted(sorted_group, groups, side="right") - start
+    h = (count[:, None] - 1) * (np.asarray(q, float)[None] / 100.0)
+    below = np.floor(h).astype(np.int64)
+    lo = start[:, None] + below
+    hi = np.minimum(lo + 1, (start + count - 1)[:, None])
+    return sorted_values[lo] + (h - below) * (sorted_values[hi] - sorted_values[lo])
+
+
 def edge_velocity(points: np.ndarray, sweep_of: np.ndarray, sweeps: np.ndarray, lags: np.ndarray,
-                  config: ClusterConfig) -> np.ndarray:
+                  min_shift: float, config: ClusterConfig) -> np.ndarray:
     """Return the xy velocity [2] (m/s) of a cluster from its two ends along its principal axis, zeros if they disagree.
 
     The centroid of a car passing close by wanders: each sweep sees other faces of it, and other
@@ -387,17 +410,15 @@ def edge_velocity(points: np.ndarray, sweep_of: np.ndarray, sweeps: np.ndarray, 
     (`sweeps` of the `sweep_of` indices, at time `lags`), the 2nd and 98th percentiles of the
     points along the cluster's axis are regressed on the lag. The cluster moves along that axis
     when both ends move the same way at speeds within ``motion_edge_agreement`` (relative) of each
-    other, each fit leaves at most ``motion_edge_residual`` m RMS, the shift passes
-    `motion_shift_threshold` and a sweep spans at most ``motion_edge_max_length`` m (a wall's
+    other, each fit leaves at most ``motion_edge_residual`` m RMS, the shift passes `min_shift`
+    (`motion_shift_threshold`) and a sweep spans at most ``motion_edge_max_length`` m (a wall's
     ends, in and out of view as the ego passes, do not move together).
     """
     if config.motion_edge_agreement <= 0 or len(points) < 3:
         return np.zeros(2)
-    xy = points[:, :2]
-    centred = xy - xy.mean(axis=0)
-    axis = np.linalg.svd(centred, full_matrices=False)[2][0]
-    along = centred @ axis
-    ends = np.array([np.percentile(along[sweep_of == k], [2, 98]) for k in sweeps])  # [K, 2]
+    centred, axes = principal_axes(points[:, :2])
+    axis = axes[0]
+    ends = grouped_percentiles(centred @ axis, sweep_of, sweeps, [2, 98])  # [K, 2]
     if float(np.median(ends[:, 1] - ends[:, 0])) > config.motion_edge_max_length:
         return np.zeros(2)
     design = np.column_stack([np.ones_like(lags), lags])
@@ -407,7 +428,7 @@ def edge_velocity(points: np.ndarray, sweep_of: np.ndarray, sweeps: np.ndarray, 
     mean = float(speeds.mean())
     if (np.sign(speeds[0]) != np.sign(speeds[1]) or abs(speeds[0] - speeds[1]) > config.motion_edge_agreement * abs(mean)
             or rms.max() > config.motion_edge_residual
-            or abs(mean) * float(np.ptp(lags)) < motion_shift_threshold(points, config)):
+            or abs(mean) * float(np.ptp(lags)) < min_shift):
         return np.zeros(2)
     return mean * axis
 
@@ -773,10 +794,11 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
             # A car passing a parked one smears into it; apart, its ends may show its motion.
             again = []
             for piece in pieces:
-                velocity = estimate_cluster_velocity(points[piece], pre.time_lag[piece], config, centroids_too=False)
-                if velocity.any():
-                    moved[piece, :2] += velocity[None] * pre.time_lag[piece, None]
-                    velocity_of[piece] = velocity
+                piece_velocity = estimate_cluster_velocity(points[piece], pre.time_lag[piece], config,
+                                                           centroids_too=False)
+                if piece_velocity.any():
+                    moved[piece, :2] += piece_velocity[None] * pre.time_lag[piece, None]
+                    velocity_of[piece] = piece_velocity
                     again += split_at_gaps(piece, moved[piece, :2], config.split_gap, config.split_min_length)
                 else:
                     again.append(piece)

@@ -371,3 +371,14 @@ def test_edge_motion_config_errors():
     with pytest.raises(ConfigError, match=r"^ClusterConfig: motion_edge_agreement must be >= 0 and motion_edge_residual, "
                                           r"motion_edge_max_length > 0, got -0.1, 0.2 and 20.0$"):
         ClusterConfig(motion_edge_agreement=-0.1)
+
+
+def test_grouped_percentiles_match_numpy_per_group():
+    from ovrecon.proposals.cluster import grouped_percentiles
+
+    rng = np.random.default_rng(6)
+    values, group = rng.normal(size=500), rng.integers(0, 9, 500)
+    group[0] = 9  # a group of one value
+    groups = np.unique(group)
+    want = np.array([np.percentile(values[group == k], [2, 50, 98]) for k in groups])
+    np.testing.assert_allclose(grouped_percentiles(values, group, groups, [2, 50, 98]), want, rtol=0, atol=1e-12)
