@@ -39,6 +39,7 @@ from ovrecon.geometry import Box3D
 from ovrecon.proposals.cluster import (Detection, detect_clusters, grow_away_from_sensor, motion_shift_threshold,
                                       passes_filters, sweep_count)
 from ovrecon.proposals.config import ClusterConfig
+from ovrecon.proposals.freespace import RayCaster, keyframe_caster
 from ovrecon.proposals.model import Proposal
 from ovrecon.proposals.shape import ShapeFeatures, ShapeModel, ShapePrior
 from ovrecon.proposals.track import Track, TrackConfig, TrackInput, heading_of, track_detections
@@ -167,6 +168,26 @@ def amodal_footprint(points_xy: np.ndarray, yaw: float, length: float, width: fl
     return grow_away_from_sensor(center, yaw, full_l, full_w, length, width, sensor_xy)
 
 
+def free_space_counts(det: Detection, yaw_ego: float, visible_lwh, model: ShapeModel, swapped: np.ndarray,
+                      caster: RayCaster, sensor_xy: np.ndarray, velocity_ego: np.ndarray | None = None,
+                      kinds: Sequence[int] | None = None) -> np.ndarray:
+    """Return [K, 2] (passes, reach) of the rays of `caster` through the box of each kind the model scores.
+
+    Each kind's box is the one completion would place (`ShapeModel.complete`, `amodal_footprint`)
+    from the detection's points along `yaw_ego` with the fused `visible_lwh`; `swapped` [K] turns a
+    kind's box by 90 degrees (its width along the visible long side). Kinds not in `kinds` count (0, 0).
+    """
+    out = np.zeros((len(model.names), 2), np.int64)
+    xy = _keyframe_xy(det, velocity_ego)
+    for c in range(len(model.names)) if kinds is None else kinds:
+        turn = bool(swapped[c])
+        length, width, height = model.complete(visible_lwh, c, turn)
+        yaw = yaw_ego + (math.pi / 2 if turn else 0.0)
+        center, l, w = amodal_footprint(xy, yaw, length, width, sensor_xy, tuple(model.full_ratio_lw[c]))
+        out[c] = caster.count(center, det.bottom, (l, w, max(height, det.top - det.bottom)), yaw)
+    return out
+
+
 def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | None = None, vocab=None,
                         track_config: TrackConfig | None = None, completion: CompletionConfig | None = None,
                         prior: ShapePrior | None = None, source: str = "cluster") -> SceneProposals:
@@ -189,11 +210,13 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
     counts = Counter()
     detections: list[list[Detection]] = []
     frames: list[list[TrackInput]] = []
+    casters: list[RayCaster] = []
     for sample in progress(samples, desc="cluster", unit="keyframe"):
         cloud = sample.load_lidar(nsweeps=sweep_count(sample, config))
-        dets = (detect_clusters(cloud.xyz, config, cloud.time_lag, cloud.ring, sample.T_ego_lidar.matrix[:3, 3])
-                if len(cloud) else [])
+        sensor = sample.T_ego_lidar.matrix[:3, 3]
+        dets = detect_clusters(cloud.xyz, config, cloud.time_lag, cloud.ring, sensor) if len(cloud) else []
         detections.append(dets)
+        casters.append(keyframe_caster(cloud, sensor))
         R = sample.T_global_ego.matrix[:3, :3]
         centers = np.array([[*d.fit.center, 0.0] for d in dets]).reshape(-1, 3)
         centers_global = sample.T_global_ego.apply(centers)[:, :2] if len(dets) else np.zeros((0, 2))
@@ -209,9 +232,11 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
     features = [s.features for s in summaries]
     views = [[detections[k][i].features for k, i in tr.hits] for tr in tracks]
     axis_known = np.array([s.axis_known for s in summaries], bool)
-    background_prior = model.fit_background_prior(features, views=views, axis_known=axis_known)
+    free_space = _track_free_space(summaries, samples, detections, casters, model) if summaries else None
+    background_prior = model.fit_background_prior(features, views=views, axis_known=axis_known,
+                                                  free_space=free_space)
     counts["background_share_percent"] = int(round(100 * background_prior))
-    scores = model.score(features, background_prior, views, axis_known) if summaries else None
+    scores = model.score(features, background_prior, views, axis_known, free_space) if summaries else None
     for n, (track, summary) in enumerate(zip(tracks, summaries)):
         p_bg = float(scores.background[n])
         if p_bg >= completion.background_threshold:
@@ -250,6 +275,26 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
         out[token] = kept_boxes
     counts["tracks"] = len(tracks)
     return SceneProposals(out, len(tracks), dict(counts))
+
+
+def _track_free_space(summaries, samples, detections, casters, model: ShapeModel) -> np.ndarray:
+    """Return [T, K, 2] free-space counts of each track's box per kind, at its best view's keyframe."""
+    if not model.free_space_kinds:
+        return np.zeros((len(summaries), len(model.names), 2), np.int64)
+    lwh = np.array([s.features.visible_lwh for s in summaries], float)
+    ranges = np.array([s.features.range for s in summaries], float)
+    axis_known = np.array([s.axis_known for s in summaries], bool)
+    _, swapped = model.size_log_likelihood(lwh, ranges, axis_known)
+    out = []
+    for n, summary in enumerate(summaries):
+        k, i = summary.best
+        sample = samples[k]
+        velocity_ego = _velocity_in_ego(sample, summary.velocity) if summary.moving else None
+        turn = swapped[n] & ~summary.axis_known
+        out.append(free_space_counts(detections[k][i], summary.yaw_global - _yaw_of(sample.T_global_ego),
+                                     summary.features.visible_lwh, model, turn, casters[k],
+                                     sample.T_ego_lidar.matrix[:2, 3], velocity_ego, model.free_space_kinds))
+    return np.stack(out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -439,4 +484,5 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
     return sorted(out, key=lambda x: x[0])
 
 
-__all__ = ["CompletionConfig", "SceneProposals", "amodal_footprint", "propose_scene_boxes", "suppress_overlaps"]
+__all__ = ["CompletionConfig", "SceneProposals", "amodal_footprint", "free_space_counts", "propose_scene_boxes",
+           "suppress_overlaps"]

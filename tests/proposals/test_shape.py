@@ -78,10 +78,10 @@ def test_prior_file_errors(tmp_path):
     with pytest.raises(ConfigError, match="unknown key\\(s\\) colour"):
         ShapePrior.load(bad)
     bad.write_text("size_mean: {wheelchair: [0.7, 1.1]}\n")
-    with pytest.raises(ConfigError, match=r"p.yaml: size_mean: expected 3 positive numbers \(w, l, h\) per class"):
+    with pytest.raises(ConfigError, match=r"^[^:]*p\.yaml: size_mean: expected 3 positive numbers \(w, l, h\) per class"):
         ShapePrior.load(bad)
     bad.write_text("full_view_ratio: {pedestrian: [0.78, 1.2]}\n")
-    with pytest.raises(ConfigError, match=r"p.yaml: full_view_ratio: expected 2 numbers in \(0, 1\] \(w, l\) per class$"):
+    with pytest.raises(ConfigError, match=r"^[^:]*p\.yaml: full_view_ratio: expected 2 numbers in \(0, 1\] \(w, l\) per class$"):
         ShapePrior.load(bad)
     with pytest.raises(ConfigError, match="cannot read shape prior"):
         ShapePrior.load(tmp_path / "absent.yaml")

@@ -1,0 +1,143 @@
+"""Free-space evidence: LiDAR rays that pass through where a hypothesised box would be solid.
+
+A LiDAR return at range r says that the ray from the sensor to it met nothing before r. An
+amodal box completed for a class hypothesis (a 12 m trailer behind the 3 m of wall a sensor saw,
+a 6.7 m truck around a 0.6 m pillar) claims space the rays may have crossed: where many of
+the rays that reach the box's core end beyond it, the object is not there (free-space carving, as
+in visibility-aware LiDAR detection). Objects are not all opaque, so how many rays cross a true
+object's core is a per-class distribution (glass, the open front of an excavator, the gap under
+a trailer's container), fitted by `scripts/fit_shape_prior.py` like the shape model's other
+features; `ShapeModel.score` turns the counts into a likelihood ratio per class.
+
+Convention:
+    The *core* of a box is its central `CORE_FRACTION` of the footprint's length and width and
+    the heights `CORE_BAND` (fractions of its height above its bottom): completion errors of a
+    few decimetres at the faces and the gap under a body do not count. A ray *reaches* the core
+    when the segment from the sensor to its return enters it; it *passes* when the return lies
+    beyond the core's far side. Counts come from one sweep (the keyframe's), whose rays share
+    one origin.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+CORE_FRACTION = 0.6
+CORE_BAND = (0.35, 0.85)
+
+
+class RayCaster:
+    """The rays of one sweep, indexed by azimuth, for counting passes through boxes.
+
+        caster = RayCaster(xyz, origin)                 # [N, 3] returns, [3] sensor (same frame)
+        passes, reach = caster.count(center_xy, bottom, lwh, yaw)
+    """
+
+    def __init__(self, xyz: np.ndarray, origin: np.ndarray):
+        xyz = np.asarray(xyz, np.float64).reshape(-1, 3)
+        self.origin = np.asarray(origin, np.float64).reshape(3)
+        rel = xyz - self.origin
+        azimuth = np.arctan2(rel[:, 1], rel[:, 0])
+        order = np.argsort(azimuth, kind="stable")
+        self.azimuth = azimuth[order]
+        self.points = xyz[order]
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def _window(self, lo: float, hi: float) -> np.ndarray:
+        """Return the returns whose azimuth lies in [lo, hi] (radians, hi - lo < 2 pi, wrapping at +-pi)."""
+        def span(a: float, b: float) -> np.ndarray:
+            i, j = np.searchsorted(self.azimuth, a, "left"), np.searchsorted(self.azimuth, b, "right")
+            return self.points[i:j]
+        if lo < -math.pi:
+            return np.concatenate([span(lo + 2 * math.pi, math.pi), span(-math.pi, hi)])
+        if hi > math.pi:
+            return np.concatenate([span(lo, math.pi), span(-math.pi, hi - 2 * math.pi)])
+        return span(lo, hi)
+
+    def count(self, center_xy, bottom: float, lwh, yaw: float) -> tuple[int, int]:
+        """Return (passes, reach): rays that cross the box's core and end beyond it, and rays that enter it.
+
+        The box stands on `bottom` (z) with footprint centre `center_xy` [2], size `lwh`
+        (length along `yaw`, width, height). A sensor inside the footprint counts nothing.
+        """
+        l, w, h = (float(v) for v in lwh)
+        cx, cy = float(center_xy[0]), float(center_xy[1])
+        c, s = math.cos(yaw), math.sin(yaw)
+        half = np.array([CORE_FRACTION * l / 2, CORE_FRACTION * w / 2])
+        ox, oy = self.origin[0] - cx, self.origin[1] - cy
+        o_local = np.array([c * ox + s * oy, -s * ox + c * oy, self.origin[2]])
+        if abs(o_local[0]) <= half[0] and abs(o_local[1]) <= half[1]:
+            return 0, 0
+        corners = np.array([[sx * half[0], sy * half[1]] for sx in (-1, 1) for sy in (-1, 1)])
+        world = corners @ np.array([[c, s], [-s, c]]) + np.array([cx, cy])
+        az = np.arctan2(world[:, 1] - self.origin[1], world[:, 0] - self.origin[0])
+        mid = math.atan2(cy - self.origin[1], cx - self.origin[0])
+        offset = (az - mid + math.pi) % (2 * math.pi) - math.pi
+        points = self._window(mid + float(offset.min()), mid + float(offset.max()))
+        if not len(points):
+            return 0, 0
+        px, py = points[:, 0] - cx, points[:, 1] - cy
+        p_local = np.stack([c * px + s * py, -s * px + c * py, points[:, 2]], axis=1)
+        lo = np.array([-half[0], -half[1], bottom + CORE_BAND[0] * h])
+        hi = np.array([half[0], half[1], bottom + CORE_BAND[1] * h])
+        d = p_local - o_local
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1 = (lo - o_local) / d
+            t2 = (hi - o_local) / d
+        near = np.minimum(t1, t2)
+        far = np.maximum(t1, t2)
+        # An axis the ray runs parallel to: inside the slab on it (nan/inf) constrains nothing,
+        # outside it the ray never enters.
+        parallel = d == 0
+        inside = (o_local >= lo) & (o_local <= hi)
+        near = np.where(parallel, np.where(inside, -np.inf, np.inf), near)
+        far = np.where(parallel, np.where(inside, np.inf, -np.inf), far)
+        t_in, t_out = near.max(axis=1), far.min(axis=1)
+        reach = (t_in < t_out) & (t_out > 0) & (t_in < 1.0)
+        passes = reach & (t_out < 1.0)
+        return int(passes.sum()), int(reach.sum())
+
+
+def keyframe_caster(cloud, sensor: np.ndarray) -> RayCaster:
+    """Return the `RayCaster` of a cloud's keyframe sweep (its returns with the smallest time lag)."""
+    if cloud.time_lag is None or not len(cloud.time_lag):
+        return RayCaster(cloud.xyz, sensor)
+    return RayCaster(cloud.xyz[cloud.time_lag <= float(np.min(cloud.time_lag)) + 1e-6], sensor)
+
+
+def log_beta_binomial_ratio(k: np.ndarray, n: np.ndarray, a1: float, b1: float, a0: float, b0: float) -> np.ndarray:
+    """Return log BetaBinomial(k | n, a1, b1) - log BetaBinomial(k | n, a0, b0) (the binomial coefficients cancel)."""
+    from scipy.special import betaln
+
+    k, n = np.asarray(k, float), np.asarray(n, float)
+    return (betaln(k + a1, n - k + b1) - betaln(a1, b1)) - (betaln(k + a0, n - k + b0) - betaln(a0, b0))
+
+
+def fit_beta_binomial(k: np.ndarray, n: np.ndarray) -> tuple[float, float]:
+    """Return the maximum-likelihood (a, b) of a beta-binomial over counts k [M] of n [M] trials."""
+    from scipy.optimize import minimize
+    from scipy.special import betaln
+
+    k, n = np.asarray(k, float), np.asarray(n, float)
+    keep = n > 0
+    k, n = k[keep], n[keep]
+    if not len(k):
+        raise ValueError("no counts with trials to fit")
+
+    def nll(theta):
+        a, b = np.exp(theta)
+        return -float(np.sum(betaln(k + a, n - k + b) - betaln(a, b)))
+
+    share = float(np.clip(k.sum() / n.sum(), 0.02, 0.98))
+    result = minimize(nll, np.log([share, 1 - share]), method="Nelder-Mead",
+                      options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 2000})
+    a, b = np.exp(np.clip(result.x, -6.0, 6.0))
+    return float(a), float(b)
+
+
+__all__ = ["CORE_BAND", "CORE_FRACTION", "RayCaster", "fit_beta_binomial", "keyframe_caster",
+           "log_beta_binomial_ratio"]
