@@ -32,9 +32,7 @@ HEADER = """\
 # returns above 4.6 m over their footprint (ClusterConfig.high_point_height); histograms: counts of
 # ground clearance, top spread and edge fit per class, for all objects and for background, and of
 # the background clusters' visible log length, log width and height; visible_height: measured
-# visible heights per class; speed: measured speeds (sweeps spanning >= 0.3 s) per class and background;
-# free_space: beta-binomial (a, b) of the keyframe sweep's rays passing through the core of each kind's
-# completed box, over clusters of that kind, then (a_other, b_other) over all other clusters.
+# visible heights per class; speed: measured speeds (sweeps spanning >= 0.3 s) per class and background.
 """
 
 HIGH_POINT_MIN = 5  # ShapePrior.high_point_min
@@ -42,55 +40,50 @@ FULL_VIEW_QUANTILE = 90
 MIN_CLASS_CLUSTERS = 30  # matched clusters a class needs for its full_view_ratio
 
 
-def collect(roots, nsweeps: int = 10):
+def collect(roots, nsweeps: int = 10, jobs: int = 1):
+    """Return (rows, sizes) over all roots, `jobs` roots at a time."""
+    if jobs > 1 and len(roots) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(min(jobs, len(roots))) as pool:
+            parts = list(pool.map(_collect_root, roots, [nsweeps] * len(roots)))
+    else:
+        parts = [_collect_root(root, nsweeps) for root in roots]
+    rows, sizes = [], defaultdict(list)
+    for part_rows, part_sizes in parts:
+        rows.extend(part_rows)
+        for c, wlh in part_sizes.items():
+            sizes[c].extend(wlh)
+    return rows, sizes
+
+
+def _collect_root(root, nsweeps: int):
     from ovrecon.dataset import open_dataset
     from ovrecon.proposals.cluster import detect_clusters, sweep_count
     from ovrecon.proposals.config import ClusterConfig
-    from ovrecon.proposals.freespace import keyframe_caster
-    from ovrecon.proposals.shape import ShapeModel
-    from ovrecon.vocab import Vocabulary
 
     config = ClusterConfig(nsweeps=nsweeps)
-    model = ShapeModel(Vocabulary.load())  # completes each kind's box for the free-space counts
-    kinds = range(len(model.names))
-    rows = []  # (class or "background", features, GT wlh or None, free-space counts [K, 2])
+    rows = []  # (class or "background", features, GT wlh or None)
     sizes = defaultdict(list)  # class -> GT wlh of every annotation
-    for root in roots:
-        dataset = open_dataset(root)
-        for summary in dataset.scenes():
-            scene = dataset.scene(summary.name)
-            for sample in scene.samples:
-                cloud = sample.load_lidar(sweep_count(sample, config))
-                sensor = sample.T_ego_lidar.matrix[:3, 3]
-                dets = detect_clusters(cloud.xyz, config, cloud.time_lag, cloud.ring, sensor)
-                caster = keyframe_caster(cloud, sensor)
-                anns = [a for a in sample.annotations if a.detection_class]
+    dataset = open_dataset(root)
+    for summary in dataset.scenes():
+        scene = dataset.scene(summary.name)
+        for sample in scene.samples:
+            cloud = sample.load_lidar(sweep_count(sample, config))
+            dets = detect_clusters(cloud.xyz, config, cloud.time_lag, cloud.ring, sample.T_ego_lidar.matrix[:3, 3])
+            anns = [a for a in sample.annotations if a.detection_class]
+            for a in anns:
+                sizes[a.detection_class].append(a.box.wlh)
+            for det in dets:
+                best, best_n = None, 0
                 for a in anns:
-                    sizes[a.detection_class].append(a.box.wlh)
-                for det in dets:
-                    best, best_n = None, 0
-                    for a in anns:
-                        n = int(a.box.contains(det.points, margin=0.2).sum())
-                        if n > best_n:
-                            best, best_n = a, n
-                    matched = best is not None and best_n >= 0.5 * len(det.points)
-                    free = _free_space(det, model, caster, sensor[:2], kinds)
-                    rows.append((best.detection_class, det.features, best.box.wlh, free) if matched
-                                else ("background", det.features, None, free))
-    return rows, sizes, model.names
-
-
-def _free_space(det, model, caster, sensor_xy, kinds) -> np.ndarray:
-    """[K, 2] free-space counts of one detection's box per kind, as `propose_scene_boxes` places it."""
-    from ovrecon.proposals.complete import _extents, free_space_counts
-
-    yaw = det.fit.yaw
-    _, length, width = _extents(det.points[:, :2], yaw)
-    if width > length:  # the convention of a static track: its axis is the visible long side
-        yaw += np.pi / 2
-    f = det.features
-    _, swapped = model.size_log_likelihood(np.array([f.visible_lwh], float), np.array([f.range], float))
-    return free_space_counts(det, yaw, f.visible_lwh, model, swapped[0], caster, sensor_xy, kinds=kinds)
+                    n = int(a.box.contains(det.points, margin=0.2).sum())
+                    if n > best_n:
+                        best, best_n = a, n
+                matched = best is not None and best_n >= 0.5 * len(det.points)
+                rows.append((best.detection_class, det.features, best.box.wlh) if matched
+                            else ("background", det.features, None))
+    return rows, sizes
 
 
 BINS = {
@@ -125,28 +118,9 @@ def histogram(fs, name: str) -> list[int]:
     return np.bincount(idx, minlength=len(edges) - 1).tolist()
 
 
-def fit_free_space(rows, names) -> dict:
-    """{kind: [a, b, a_other, b_other]}: beta-binomial fits of the rays passing through each kind's
-    completed box, over clusters of that kind and over all others (clutter and other kinds)."""
-    from ovrecon.proposals.freespace import fit_beta_binomial
-
-    labels = np.array([r[0] for r in rows])
-    counts = np.stack([r[3] for r in rows]) if rows else np.zeros((0, len(names), 2))
-    out = {}
-    for c, name in enumerate(names):
-        own = (labels == name) & (counts[:, c, 1] > 0)
-        other = (labels != name) & (counts[:, c, 1] > 0)
-        if own.sum() < MIN_CLASS_CLUSTERS or other.sum() < MIN_CLASS_CLUSTERS:
-            continue
-        a, b = fit_beta_binomial(counts[own, c, 0], counts[own, c, 1])
-        a0, b0 = fit_beta_binomial(counts[other, c, 0], counts[other, c, 1])
-        out[name] = [round(v, 4) for v in (a, b, a0, b0)]
-    return out
-
-
-def summarise(rows, sizes, names=()) -> dict:
+def summarise(rows, sizes) -> dict:
     by, ratios = defaultdict(list), defaultdict(list)
-    for label, f, wlh, _ in rows:
+    for label, f, wlh in rows:
         by[label].append(f)
         if wlh is not None:  # visible short / true width, visible long / true length
             ratios[label].append((f.visible_lwh[1] / min(wlh[0], wlh[1]), f.visible_lwh[0] / max(wlh[0], wlh[1])))
@@ -175,7 +149,6 @@ def summarise(rows, sizes, names=()) -> dict:
         "background_prior": round(len(background) / max(1, len(rows)), 3),
         "high_point_share": [max(share(objects), 0.002), min(share(background), 0.998)],
         "histograms": histograms,
-        "free_space": fit_free_space(rows, list(names)),
         "source": f"scripts/fit_shape_prior.py: {total} object and {len(background)} background clusters",
     }
 
@@ -184,11 +157,12 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("roots", nargs="+")
     parser.add_argument("--sweeps", type=int, default=10)
+    parser.add_argument("--jobs", type=int, default=1, help="datasets read in parallel")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     import yaml
 
-    result = summarise(*collect(args.roots, args.sweeps))
+    result = summarise(*collect(args.roots, args.sweeps, args.jobs))
     result["source"] += f" of {', '.join(Path(r).name for r in args.roots)} (--sweeps {args.sweeps})"
     text = HEADER + yaml.safe_dump({"version": 1, **result}, sort_keys=False, default_flow_style=None, width=200)
     print(text)

@@ -18,7 +18,8 @@ the sweeps' time lags) velocity. The clusters are tracked across keyframes in th
    class given the visible (lower-bound) extents; the visible rectangle grows about its centre
    by what even a full view of the class falls short (`ShapePrior.full_view_ratio`: a
    pedestrian's returns span 0.78 of its box's width), and by the rest of the missing length
-   on its sides away from the sensor (the LiDAR sees the near faces).
+   on its sides away from the sensor (the LiDAR sees the near faces), unless the keyframe
+   sweep's rays run through that space (`ovrecon.proposals.freespace`): then towards it.
 5. **Boxes per keyframe.** A static track gets one box in the global frame (from its best view),
    placed into every keyframe between its first and last hit, gaps included; a moving track
    gets one box per hit, and interpolated boxes in its gaps. UNION's size and shape filters are
@@ -58,6 +59,10 @@ class CompletionConfig:
         background_threshold: tracks whose posterior of being no object of the vocabulary
             (clutter or an unlisted kind) is at least this are dropped. Chosen on the tuning
             datasets (docs/quality.md): 0.25-0.35 name best, 0.5 keeps more doubtful tracks.
+        free_space_min_passes: a box whose hidden sides grew away from the sensor is checked
+            against the keyframe sweep's rays (`ovrecon.proposals.freespace`): where at least this
+            many, and most of those that reach its core, run through it, a side grows towards the
+            sensor instead when that halves them. 0 disables the check.
         fill_gaps: place a track's box into the keyframes between its hits where it was missed.
         gap_score: score factor of a box placed into a gap (no points of its own there).
         nms_iou, nms_cover: a keyframe's proposal is dropped when its footprint IoU with a better one
@@ -65,6 +70,7 @@ class CompletionConfig:
     """
 
     background_threshold: float = 0.35
+    free_space_min_passes: int = 5
     fill_gaps: bool = True
     gap_score: float = 0.8
     nms_iou: float = 0.3
@@ -154,7 +160,8 @@ def _robust_max(values: list[float]) -> float:
 
 
 def amodal_footprint(points_xy: np.ndarray, yaw: float, length: float, width: float,
-                     sensor_xy: np.ndarray, full_view_ratio: tuple[float, float] = (1.0, 1.0)) -> tuple[np.ndarray, float, float]:
+                     sensor_xy: np.ndarray, full_view_ratio: tuple[float, float] = (1.0, 1.0),
+                     toward: tuple[bool, bool] = (False, False)) -> tuple[np.ndarray, float, float]:
     """Return (centre [2], length, width) of the amodal footprint of visible points along `yaw`.
 
     The points' rectangle along (yaw, yaw + 90 deg) grows to at least (length, width). It first
@@ -165,27 +172,7 @@ def amodal_footprint(points_xy: np.ndarray, yaw: float, length: float, width: fl
     center, vis_l, vis_w = _extents(points_xy, yaw)
     full_l = min(max(length, vis_l), vis_l / full_view_ratio[0])
     full_w = min(max(width, vis_w), vis_w / full_view_ratio[1])
-    return grow_away_from_sensor(center, yaw, full_l, full_w, length, width, sensor_xy)
-
-
-def free_space_counts(det: Detection, yaw_ego: float, visible_lwh, model: ShapeModel, swapped: np.ndarray,
-                      caster: RayCaster, sensor_xy: np.ndarray, velocity_ego: np.ndarray | None = None,
-                      kinds: Sequence[int] | None = None) -> np.ndarray:
-    """Return [K, 2] (passes, reach) of the rays of `caster` through the box of each kind the model scores.
-
-    Each kind's box is the one completion would place (`ShapeModel.complete`, `amodal_footprint`)
-    from the detection's points along `yaw_ego` with the fused `visible_lwh`; `swapped` [K] turns a
-    kind's box by 90 degrees (its width along the visible long side). Kinds not in `kinds` count (0, 0).
-    """
-    out = np.zeros((len(model.names), 2), np.int64)
-    xy = _keyframe_xy(det, velocity_ego)
-    for c in range(len(model.names)) if kinds is None else kinds:
-        turn = bool(swapped[c])
-        length, width, height = model.complete(visible_lwh, c, turn)
-        yaw = yaw_ego + (math.pi / 2 if turn else 0.0)
-        center, l, w = amodal_footprint(xy, yaw, length, width, sensor_xy, tuple(model.full_ratio_lw[c]))
-        out[c] = caster.count(center, det.bottom, (l, w, max(height, det.top - det.bottom)), yaw)
-    return out
+    return grow_away_from_sensor(center, yaw, full_l, full_w, length, width, sensor_xy, toward)
 
 
 def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | None = None, vocab=None,
@@ -232,11 +219,9 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
     features = [s.features for s in summaries]
     views = [[detections[k][i].features for k, i in tr.hits] for tr in tracks]
     axis_known = np.array([s.axis_known for s in summaries], bool)
-    free_space = _track_free_space(summaries, samples, detections, casters, model) if summaries else None
-    background_prior = model.fit_background_prior(features, views=views, axis_known=axis_known,
-                                                  free_space=free_space)
+    background_prior = model.fit_background_prior(features, views=views, axis_known=axis_known)
     counts["background_share_percent"] = int(round(100 * background_prior))
-    scores = model.score(features, background_prior, views, axis_known, free_space) if summaries else None
+    scores = model.score(features, background_prior, views, axis_known) if summaries else None
     for n, (track, summary) in enumerate(zip(tracks, summaries)):
         p_bg = float(scores.background[n])
         if p_bg >= completion.background_threshold:
@@ -249,7 +234,7 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
         if swapped:
             summary = summary.turned()
         boxes = _track_boxes(track, summary, samples, detections, length, width, height, completion,
-                             tuple(model.full_ratio_lw[c]))
+                             tuple(model.full_ratio_lw[c]), casters)
         kept = 0
         for k, box, num_points, lowest in boxes:
             distance = float(np.hypot(*box.center[:2]))
@@ -275,26 +260,6 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
         out[token] = kept_boxes
     counts["tracks"] = len(tracks)
     return SceneProposals(out, len(tracks), dict(counts))
-
-
-def _track_free_space(summaries, samples, detections, casters, model: ShapeModel) -> np.ndarray:
-    """Return [T, K, 2] free-space counts of each track's box per kind, at its best view's keyframe."""
-    if not model.free_space_kinds:
-        return np.zeros((len(summaries), len(model.names), 2), np.int64)
-    lwh = np.array([s.features.visible_lwh for s in summaries], float)
-    ranges = np.array([s.features.range for s in summaries], float)
-    axis_known = np.array([s.axis_known for s in summaries], bool)
-    _, swapped = model.size_log_likelihood(lwh, ranges, axis_known)
-    out = []
-    for n, summary in enumerate(summaries):
-        k, i = summary.best
-        sample = samples[k]
-        velocity_ego = _velocity_in_ego(sample, summary.velocity) if summary.moving else None
-        turn = swapped[n] & ~summary.axis_known
-        out.append(free_space_counts(detections[k][i], summary.yaw_global - _yaw_of(sample.T_global_ego),
-                                     summary.features.visible_lwh, model, turn, casters[k],
-                                     sample.T_ego_lidar.matrix[:2, 3], velocity_ego, model.free_space_kinds))
-    return np.stack(out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -409,19 +374,37 @@ def _keyframe_xy(det: Detection, velocity_ego: np.ndarray | None) -> np.ndarray:
     return moved if np.ptp(moved @ axis) < np.ptp(xy @ axis) else xy
 
 
+_TOWARD = ((True, False), (False, True), (True, True))
+
+
 def _box_from_points(det: Detection, yaw_ego: float, length: float, width: float, height: float,
                      sensor_xy: np.ndarray, velocity_ego: np.ndarray | None = None,
-                     full_view_ratio: tuple[float, float] = (1.0, 1.0)) -> Box3D:
-    """Return a detection's amodal box from its points at the keyframe's time (`_keyframe_xy`)."""
-    center, l, w = amodal_footprint(_keyframe_xy(det, velocity_ego), yaw_ego, length, width, sensor_xy,
-                                    full_view_ratio)
+                     full_view_ratio: tuple[float, float] = (1.0, 1.0), caster: RayCaster | None = None,
+                     completion: CompletionConfig | None = None) -> Box3D:
+    """Return a detection's amodal box from its points at the keyframe's time (`_keyframe_xy`).
+
+    The hidden sides grow away from the sensor; with `caster` (the keyframe sweep's rays), where
+    rays cross that box's core (`CompletionConfig.free_space_min_passes` or more, most that
+    reach it), a side grows towards the sensor instead when that halves the crossing rays.
+    """
+    xy = _keyframe_xy(det, velocity_ego)
+    center, l, w = amodal_footprint(xy, yaw_ego, length, width, sensor_xy, full_view_ratio)
     h = max(height, det.top - det.bottom)
+    if caster is not None and completion is not None and completion.free_space_min_passes > 0:
+        passes, reach = caster.count(center, det.bottom, (l, w, h), yaw_ego)
+        if passes >= completion.free_space_min_passes and 2 * passes > reach:
+            best = passes
+            for toward in _TOWARD:
+                c2, l2, w2 = amodal_footprint(xy, yaw_ego, length, width, sensor_xy, full_view_ratio, toward)
+                p2, _ = caster.count(c2, det.bottom, (l2, w2, h), yaw_ego)
+                if 2 * p2 <= passes and p2 < best:
+                    best, center, l, w = p2, c2, l2, w2
     return Box3D.from_yaw([center[0], center[1], det.bottom + h / 2], [w, l, h], yaw_ego, "ego")
 
 
 def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, length, width, height,
-                 completion: CompletionConfig, full_view_ratio: tuple[float, float] = (1.0, 1.0)
-                 ) -> list[tuple[int, Box3D, int, float]]:
+                 completion: CompletionConfig, full_view_ratio: tuple[float, float] = (1.0, 1.0),
+                 casters: Sequence[RayCaster] | None = None) -> list[tuple[int, Box3D, int, float]]:
     """Return (keyframe, box in its ego frame, points of its own, lowest point height) of a track's keyframes."""
     hit_of = {k: detections[k][i] for k, i in track.hits}
     first, last = track.hits[0][0], track.hits[-1][0]
@@ -433,7 +416,9 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         sample = samples[k]
         sensor = sample.T_ego_lidar.matrix[:2, 3]
         box_global = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width,
-                                      height, sensor, full_view_ratio=full_view_ratio).transform(sample.T_global_ego)
+                                      height, sensor, full_view_ratio=full_view_ratio,
+                                      caster=casters[k] if casters else None,
+                                      completion=completion).transform(sample.T_global_ego)
         # One object in one place: where a keyframe sees only its upper part (a trailer's wheels
         # hidden behind parked cars), its lowest return in the view that saw it lowest stands.
         lowest = float(min(d.lowest for d in hit_of.values()))
@@ -455,7 +440,7 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         # one keyframe, and without it the box lags 0.1 s behind (0.12 m at 1.2 m/s).
         velocity_ego = _velocity_in_ego(sample, summary.velocity)
         box = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width, height, sensor,
-                               velocity_ego, full_view_ratio)
+                               velocity_ego, full_view_ratio, casters[k] if casters else None, completion)
         placed[k] = box.transform(sample.T_global_ego)
         out.append((k, box, len(det.points), det.lowest))
     ks = sorted(placed)
@@ -484,5 +469,4 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
     return sorted(out, key=lambda x: x[0])
 
 
-__all__ = ["CompletionConfig", "SceneProposals", "amodal_footprint", "free_space_counts", "propose_scene_boxes",
-           "suppress_overlaps"]
+__all__ = ["CompletionConfig", "SceneProposals", "amodal_footprint", "propose_scene_boxes", "suppress_overlaps"]

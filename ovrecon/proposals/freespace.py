@@ -1,21 +1,20 @@
-"""Free-space evidence: LiDAR rays that pass through where a hypothesised box would be solid.
+"""Free-space evidence: LiDAR rays that run through where a completed box would be solid.
 
 A LiDAR return at range r says that the ray from the sensor to it met nothing before r. An
-amodal box completed for a class hypothesis (a 12 m trailer behind the 3 m of wall a sensor saw,
-a 6.7 m truck around a 0.6 m pillar) claims space the rays may have crossed: where many of
-the rays that reach the box's core end beyond it, the object is not there (free-space carving, as
-in visibility-aware LiDAR detection). Objects are not all opaque, so how many rays cross a true
-object's core is a per-class distribution (glass, the open front of an excavator, the gap under
-a trailer's container), fitted by `scripts/fit_shape_prior.py` like the shape model's other
-features; `ShapeModel.score` turns the counts into a likelihood ratio per class.
+amodal box claims space the rays may have crossed: where many of the rays that reach its core
+run on through it, the object is not there (free-space carving, as in visibility-aware LiDAR
+detection). Completion (`ovrecon.proposals.complete`) grows a box's hidden sides away from the
+sensor, which sees only near faces; where the rays say that space is free (the visible part is
+an object's far end, seen past its occluder), the side grows towards the sensor instead.
 
 Convention:
     The *core* of a box is its central `CORE_FRACTION` of the footprint's length and width and
     the heights `CORE_BAND` (fractions of its height above its bottom): completion errors of a
     few decimetres at the faces and the gap under a body do not count. A ray *reaches* the core
-    when the segment from the sensor to its return enters it; it *passes* when the return lies
-    beyond the core's far side. Counts come from one sweep (the keyframe's), whose rays share
-    one origin.
+    when the segment from the sensor to its return enters it; it *passes* when it runs at least
+    `MIN_DEPTH` through the core before its return (beyond the core, or inside it on a surface
+    deep within: either way that much of the core is free). A ray that clips a corner of the core
+    does not pass. Counts come from one sweep (the keyframe's), whose rays share one origin.
 """
 
 from __future__ import annotations
@@ -26,6 +25,7 @@ import numpy as np
 
 CORE_FRACTION = 0.6
 CORE_BAND = (0.35, 0.85)
+MIN_DEPTH = 0.3  # m a ray must run through a core to pass
 
 
 class RayCaster:
@@ -59,7 +59,7 @@ class RayCaster:
         return span(lo, hi)
 
     def count(self, center_xy, bottom: float, lwh, yaw: float) -> tuple[int, int]:
-        """Return (passes, reach): rays that cross the box's core and end beyond it, and rays that enter it.
+        """Return (passes, reach): rays that run `MIN_DEPTH` or more through the box's core, and rays that enter it.
 
         The box stands on `bottom` (z) with footprint centre `center_xy` [2], size `lwh`
         (length along `yaw`, width, height). A sensor inside the footprint counts nothing.
@@ -98,7 +98,8 @@ class RayCaster:
         far = np.where(parallel, np.where(inside, np.inf, -np.inf), far)
         t_in, t_out = near.max(axis=1), far.min(axis=1)
         reach = (t_in < t_out) & (t_out > 0) & (t_in < 1.0)
-        passes = reach & (t_out < 1.0)
+        depth = (np.minimum(t_out, 1.0) - np.maximum(t_in, 0.0)) * np.linalg.norm(d, axis=1)
+        passes = reach & (depth >= MIN_DEPTH)
         return int(passes.sum()), int(reach.sum())
 
 
@@ -109,35 +110,4 @@ def keyframe_caster(cloud, sensor: np.ndarray) -> RayCaster:
     return RayCaster(cloud.xyz[cloud.time_lag <= float(np.min(cloud.time_lag)) + 1e-6], sensor)
 
 
-def log_beta_binomial_ratio(k: np.ndarray, n: np.ndarray, a1: float, b1: float, a0: float, b0: float) -> np.ndarray:
-    """Return log BetaBinomial(k | n, a1, b1) - log BetaBinomial(k | n, a0, b0) (the binomial coefficients cancel)."""
-    from scipy.special import betaln
-
-    k, n = np.asarray(k, float), np.asarray(n, float)
-    return (betaln(k + a1, n - k + b1) - betaln(a1, b1)) - (betaln(k + a0, n - k + b0) - betaln(a0, b0))
-
-
-def fit_beta_binomial(k: np.ndarray, n: np.ndarray) -> tuple[float, float]:
-    """Return the maximum-likelihood (a, b) of a beta-binomial over counts k [M] of n [M] trials."""
-    from scipy.optimize import minimize
-    from scipy.special import betaln
-
-    k, n = np.asarray(k, float), np.asarray(n, float)
-    keep = n > 0
-    k, n = k[keep], n[keep]
-    if not len(k):
-        raise ValueError("no counts with trials to fit")
-
-    def nll(theta):
-        a, b = np.exp(theta)
-        return -float(np.sum(betaln(k + a, n - k + b) - betaln(a, b)))
-
-    share = float(np.clip(k.sum() / n.sum(), 0.02, 0.98))
-    result = minimize(nll, np.log([share, 1 - share]), method="Nelder-Mead",
-                      options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 2000})
-    a, b = np.exp(np.clip(result.x, -6.0, 6.0))
-    return float(a), float(b)
-
-
-__all__ = ["CORE_BAND", "CORE_FRACTION", "RayCaster", "fit_beta_binomial", "keyframe_caster",
-           "log_beta_binomial_ratio"]
+__all__ = ["CORE_BAND", "CORE_FRACTION", "MIN_DEPTH", "RayCaster", "keyframe_caster"]

@@ -235,10 +235,6 @@ class ShapePrior:
         rough_class_likelihood: {class: factor} for classes in between: a construction machine's
             boom and tracks are many small surfaces (a synthetic excavator measures rough in some
             views), but a hedge is no excavator either (0.1).
-        free_space: {kind: (a, b, a_other, b_other)} beta-binomial parameters of the share of
-            rays that pass through the core of a kind's completed box
-            (`ovrecon.proposals.freespace`): where the cluster is of that kind, and where it is
-            not (clutter or another kind completed as that one). Kinds not listed get no term.
     """
 
     full_footprint: tuple[float, float, float, float] = (0.3, 0.3, 0.3, 0.1)
@@ -262,7 +258,6 @@ class ShapePrior:
     rough_surface: float = 0.05
     rough_rigid_likelihood: float = 0.001
     rough_class_likelihood: dict = field(default_factory=lambda: {"construction_vehicle": 0.1})
-    free_space: dict = field(default_factory=dict)
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None) -> "ShapePrior":
@@ -303,11 +298,6 @@ class ShapePrior:
                     values[key] = {str(k): tuple(float(x) for x in v) for k, v in values[key].items()}
                     if any(len(v) != 3 or min(v) <= 0 for v in values[key].values()):
                         raise ConfigError(f"{source}: {key}: expected 3 positive numbers (w, l, h) per class")
-            if "free_space" in values:
-                values["free_space"] = {str(k): tuple(float(x) for x in v) for k, v in values["free_space"].items()}
-                if any(len(v) != 4 or not all(x > 0 for x in v) for v in values["free_space"].values()):
-                    raise ConfigError(f"{source}: free_space: expected 4 positive numbers (a, b, a_other, b_other) "
-                                      "per kind")
             if "full_view_ratio" in values:
                 values["full_view_ratio"] = {str(k): tuple(float(x) for x in v)
                                              for k, v in values["full_view_ratio"].items()}
@@ -398,10 +388,6 @@ class ShapeModel:
         self.full_ratio_lw = np.array([p.full_view_ratio.get(n, (1.0, 1.0))[::-1] for n in self.names], float)
         self._rough_log_factor = np.log([p.rough_class_likelihood.get(n, p.rough_rigid_likelihood if n in p.rigid_classes
                                                                      else 1.0) for n in self.names])
-        # kinds with a fitted free-space term, and their (a, b, a_other, b_other)
-        self.free_space_kinds = [c for c, n in enumerate(self.names) if n in p.free_space]
-        self._free_space_params = np.array([p.free_space[self.names[c]] for c in self.free_space_kinds],
-                                           float).reshape(-1, 4)
         freq = np.array([p.frequency.get(n, p.default_frequency) for n in self.names], float)
         freq = freq / freq.sum()
         self.log_class_prior = p.frequency_power * np.log(freq)
@@ -461,24 +447,8 @@ class ShapeModel:
             either = np.where(np.asarray(axis_known, bool)[:, None], as_is, either)
         return either + height, turned > as_is
 
-    def free_space_log_ratio(self, counts: np.ndarray) -> np.ndarray:
-        """Return [N, K] log-likelihood ratios (kind vs not that kind) of free-space counts [N, K, 2].
-
-        ``counts[n, k]`` is (passes, reach) of the rays through the core of kind k's completed box
-        (`ovrecon.proposals.complete.free_space_counts`); kinds without fitted parameters get 0.
-        """
-        from ovrecon.proposals.freespace import log_beta_binomial_ratio
-
-        counts = np.asarray(counts)
-        out = np.zeros(counts.shape[:2])
-        for j, c in enumerate(self.free_space_kinds):
-            a1, b1, a0, b0 = self._free_space_params[j]
-            out[:, c] = log_beta_binomial_ratio(counts[:, c, 0], counts[:, c, 1], a1, b1, a0, b0)
-        return out
-
     def score(self, features: list[ShapeFeatures], background_prior: float | None = None,
-              views: list[list[ShapeFeatures]] | None = None, axis_known: np.ndarray | None = None,
-              free_space: np.ndarray | None = None) -> ShapeScores:
+              views: list[list[ShapeFeatures]] | None = None, axis_known: np.ndarray | None = None) -> ShapeScores:
         """Return the class likelihoods and the posterior (classes + background) of each cluster.
 
         Args:
@@ -489,8 +459,6 @@ class ShapeModel:
                 from all ten, not from its best view alone).
             axis_known: [N] bool, True where the visible length is known to lie along the object's
                 length (a moving track): the swapped footprint orientation is then not tried.
-            free_space: [N, K, 2] (passes, reach) of the rays through each kind's completed box
-                (`free_space_log_ratio`), or None for no free-space term.
         """
         C, O = len(self.vocab), len(self.other_names)
         if not features:
@@ -530,8 +498,6 @@ class ShapeModel:
         high_obj = np.where(high, math.log(obj_share), math.log(1 - obj_share))
         bg_ll += np.where(high, math.log(bg_share), math.log(1 - bg_share))
         kind_ll = size + shape + high_obj[:, None] + np.where(rough[:, None], self._rough_log_factor[None], 0.0)
-        if free_space is not None:
-            kind_ll = kind_ll + self.free_space_log_ratio(free_space)
         pi_bg = p.background_prior if background_prior is None else float(background_prior)
         class_ll, other_ll = kind_ll[:, :C], kind_ll[:, C:]
         posterior, background = self._posterior(class_ll, bg_ll, pi_bg, other_ll)
@@ -560,7 +526,7 @@ class ShapeModel:
     def fit_background_prior(self, features: list[ShapeFeatures], iterations: int = 20,
                              bounds: tuple[float, float] = (0.05, 0.95),
                              views: list[list[ShapeFeatures]] | None = None,
-                             axis_known: np.ndarray | None = None, free_space: np.ndarray | None = None) -> float:
+                             axis_known: np.ndarray | None = None) -> float:
         """Return the share of background among a scene's clusters, fitted by EM on the clusters themselves.
 
         The share of clutter (walls, trees, poles) among LiDAR clusters differs between a sparse
@@ -571,7 +537,7 @@ class ShapeModel:
         pi = self.prior.background_prior
         if not features:
             return pi
-        scores = self.score(features, pi, views, axis_known, free_space)
+        scores = self.score(features, pi, views, axis_known)
         for _ in range(iterations):
             _, background = self._posterior(scores.class_log_likelihood, scores.background_log_likelihood, pi,
                                             scores.other_log_likelihood)

@@ -1,17 +1,15 @@
-"""Free-space evidence: ray counts through box cores against a dense reference, the beta-binomial fit and ratio,
-and the shape model's use of them."""
+"""Free-space evidence: ray counts through box cores against a dense reference, and completion that grows
+a box towards the sensor where the rays say the space behind the visible part is free."""
 
 import math
 
 import numpy as np
 import pytest
-from scipy.stats import betabinom
 
-from ovrecon.errors import ConfigError
-from ovrecon.proposals.freespace import (CORE_BAND, CORE_FRACTION, RayCaster, fit_beta_binomial,
-                                         log_beta_binomial_ratio)
-from ovrecon.proposals.shape import ShapeFeatures, ShapeModel, ShapePrior
-from ovrecon.vocab import Vocabulary
+from ovrecon.proposals.cluster import BoxFit2D, Detection
+from ovrecon.proposals.complete import CompletionConfig, _box_from_points
+from ovrecon.proposals.freespace import CORE_BAND, CORE_FRACTION, MIN_DEPTH, RayCaster
+from ovrecon.proposals.shape import shape_features
 
 
 def _dense_reference(points, origin, center_xy, bottom, lwh, yaw, steps=4000):
@@ -26,8 +24,8 @@ def _dense_reference(points, origin, center_xy, bottom, lwh, yaw, steps=4000):
     inside = ((np.abs(u) <= CORE_FRACTION * l / 2) & (np.abs(v) <= CORE_FRACTION * w / 2)
               & (z >= bottom + CORE_BAND[0] * h) & (z <= bottom + CORE_BAND[1] * h))
     reach = inside.any(axis=1)
-    last_inside = np.where(inside, np.arange(steps)[None], -1).max(axis=1)
-    passes = reach & (last_inside < steps - 1)
+    depth = inside.sum(axis=1) / (steps - 1) * np.linalg.norm(points - origin[None], axis=1)
+    passes = reach & (depth >= MIN_DEPTH)
     return int(passes.sum()), int(reach.sum())
 
 
@@ -52,14 +50,17 @@ def test_a_wall_behind_empty_space_passes_and_a_near_face_does_not_reach():
     wall = np.column_stack([np.full(ys.size, 30.0), ys.ravel(), zs.ravel()])  # a wall at 30 m
     face = wall.copy()
     face[:, 0] = 14.0  # the near face of an object whose box is 15-25 m
-    caster = RayCaster(np.concatenate([wall]), origin)
+    caster = RayCaster(wall, origin)
     passes, reach = caster.count((20.0, 0.0), 0.0, (10.0, 2.5, 3.0), 0.0)
-    assert reach > 0 and passes == reach
+    assert reach > 200 and passes >= reach - 2  # two rays only clip a corner of the core
     assert RayCaster(face, origin).count((20.0, 0.0), 0.0, (10.0, 2.5, 3.0), 0.0) == (0, 0)
     ys, zs = np.meshgrid(np.linspace(-0.5, 0.5, 11), np.linspace(1.2, 2.4, 7))
-    inside = np.column_stack([np.full(ys.size, 20.0), ys.ravel(), zs.ravel()])  # returns from inside the core
+    inside = np.column_stack([np.full(ys.size, 17.1), ys.ravel(), zs.ravel()])  # a surface 0.1 m into the core
     passes, reach = RayCaster(inside, origin).count((20.0, 0.0), 0.0, (10.0, 2.5, 3.0), 0.0)
     assert passes == 0 and reach > 0
+    inside[:, 0] = 20.0  # a surface 3 m into it: the rays crossed 3 m of free core
+    passes, reach = RayCaster(inside, origin).count((20.0, 0.0), 0.0, (10.0, 2.5, 3.0), 0.0)
+    assert passes == reach > 0
 
 
 def test_a_box_behind_the_sensor_across_the_azimuth_wrap_is_counted():
@@ -71,45 +72,38 @@ def test_a_box_behind_the_sensor_across_the_azimuth_wrap_is_counted():
     assert RayCaster(wall, origin).count((-0.5, 0.0), 0.0, (6.0, 2.0, 3.0), 0.0) == (0, 0)  # sensor inside
 
 
-def test_beta_binomial_fit_recovers_its_parameters_and_the_ratio_is_the_pmf_ratio():
-    rng = np.random.default_rng(0)
-    n = rng.integers(5, 60, 4000)
-    k = betabinom.rvs(n, 2.0, 5.0, random_state=rng)
-    a, b = fit_beta_binomial(k, n)
-    assert a == pytest.approx(2.0, rel=0.15) and b == pytest.approx(5.0, rel=0.15)
-    ref = betabinom.logpmf(k[:20], n[:20], 2.0, 5.0) - betabinom.logpmf(k[:20], n[:20], 0.5, 0.3)
-    np.testing.assert_allclose(log_beta_binomial_ratio(k[:20], n[:20], 2.0, 5.0, 0.5, 0.3), ref, atol=1e-9)
-    with pytest.raises(ValueError, match="no counts with trials to fit"):
-        fit_beta_binomial([0, 0], [0, 0])
+def _seen_part(x0, x1, top, rng):
+    """Returns of the two sides of a car's part (x0..x1 m ahead, 1.9 m wide, up to `top` m) as a `Detection`."""
+    pts = np.column_stack([rng.uniform(x0, x1, 400), np.repeat([-0.95, 0.95], 200), rng.uniform(0.2, top, 400)])
+    pts[0, 0], pts[1, 0] = x0, x1  # its extents exactly
+    fit = BoxFit2D(np.array([(x0 + x1) / 2, 0.0]), x1 - x0, 1.9, 0.0)
+    return Detection(pts, pts[:, 2], fit, 0.0, top, shape_features(pts, pts[:, 2], fit.center, 0.0), np.zeros(2))
 
 
-def test_shape_model_lowers_a_kind_whose_box_the_rays_cross():
-    vocab = Vocabulary.load()
-    base = ShapePrior.load()
-    prior = ShapePrior.from_dict({**_prior_dict(base), "free_space": {"truck": [2.0, 8.0, 8.0, 2.0]}})
-    model = ShapeModel(vocab, prior)
-    t = model.names.index("truck")
-    f = [ShapeFeatures((6.5, 2.4, 2.9), 0.5, 0.3, 0, 300, 20.0)]
-    counts = np.zeros((1, len(model.names), 2), np.int64)
-    without = model.score(f, free_space=counts).posterior[0, t]
-    assert without == pytest.approx(model.score(f).posterior[0, t])  # no rays: no evidence
-    counts[0, t] = (40, 40)  # every ray through the truck's core ends beyond it
-    crossed = model.score(f, free_space=counts).posterior[0, t]
-    counts[0, t] = (2, 40)
-    solid = model.score(f, free_space=counts).posterior[0, t]
-    assert crossed < 0.05 * without and solid > without
-
-
-def _prior_dict(prior: ShapePrior) -> dict:
-    import yaml
-
-    from ovrecon.proposals.shape import DEFAULT_SHAPE_PRIOR_PATH
-
-    data = yaml.safe_load(DEFAULT_SHAPE_PRIOR_PATH.read_text())
-    data.pop("free_space", None)
-    return data
-
-
-def test_free_space_parameters_are_checked():
-    with pytest.raises(ConfigError, match=r"^shape prior: free_space: expected 4 positive numbers \(a, b, a_other, b_other\) per kind$"):
-        ShapePrior.from_dict({**_prior_dict(ShapePrior.load()), "free_space": {"car": [1.0, 2.0, 0.0, 1.0]}})
+def test_completion_grows_towards_the_sensor_where_the_rays_cross_the_space_behind():
+    """A car 10-12 m ahead of which the LiDAR saw 2 m of its sides up to 1.2 m (its front hidden by
+    something lower in between), with the road 36-44 m ahead in view over it: the rays to the road descend through where the rest of a car growing away
+    from the sensor would stand (12-14.6 m, at 1.2-1.3 m), and pass above where it stands if it
+    grows towards the sensor (7.4-12 m)."""
+    rng = np.random.default_rng(2)
+    det = _seen_part(10.0, 12.0, 1.2, rng)
+    sensor = np.zeros(2)
+    xs, ys = np.meshgrid(np.linspace(36.0, 44.0, 9), np.linspace(-0.5, 0.5, 11))
+    road = np.column_stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)])
+    origin = np.array([0.0, 0.0, 1.84])
+    caster = RayCaster(np.vstack([det.points, road]), origin)
+    away = _box_from_points(det, 0.0, 4.6, 1.9, 1.5, sensor)
+    assert away.center[0] == pytest.approx(12.3, abs=1e-6)  # 10-14.6 m: grown away from the sensor
+    passes, reach = caster.count(away.center[:2], 0.0, (4.6, 1.9, 1.5), 0.0)
+    assert reach == len(road) and passes >= 0.8 * reach  # the farthest rays only graze its top
+    checked = _box_from_points(det, 0.0, 4.6, 1.9, 1.5, sensor, caster=caster, completion=CompletionConfig())
+    assert checked.center[0] == pytest.approx(9.7, abs=1e-6)  # 7.4-12 m
+    assert checked.center[1] == pytest.approx(0.0, abs=1e-6) and checked.wlh == pytest.approx(away.wlh)
+    assert caster.count(checked.center[:2], 0.0, (4.6, 1.9, 1.5), 0.0)[0] == 0
+    off = _box_from_points(det, 0.0, 4.6, 1.9, 1.5, sensor, caster=caster,
+                           completion=CompletionConfig(free_space_min_passes=0))
+    assert off.center[0] == pytest.approx(12.3, abs=1e-6)
+    # Nothing seen past it: the near-face rule stands.
+    blind = RayCaster(det.points, origin)
+    assert _box_from_points(det, 0.0, 4.6, 1.9, 1.5, sensor, caster=blind,
+                            completion=CompletionConfig()).center[0] == pytest.approx(12.3, abs=1e-6)
