@@ -197,13 +197,14 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
     counts = Counter()
     detections: list[list[Detection]] = []
     frames: list[list[TrackInput]] = []
-    casters: list[RayCaster] = []
+    casters: list[RayCaster] | None = [] if completion.free_space_min_passes > 0 else None
     for sample in progress(samples, desc="cluster", unit="keyframe"):
         cloud = sample.load_lidar(nsweeps=sweep_count(sample, config))
         sensor = sample.T_ego_lidar.matrix[:3, 3]
         dets = detect_clusters(cloud.xyz, config, cloud.time_lag, cloud.ring, sensor) if len(cloud) else []
         detections.append(dets)
-        casters.append(keyframe_caster(cloud, sensor))
+        if casters is not None:
+            casters.append(keyframe_caster(cloud, sensor))
         R = sample.T_global_ego.matrix[:3, :3]
         centers = np.array([[*d.fit.center, 0.0] for d in dets]).reshape(-1, 3)
         centers_global = sample.T_global_ego.apply(centers)[:, :2] if len(dets) else np.zeros((0, 2))

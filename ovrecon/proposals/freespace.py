@@ -23,6 +23,8 @@ import math
 
 import numpy as np
 
+from ovrecon.proposals.cluster import wrap_angle
+
 CORE_FRACTION = 0.6
 CORE_BAND = (0.35, 0.85)
 MIN_DEPTH = 0.3  # m a ray must run through a core to pass
@@ -76,7 +78,7 @@ class RayCaster:
         world = corners @ np.array([[c, s], [-s, c]]) + np.array([cx, cy])
         az = np.arctan2(world[:, 1] - self.origin[1], world[:, 0] - self.origin[0])
         mid = math.atan2(cy - self.origin[1], cx - self.origin[0])
-        offset = (az - mid + math.pi) % (2 * math.pi) - math.pi
+        offset = wrap_angle(az - mid)
         points = self._window(mid + float(offset.min()), mid + float(offset.max()))
         if not len(points):
             return 0, 0

@@ -268,14 +268,6 @@ def test_detect_clusters_finds_a_pedestrian_under_a_tree_without_the_crowns_high
     assert len(tree) == 1 and tree[0].features.high_points > 0
 
 
-def test_cluster_config_rejects_a_negative_overhang_gap():
-    from ovrecon.errors import ConfigError
-
-    with pytest.raises(ConfigError, match=r"^ClusterConfig: overhang_gap must be >= 0 and overhang_max_top, "
-                                          r"overhang_max_extent > 0, got -1.0, 2.3 and 2.5$"):
-        ClusterConfig(overhang_gap=-1.0)
-
-
 def test_a_cars_bumper_joins_the_windshield_past_the_hood_the_rings_skip():
     from ovrecon.proposals.cluster import detect_clusters
 
@@ -301,15 +293,6 @@ def test_a_cars_bumper_joins_the_windshield_past_the_hood_the_rings_skip():
     person = np.c_[rng.uniform(20.0, 20.3, 100), rng.uniform(-0.2, 0.2, 100), rng.uniform(0.3, 1.8, 100)]
     bus = np.c_[rng.uniform(21.3, 21.5, 500), rng.uniform(-1.2, 1.2, 500), rng.uniform(0.3, 3.2, 500)]
     assert len(detect_clusters(np.vstack([ground, person, bus]), ClusterConfig(nsweeps=1), sensor_xyz=sensor)) == 2
-
-
-def test_cluster_config_rejects_a_negative_hood_gap():
-    from ovrecon.errors import ConfigError
-
-    with pytest.raises(ConfigError, match=r"^ClusterConfig: hood_gap, hood_max_top, hood_max_depth, hood_min_width, "
-                                          r"hood_rise, hood_max_body_top, hood_max_length must be >= 0, got -1.0, 1.2, 1.0, 1.0, 0.2, "
-                                          r"2.2, 6.0$"):
-        ClusterConfig(hood_gap=-1.0)
 
 
 def test_a_passing_cars_velocity_comes_from_its_ends_where_its_centroid_wanders():
@@ -365,14 +348,6 @@ def test_a_car_passing_a_parked_truck_is_moved_to_the_keyframe_apart_from_it():
     assert smeared.features.visible_lwh[0] > 8.0
 
 
-def test_edge_motion_config_errors():
-    from ovrecon.errors import ConfigError
-
-    with pytest.raises(ConfigError, match=r"^ClusterConfig: motion_edge_agreement must be >= 0 and motion_edge_residual, "
-                                          r"motion_edge_max_length > 0, got -0.1, 0.2 and 20.0$"):
-        ClusterConfig(motion_edge_agreement=-0.1)
-
-
 def test_grouped_percentiles_match_numpy_per_group():
     from ovrecon.proposals.cluster import grouped_percentiles
 
@@ -382,3 +357,19 @@ def test_grouped_percentiles_match_numpy_per_group():
     groups = np.unique(group)
     want = np.array([np.percentile(values[group == k], [2, 50, 98]) for k in groups])
     np.testing.assert_allclose(grouped_percentiles(values, group, groups, [2, 50, 98]), want, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("overhang_gap", -1.0, r"^ClusterConfig: overhang_gap must be >= 0 and overhang_max_top, "
+                           r"overhang_max_extent > 0, got -1.0, 2.3 and 2.5$"),
+    ("hood_gap", -1.0, r"^ClusterConfig: hood_gap, hood_max_top, hood_max_depth, hood_min_width, "
+                       r"hood_rise, hood_max_body_top, hood_max_length must be >= 0, got -1.0, 1.2, 1.0, 1.0, 0.2, "
+                       r"2.2, 6.0$"),
+    ("motion_edge_agreement", -0.1, r"^ClusterConfig: motion_edge_agreement must be >= 0 and motion_edge_residual, "
+                                    r"motion_edge_max_length > 0, got -0.1, 0.2 and 20.0$"),
+])
+def test_cluster_config_rejects_bad_split_and_motion_parameters(field, value, message):
+    from ovrecon.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        ClusterConfig(**{field: value})
