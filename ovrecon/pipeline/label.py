@@ -14,6 +14,7 @@ from ovrecon.errors import MissingFileError
 from ovrecon.labels import LabeledBox
 from ovrecon.pipeline.config import LabelConfig
 from ovrecon.pipeline.views import BoxView, best_views, box_views
+from ovrecon.segment.base import covers_pixel_centre
 
 log = logging.getLogger(__name__)
 
@@ -187,18 +188,22 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
             proj = camera_scaled.project(points)
             own_proj = [camera_scaled.project(own_points[v.box_index]) for v in views]
             sx, sy = image.shape[1] / camera.width, image.shape[0] / camera.height
-            prompts = []
+            prompts, prompted = [], []
             for v, own in zip(views, own_proj):
                 bbox = (v.bbox[0] * sx, v.bbox[1] * sy, v.bbox[2] * sx, v.bbox[3] * sy)
+                if not covers_pixel_centre(bbox):  # an image stored smaller than calibrated shrank it
+                    counts["not-visible"] += 1
+                    continue
+                prompted.append(v)
                 fg = own.uv[own.valid] if own.valid.sum() >= config.min_visibility_points else None
                 u0, v0, u1, v1 = bbox
                 near_bg = proj.valid & background & (proj.uv[:, 0] >= u0) & (proj.uv[:, 0] < u1) \
                     & (proj.uv[:, 1] >= v0) & (proj.uv[:, 1] < v1)
                 prompts.append(BoxPrompt(bbox, hull=v.hull * [sx, sy], fg_points=fg,
                                          bg_points=proj.uv[near_bg] if near_bg.any() else None))
-            results = segmenter.segment(image, prompts)
+            results = segmenter.segment(image, prompts) if prompts else []
             seconds["segment"] += time.perf_counter() - t0
-            for v, prompt, result in zip(views, prompts, results):
+            for v, prompt, result in zip(prompted, prompts, results):
                 hull_area = v.hull_area * sx * sy
                 ratio = result.area / max(hull_area, 1.0)
                 if result.score < config.prune.min_mask_score:

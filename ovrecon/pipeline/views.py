@@ -17,6 +17,7 @@ import numpy as np
 
 from ovrecon.bev.visibility import DepthMap, box_surface_samples
 from ovrecon.geometry import Box3D, convex_hull
+from ovrecon.segment.base import covers_pixel_centre
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,8 @@ class ViewConfig:
         surface_steps: samples per box edge on each face (steps**2 points per face).
         occlusion_margin: metres a LiDAR return must lie in front of the box to hide it.
         min_visible_fraction: views whose visible share of the projected surface is lower are dropped.
-        min_hull_px: views whose visible hull is smaller (pixels) are dropped.
+        min_hull_px: views whose visible hull is smaller (pixels) are dropped; so are views whose
+            bounding box covers no pixel centre (a hull under a pixel tall or wide).
         reference_width: image width the pixel thresholds are given for.
     """
 
@@ -111,7 +113,10 @@ def box_views(boxes: list[Box3D], depth_map: DepthMap, config: ViewConfig = View
             continue
         u0, v0 = np.clip(hull.min(0), 0, [camera.width, camera.height])
         u1, v1 = np.clip(hull.max(0), 0, [camera.width, camera.height])
-        views.append(BoxView(i, camera.name, hull, (float(u0), float(v0), float(u1), float(v1)),
+        bbox = (float(u0), float(v0), float(u1), float(v1))
+        if not covers_pixel_centre(bbox):  # a sliver between two pixel rows (a far top face seen edge-on)
+            continue
+        views.append(BoxView(i, camera.name, hull, bbox,
                              footprint.bbox_area, fraction, float(d[seen].min())))
     return views
 

@@ -94,14 +94,18 @@ def check_prompts(prompts: list[BoxPrompt], width: int, height: int) -> list[tup
         if u1 <= u0 or v1 <= v0:
             raise InvalidValueError(f"prompts[{k}].box_xyxy: empty box (needs u1 > u0 and v1 > v0), got {prompt.box_xyxy}")
         cu0, cv0, cu1, cv1 = max(u0, 0.0), max(v0, 0.0), min(u1, float(width)), min(v1, float(height))
-        c0, c1 = pixel_range(cu0, cu1)
-        r0, r1 = pixel_range(cv0, cv1)
-        if c1 <= c0 or r1 <= r0:
+        if not covers_pixel_centre((cu0, cv0, cu1, cv1)):
             raise InvalidValueError(
                 f"prompts[{k}].box_xyxy: {prompt.box_xyxy} covers no pixel centre of the {width}x{height} image"
             )
         boxes.append((cu0, cv0, cu1, cv1))
     return boxes
+
+
+def covers_pixel_centre(box_xyxy: tuple[float, float, float, float]) -> bool:
+    """Return whether a box (u0, v0, u1, v1) holds at least one pixel centre (i + 0.5, j + 0.5)."""
+    (c0, c1), (r0, r1) = pixel_range(box_xyxy[0], box_xyxy[2]), pixel_range(box_xyxy[1], box_xyxy[3])
+    return c1 > c0 and r1 > r0
 
 
 def pixel_range(a: float, b: float) -> tuple[int, int]:

@@ -163,3 +163,20 @@ def test_jobs_give_the_same_outputs_as_one_process(data_samples, tmp_path):
         a = {p.relative_to(one): p.read_bytes() for p in (one / sub).rglob("*") if p.is_file()}
         b = {p.relative_to(two): p.read_bytes() for p in (two / sub).rglob("*") if p.is_file()}
         assert a == b and len(a) >= 4
+
+
+def test_images_stored_smaller_than_calibrated(scene, monkeypatch):
+    # Images kept at 1/8 of the calibrated 800x450 (a thumbnail copy): far boxes' prompts shrink
+    # below a pixel and are skipped as not visible instead of failing the segmenter's check.
+    import ovrecon.pipeline.label as label_module
+
+    full = label_module.load_image
+    monkeypatch.setattr(label_module, "load_image",
+                        lambda path: np.asarray(Image.fromarray(full(path)).resize((100, 56), Image.BILINEAR)))
+    config = LabelConfig(segmenter="box", prune=PruneConfig(min_area_ratio=0, max_area_ratio=1e9, max_size_sigma=None))
+    sample = scene.samples[0]
+    proposals = [Proposal(a.box, 1.0, "gt", a.num_lidar_pts) for a in sample.annotations]
+    result = label_sample(sample, proposals, *build_models(config), config)
+    assert 0 < len(result.boxes) < len(proposals)
+    assert result.counts["not-visible"] > 0
+    assert {m.shape for m in result.masks.values()} == {(450, 800)}  # masks come back at the calibrated size

@@ -74,3 +74,16 @@ def test_box_behind_camera_and_empty_inputs():
     assert box_views([], dm) == []
     assert best_views([]) == {}
     assert ViewConfig().cell_px == 8
+
+
+def test_view_between_two_pixel_rows_is_dropped():
+    # A far, flat box's top face seen edge-on: its visible hull (a 200 px wide sliver, 24 px^2,
+    # above min_hull_px) lies between the pixel rows 229.5 and 230.5, so no pixel is left to
+    # segment (seen on a synthetic scene: a 0.87 m box at 48 m whose front hid behind a car).
+    box = Box3D.from_yaw([40, 0, -0.5], [20, 1, 0.002], 0.0, "ego")
+    dm = lidar_depth_maps([camera()], np.zeros((0, 3)))[0]
+    config = ViewConfig().scaled(800)
+    assert box_views([box], dm, config) == []
+    taller = Box3D.from_yaw([40, 0, -0.5], [20, 1, 0.2], 0.0, "ego")
+    (view,) = box_views([taller], dm, config)
+    assert view.bbox[3] - view.bbox[1] > 1.0
