@@ -135,6 +135,14 @@ def _static_speed_bound(det: Detection, config: ClusterConfig) -> float:
     return math.inf if threshold >= config.motion_min_shift else threshold / span
 
 
+def _length_axis(det: Detection, yaw_global_ego: float, config: TrackConfig) -> float:
+    """Return the global yaw of a detection's visible long side where it must be the object's length, else NaN."""
+    fit = det.fit
+    if fit.length < config.axis_min_length or fit.length < config.axis_min_aspect * fit.width:
+        return math.nan
+    return float(fit.yaw + yaw_global_ego)
+
+
 def _velocity_in_ego(sample, velocity_global: np.ndarray) -> np.ndarray:
     """Return a global xy velocity [2] in a keyframe's ego frame."""
     return sample.T_global_ego.matrix[:2, :2].T @ np.asarray(velocity_global, float)
@@ -208,9 +216,10 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
         R = sample.T_global_ego.matrix[:3, :3]
         centers = np.array([[*d.fit.center, 0.0] for d in dets]).reshape(-1, 3)
         centers_global = sample.T_global_ego.apply(centers)[:, :2] if len(dets) else np.zeros((0, 2))
+        yaw = _yaw_of(sample.T_global_ego)
         frames.append([TrackInput(c, (R[:2, :2] @ d.velocity) if d.velocity.any() else np.zeros(2),
                                   d.fit.length * d.fit.width, _static_speed_bound(d, config),
-                                  d.features.visible_lwh[2])
+                                  d.features.visible_lwh[2], _length_axis(d, yaw, track_config))
                        for c, d in zip(centers_global, dets)])
         counts["clusters"] += len(dets)
     times = [(s.timestamp - samples[0].timestamp) / 1e6 for s in samples] if samples else []

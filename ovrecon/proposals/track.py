@@ -5,7 +5,9 @@ Each track is a constant-velocity Kalman filter on the BEV centre, state (x, y, 
 keyframe's detections by the Hungarian method on centre distance (plus a size-change term),
 within a gate. A detection whose sweeps gave it a velocity also measures the velocity, and one
 whose sweeps span enough time to show motion but found none measures it as about zero (so a
-static object's track neither drifts nor leaps to a passer-by's detection). Unmatched
+static object's track neither drifts nor leaps to a passer-by's detection). Without either (a
+dataset that keeps 2 sweeps per keyframe: 0.1 s), a track seen once may step along the long axis
+of its detection, as far as a fast car goes between keyframes, and not across it. Unmatched
 detections start tracks; a track that misses more than ``max_misses`` keyframes in a row ends.
 Offline, every track is kept, even one seen once: tracking here fuses evidence over time, it
 does not gate detections.
@@ -54,6 +56,18 @@ class TrackConfig:
             length is at most `small_extent` (m) moves above these lower bounds: the visible
             centre of a pedestrian drifts with the viewpoint by a few decimetres at most, so a
             pedestrian walking 0.9 m/s across the scene is moving, not one box frozen in place.
+        axis_check_distance, axis_tolerance, along_gate: for a track seen once and without a
+            velocity (its sweeps span too little time to measure one: datasets that keep 2 sweeps
+            per keyframe), a detection more than `axis_check_distance` (m) from it is taken only
+            where the step lies within `axis_tolerance` (deg) of the long axis of the track's
+            last detection and of the detection, where known (`TrackInput.axis`): vehicles move
+            along their length, so a step across it joins two objects (a car passing the ego
+            and a parked one beside its path). Where both axes are known and agree with the
+            step, the gate is `along_gate` instead of `new_track_gate`: a car at 14 m/s moves
+            7 m between keyframes 0.5 s apart. `along_gate` 0 disables both.
+        axis_min_length, axis_min_aspect: a detection's visible long side is its length (its
+            `TrackInput.axis` is known) when it is at least `axis_min_length` m long, longer than
+            any vehicle of the vocabulary is wide, and `axis_min_aspect` times its visible width.
     """
 
     gate: float = 2.5
@@ -71,6 +85,11 @@ class TrackConfig:
     small_extent: float = 1.5
     small_moving_speed: float = 0.4
     small_moving_distance: float = 0.8
+    axis_check_distance: float = 2.0
+    axis_tolerance: float = 30.0
+    along_gate: float = 8.0
+    axis_min_length: float = 3.2
+    axis_min_aspect: float = 1.5
 
     def __post_init__(self):
         for name in ("gate", "new_track_gate", "position_std", "velocity_std", "static_velocity_share", "height_gate",
@@ -100,6 +119,7 @@ class TrackInput:
     area: float
     max_speed: float = math.inf
     height: float = math.nan  # visible height (m) above the ground; NaN: unknown
+    axis: float = math.nan  # global yaw (rad, modulo pi) of a visible side long enough to be the length; NaN: unknown
 
 
 @dataclass(eq=False)
@@ -116,6 +136,7 @@ class Track:
     times: list[float] = field(default_factory=list)
     heights: list[float] = field(default_factory=list)  # visible heights of the hits (known ones)
     areas: list[float] = field(default_factory=list)  # footprint areas of the hits
+    axis: float = math.nan  # `TrackInput.axis` of the last hit
 
     @property
     def area(self) -> float:
@@ -174,6 +195,35 @@ def _add_hit(track: Track, k: int, c: int, det: TrackInput, center: np.ndarray, 
         track.heights.append(float(det.height))
     track.centers.append(np.array(center, float))
     track.times.append(float(t))
+    track.axis = float(det.axis)
+
+
+def _axis_gates(tracks: list[Track], dets: list[TrackInput], offsets: np.ndarray, dist: np.ndarray,
+                config: TrackConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Return [T, D] (allowed, widened) for tracks seen once without a velocity (see `TrackConfig.along_gate`).
+
+    `offsets` [T, D, 2] are the detections' centres less the tracks' predictions (for these tracks,
+    their last position), `dist` their norms. Other tracks are allowed everything and widened nothing.
+    """
+    T, D = dist.shape
+    allowed, widened = np.ones((T, D), bool), np.zeros((T, D), bool)
+    if config.along_gate <= 0 or T == 0 or D == 0:
+        return allowed, widened
+    free = np.array([not tr.has_velocity and len(tr.hits) == 1 for tr in tracks])
+    step = np.arctan2(offsets[..., 1], offsets[..., 0])
+    tolerance = math.radians(config.axis_tolerance)
+
+    def agrees(axis: np.ndarray) -> np.ndarray:  # NaN axes agree with any step
+        off = np.abs((step - axis + math.pi / 2) % math.pi - math.pi / 2)
+        return np.isnan(axis) | (off <= tolerance)
+
+    track_axis = np.array([tr.axis for tr in tracks], float)[:, None]
+    det_axis = np.array([d.axis for d in dets], float)[None, :]
+    both_agree = agrees(np.broadcast_to(track_axis, dist.shape)) & agrees(np.broadcast_to(det_axis, dist.shape))
+    far = dist > config.axis_check_distance
+    allowed = ~(free[:, None] & far & ~both_agree)
+    widened = free[:, None] & both_agree & ~np.isnan(track_axis) & ~np.isnan(det_axis)
+    return allowed, widened
 
 
 def _update(track: Track, det: TrackInput, config: TrackConfig) -> None:
@@ -223,13 +273,16 @@ def track_detections(frames: list[list[TrackInput]], times: list[float],
         if active and dets:
             pred = np.array([tr.state[:2] for tr in active])
             centers = np.array([d.center for d in dets])
-            dist = np.hypot(*(pred[:, None, :] - centers[None]).transpose(2, 0, 1))
+            offsets = centers[None] - pred[:, None, :]
+            dist = np.hypot(offsets[..., 0], offsets[..., 1])
             size = np.abs(np.sqrt([tr.area for tr in active])[:, None] - np.sqrt([d.area for d in dets])[None])
             gates = np.array([config.gate if (len(tr.hits) > 1 or tr.has_velocity) else config.new_track_gate
                               for tr in active])
+            allowed, widened = _axis_gates(active, dets, offsets, dist, config)
+            gates = np.where(widened, np.maximum(gates[:, None], config.along_gate), gates[:, None])
             cost = dist + config.size_weight * size
             big = 1e6
-            ok = (dist <= gates[:, None]) & ~(_height_change(active, dets, config.height_gate_area) > config.height_gate)
+            ok = (dist <= gates) & allowed & ~(_height_change(active, dets, config.height_gate_area) > config.height_gate)
             cost = np.where(ok, cost, big)
             rows, cols = linear_sum_assignment(cost)
             matches = [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < big]

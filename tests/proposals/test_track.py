@@ -131,3 +131,33 @@ def test_a_detection_of_another_height_does_not_continue_a_track():
     assert len(track_detections([[corner], [side]], times[:2])) == 1
     with pytest.raises(ConfigError, match=r"TrackConfig.height_gate: must be > 0, got -1"):
         TrackConfig(height_gate=-1)
+
+
+def _car(x, y, axis):
+    return TrackInput(np.array([x, y], float), np.zeros(2), 9.0, axis=axis)
+
+
+def test_without_sweep_velocity_a_car_is_followed_along_its_length_and_not_across_it():
+    times = [0.0, 0.5, 1.0, 1.5]
+    # 12 m/s along +x: 6 m per keyframe, beyond a new track's 4 m gate. Its visible long side
+    # (the length) lies along x: the 8 m gate along the axis follows it.
+    along = [[_car(6.0 * k, 0.0, 0.0)] for k in range(4)]
+    (track,) = track_detections(along, times)
+    assert [k for k, _ in track.hits] == [0, 1, 2, 3]
+    np.testing.assert_allclose(track.mean_velocity(), [12.0, 0.0], atol=0.5)
+    assert np.isclose(track.axis, 0.0)
+    # The axis is known modulo pi: the same car driving -x.
+    assert len(track_detections([[_car(-6.0 * k, 0.0, np.pi)] for k in range(4)], times)) == 1
+    # Unknown axes keep the plain gates.
+    unknown = [[_car(6.0 * k, 0.0, np.nan)] for k in range(4)]
+    assert len(track_detections(unknown, times)) == 4
+    assert len(track_detections(along, times, TrackConfig(along_gate=0))) == 4
+    # A car parked 3 m beside the first one's place is a step across its length: two tracks,
+    # though 3 m is within the new-track gate; with either axis unknown it is the same track.
+    beside = [[_car(0.0, 0.0, 0.0)], [_car(0.0, 3.0, 0.0)]]
+    assert [tr.hits for tr in track_detections(beside, times[:2])] == [[(0, 0)], [(1, 0)]]
+    assert len(track_detections([[_car(0.0, 0.0, 0.0)], [_car(0.0, 3.0, np.nan)]], times[:2])) == 2
+    assert len(track_detections([[_car(0.0, 0.0, np.nan)], [_car(0.0, 3.0, np.nan)]], times[:2])) == 1
+    # Within `axis_check_distance` (a parked car's visible centre moving with the viewpoint) the
+    # step's direction does not matter.
+    assert len(track_detections([[_car(0.0, 0.0, 0.0)], [_car(0.0, 1.5, 0.0)]], times[:2])) == 1
