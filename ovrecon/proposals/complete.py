@@ -315,6 +315,12 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     # in that keyframe: it neither sizes the track nor places its box.
     ml, mw = float(np.median(along)), float(np.median(across))
     consistent = [a <= 2 * ml + 1.0 and b <= 2 * mw + 1.0 for a, b in zip(along, across)]
+    if float(np.median([a * b for a, b in zip(along, across)])) <= config.height_gate_area:
+        # A small track's detection of another height (a pedestrian merged with a pole or a
+        # hedge in that keyframe) is the tracker's height gate applied after the fact.
+        mh = float(np.median(tops))
+        same_height = [ok and abs(h - mh) <= config.height_gate for ok, h in zip(consistent, tops)]
+        consistent = same_height if any(same_height) else consistent
     keep = [j for j, ok in enumerate(consistent) if ok]
     if not consistent[best_j]:  # the best view of the features is the fullest consistent one
         best_j = max(keep, key=lambda j: len(hits[j][1].points))

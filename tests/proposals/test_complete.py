@@ -373,3 +373,37 @@ def test_cluster_config_rejects_bad_split_and_motion_parameters(field, value, me
 
     with pytest.raises(ConfigError, match=message):
         ClusterConfig(**{field: value})
+
+
+def test_a_small_tracks_hits_of_another_height_do_not_size_it():
+    """A standing pedestrian seen in five keyframes; in two of them DBSCAN joined a pole beside it
+    (footprint hardly larger, 3.6 m tall). The pole's height must not become the track's."""
+    from types import SimpleNamespace
+
+    from ovrecon.geometry import RigidTransform
+    from ovrecon.proposals.cluster import BoxFit2D, Detection
+    from ovrecon.proposals.complete import _summarise_track
+    from ovrecon.proposals.shape import shape_features
+    from ovrecon.proposals.track import Track, TrackConfig
+
+    rng = np.random.default_rng(3)
+
+    def detection(top, n=80):
+        pts = rng.uniform([11.75, -0.22, 0.1], [12.3, 0.22, top], (n, 3))
+        pts[:, 2] = np.maximum(pts[:, 2], 0.1)
+        pts[0, 2] = top
+        fit = BoxFit2D(np.array([12.0, 0.0]), 0.55, 0.45, 0.0)
+        return Detection(pts, pts[:, 2], fit, 0.0, top, shape_features(pts, pts[:, 2], fit.center, 0.0), np.zeros(2))
+
+    heights = [1.8, 3.6, 1.75, 3.6, 1.8]
+    detections = [[detection(h)] for h in heights]
+    samples = [SimpleNamespace(T_global_ego=RigidTransform.from_rt(np.eye(3), np.zeros(3), "global", "ego"))] * 5
+    times = [0.5 * k for k in range(5)]
+    track = Track(0, hits=[(k, 0) for k in range(5)], centers=[np.array([12.0, 0.0])] * 5, times=times)
+    summary = _summarise_track(track, samples, detections, TrackConfig())
+    assert summary.features.visible_lwh[2] < 2.0  # the pedestrian's own (3.5 with the pole)
+    assert summary.placeable == frozenset({0, 2, 4})
+    # A large track (a trailer seen whole, then over a parked car) keeps its views of every height.
+    big = [[Detection(d.points * [1, 12, 1], d.height, BoxFit2D(np.array([12.0, 0.0]), 0.55, 5.4, 0.0), 0.0, d.top,
+                      d.features, np.zeros(2))] for (d,) in detections]
+    assert _summarise_track(track, samples, big, TrackConfig()).placeable == frozenset(range(5))
