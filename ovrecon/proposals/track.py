@@ -40,12 +40,14 @@ class TrackConfig:
         max_misses: a track ends after this many keyframes in a row without a detection.
         position_std: measurement std of a detection's centre (partial views move it).
         velocity_std: measurement std of a sweep-derived velocity (m/s).
-        height_gate, height_gate_area: a track whose median footprint is at most
-            `height_gate_area` (m^2: a pedestrian, a cyclist) takes no detection as small whose
-            visible height differs from the median of its hits' by more than `height_gate` (m): a
-            4 m pole does not continue a pedestrian's track. Larger objects show parts of their
-            height (a trailer's side behind a parked car, a distant bus's corner), so they are not
-            gated, neither as tracks nor as detections.
+        height_gate, height_gate_area, height_gate_track_area: a track whose median footprint is
+            at most `height_gate_track_area` (m^2: a pedestrian, a tree, a pole, a car) takes no
+            detection as small as `height_gate_area` (a pedestrian, a cyclist) whose visible
+            height differs from the median of its hits' by more than `height_gate` (m): a 4 m pole
+            does not continue a pedestrian's track, nor a pedestrian standing by a tree the tree's
+            once the tree is out of sight. Larger objects show parts of their height (a trailer's
+            side behind a parked car, a distant bus's corner), so they are not gated, neither as
+            tracks nor as detections.
         static_velocity_share: a detection whose sweeps found no motion (`TrackInput.max_speed`)
             measures a zero velocity with this share of its speed bound as std.
         accel_std: process noise (m/s^2) of the constant-velocity model.
@@ -79,6 +81,7 @@ class TrackConfig:
     static_velocity_share: float = 0.5
     height_gate: float = 1.5
     height_gate_area: float = 1.5
+    height_gate_track_area: float = 6.0
     accel_std: float = 2.0
     moving_speed: float = 1.0
     moving_distance: float = 1.5
@@ -177,11 +180,11 @@ def _velocity_measurement(det: TrackInput, config: TrackConfig) -> float | None:
     return config.static_velocity_share * det.max_speed if math.isfinite(det.max_speed) else None
 
 
-def _height_change(tracks: list[Track], dets: list[TrackInput], max_area: float) -> np.ndarray:
+def _height_change(tracks: list[Track], dets: list[TrackInput], max_area: float, max_track_area: float) -> np.ndarray:
     """Return [T, D] |detection height - median height of the track's hits| (m) for tracks whose median
-    footprint and detections whose footprint are at most `max_area` (m^2), NaN elsewhere and where a
-    height is unknown."""
-    track_h = np.array([np.median(tr.heights) if tr.heights and np.median(tr.areas) <= max_area else math.nan
+    footprint is at most `max_track_area` and detections whose footprint is at most `max_area` (m^2),
+    NaN elsewhere and where a height is unknown."""
+    track_h = np.array([np.median(tr.heights) if tr.heights and np.median(tr.areas) <= max_track_area else math.nan
                         for tr in tracks], float)
     det_h = np.array([d.height if d.area <= max_area else math.nan for d in dets], float)
     return np.abs(track_h[:, None] - det_h[None])
@@ -282,7 +285,7 @@ def track_detections(frames: list[list[TrackInput]], times: list[float],
             gates = np.where(widened, np.maximum(gates[:, None], config.along_gate), gates[:, None])
             cost = dist + config.size_weight * size
             big = 1e6
-            ok = (dist <= gates) & allowed & ~(_height_change(active, dets, config.height_gate_area) > config.height_gate)
+            ok = (dist <= gates) & allowed & ~(_height_change(active, dets, config.height_gate_area, config.height_gate_track_area) > config.height_gate)
             cost = np.where(ok, cost, big)
             rows, cols = linear_sum_assignment(cost)
             matches = [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < big]

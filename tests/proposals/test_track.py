@@ -161,3 +161,18 @@ def test_without_sweep_velocity_a_car_is_followed_along_its_length_and_not_acros
     # Within `axis_check_distance` (a parked car's visible centre moving with the viewpoint) the
     # step's direction does not matter.
     assert len(track_detections([[_car(0.0, 0.0, 0.0)], [_car(0.0, 1.5, 0.0)]], times[:2])) == 1
+
+
+def test_a_pedestrian_by_a_tree_does_not_continue_the_trees_track():
+    times = [0.5 * k for k in range(6)]
+    # A tree's trunk and lower crown (4 m^2, 3.9 m up to the cut) seen in keyframes 0-2; from
+    # keyframe 3 only a pedestrian standing 1 m from it (0.3 m^2, 1.2 m of it seen) is found.
+    tree = TrackInput(np.array([0.0, 0.0]), np.zeros(2), 4.0, height=3.9)
+    ped = TrackInput(np.array([1.0, 0.0]), np.zeros(2), 0.3, height=1.2)
+    tracks = track_detections([[tree]] * 3 + [[ped]] * 3, times)
+    assert [[k for k, _ in tr.hits] for tr in tracks] == [[0, 1, 2], [3, 4, 5]]
+    # A trailer's track (30 m^2) is not gated: a small, low part of it seen past a parked car.
+    trailer = TrackInput(np.array([0.0, 0.0]), np.zeros(2), 30.0, height=3.9)
+    part = TrackInput(np.array([1.0, 0.0]), np.zeros(2), 0.5, height=1.4)
+    assert len(track_detections([[trailer]] * 3 + [[part]], times[:4])) == 1
+    assert len(track_detections([[tree]] * 3 + [[ped]] * 3, times, TrackConfig(height_gate_track_area=1.5))) == 1
