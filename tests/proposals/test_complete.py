@@ -407,3 +407,22 @@ def test_a_small_tracks_hits_of_another_height_do_not_size_it():
     big = [[Detection(d.points * [1, 12, 1], d.height, BoxFit2D(np.array([12.0, 0.0]), 0.55, 5.4, 0.0), 0.0, d.top,
                       d.features, np.zeros(2))] for (d,) in detections]
     assert _summarise_track(track, samples, big, TrackConfig()).placeable == frozenset(range(5))
+
+
+def test_length_axis_is_known_only_for_a_side_no_vehicle_is_that_wide():
+    import math
+    from types import SimpleNamespace
+
+    from ovrecon.proposals.cluster import BoxFit2D
+    from ovrecon.proposals.complete import _length_axis
+    from ovrecon.proposals.track import TrackConfig
+
+    def det(length, width, yaw=0.3):
+        return SimpleNamespace(fit=BoxFit2D(np.zeros(2), length, width, yaw))
+
+    config = TrackConfig()
+    # A car's side smeared over its sweeps (5.9 x 2.0 m): its length, turned into the global frame.
+    assert _length_axis(det(5.9, 1.99), 0.5, config) == pytest.approx(0.8)
+    assert math.isnan(_length_axis(det(1.9, 1.8), 0.5, config))  # a car seen end-on: its width
+    assert math.isnan(_length_axis(det(3.3, 2.5), 0.5, config))  # an L of two partial sides
+    assert _length_axis(det(3.3, 2.1), 0.0, config) == pytest.approx(0.3)
