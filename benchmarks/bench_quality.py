@@ -1,6 +1,6 @@
 """Label quality on synthetic datasets with exact GT: per-class BEV IoU, base/novel means, recall/precision.
 
-    python benchmarks/bench_quality.py [--seeds 201,202,203] [--data-samples] [--work DIR] [--real PKL]
+    python benchmarks/bench_quality.py [--seeds 201,202,203] [--data-samples] [--work DIR] [--real PKL] [--sweeps N]
 
 Generates one synthetic scene per seed (`ovrecon synth`, 10 keyframes, 9 sweeps, 800x450), labels
 each with the default backends (`ovrecon label`), evaluates it (`ovrecon evaluate`, min_visibility 2)
@@ -15,6 +15,8 @@ and prints per dataset and as a mean:
 Report on seeds the defaults were neither fitted nor tuned on (`ovrecon/data/shape_prior.yaml`
 was fitted on seeds 101-104 and 109-128; the defaults were tuned on 105-108, 201-204, 301-304 and
 601-616, see docs/quality.md). `--real` adds the real keyframe (an mmdet3d .pkl) for the vehicle figures.
+`--sweeps 3` (or 2, 1) clusters fewer LiDAR reads per keyframe: the same scenes as a dataset that
+keeps fewer sweep files records them.
 """
 
 from __future__ import annotations
@@ -84,6 +86,9 @@ def main(argv=None) -> int:
     parser.add_argument("--work", default=None, help="Keep datasets and runs here (default: a temporary folder).")
     parser.add_argument("--real", default=None, help="An mmdet3d .pkl of a real keyframe (vehicle figures only).")
     parser.add_argument("--json", default=None, help="Write all figures to this JSON file.")
+    parser.add_argument("--sweeps", type=int, default=10,
+                        help="LiDAR reads per keyframe to cluster (label --sweeps): 3 reads the 10-sweep "
+                             "datasets as data_samples is recorded (the keyframe and 2 sweeps, 0.1 s).")
     args = parser.parse_args(argv)
     work = Path(args.work or tempfile.mkdtemp(prefix="ovrecon-quality-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -100,9 +105,9 @@ def main(argv=None) -> int:
         datasets.append(("data_samples", str(ROOT / "data_samples")))
     rows = {}
     for name, root in datasets:
-        run = work / ("run-" + name.replace(" ", ""))
+        run = work / ("run-" + name.replace(" ", "") + ("" if args.sweeps == 10 else f"-sweeps{args.sweeps}"))
         t0 = time.perf_counter()
-        ovrecon("label", "--dataroot", root, "--out", str(run), "--force")
+        ovrecon("label", "--dataroot", root, "--out", str(run), "--force", "--sweeps", str(args.sweeps))
         seconds = time.perf_counter() - t0
         report = json.loads((run / "report.json").read_text())
         rows[name] = {"default": summary(report), "gt_labels": summary(relabel_with_gt(run, root)),
