@@ -222,7 +222,7 @@ def _axis_gates(tracks: list[Track], dets: list[TrackInput], offsets: np.ndarray
 
     track_axis = np.array([tr.axis for tr in tracks], float)[:, None]
     det_axis = np.array([d.axis for d in dets], float)[None, :]
-    both_agree = agrees(np.broadcast_to(track_axis, dist.shape)) & agrees(np.broadcast_to(det_axis, dist.shape))
+    both_agree = agrees(track_axis) & agrees(det_axis)  # [T, D]: the axes broadcast against the steps
     far = dist > config.axis_check_distance
     allowed = ~(free[:, None] & far & ~both_agree)
     widened = free[:, None] & both_agree & ~np.isnan(track_axis) & ~np.isnan(det_axis)
@@ -285,7 +285,8 @@ def track_detections(frames: list[list[TrackInput]], times: list[float],
             gates = np.where(widened, np.maximum(gates[:, None], config.along_gate), gates[:, None])
             cost = dist + config.size_weight * size
             big = 1e6
-            ok = (dist <= gates) & allowed & ~(_height_change(active, dets, config.height_gate_area, config.height_gate_track_area) > config.height_gate)
+            height_change = _height_change(active, dets, config.height_gate_area, config.height_gate_track_area)
+            ok = (dist <= gates) & allowed & ~(height_change > config.height_gate)
             cost = np.where(ok, cost, big)
             rows, cols = linear_sum_assignment(cost)
             matches = [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < big]
