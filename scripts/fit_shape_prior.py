@@ -26,7 +26,10 @@ HEADER = """\
 # (a vocabulary's classes keep its means, the nuScenes class means); size_std: std of the
 # annotated (w, l, h) per class (per annotation, so long-lived objects weigh more); full_view_ratio:
 # the 90th percentile of visible over annotated footprint extent (w, l) per class, at most 1
-# (FULL_VIEW_QUANTILE: the best-seen views show what a fully seen object spans).
+# (FULL_VIEW_QUANTILE: the best-seen views show what a fully seen object spans); far_share: of what
+# a view leaves unseen of each footprint extent (w, l) beyond full_view_ratio, the share on its far
+# side from the sensor, the weighted median that minimises the summed centre error, in [0.5, 1],
+# over views that span the other extent (FULL_OTHER_AXIS), not fragments.
 # frequency: share of each class among LiDAR clusters matched to GT; background_prior: share of
 # clusters matched to no object; high_point_share: share of (object, background) clusters with >= 5
 # returns above 4.6 m over their footprint (ClusterConfig.high_point_height); histograms: counts of
@@ -37,7 +40,8 @@ HEADER = """\
 
 HIGH_POINT_MIN = 5  # ShapePrior.high_point_min
 FULL_VIEW_QUANTILE = 90
-MIN_CLASS_CLUSTERS = 30  # matched clusters a class needs for its full_view_ratio
+MIN_CLASS_CLUSTERS = 30  # matched clusters a class needs for its full_view_ratio and far_share
+FULL_OTHER_AXIS = 0.9  # far_share: share of the other extent's full view a view must span
 
 
 def collect(roots, nsweeps: int = 10, jobs: int = 1):
@@ -63,7 +67,7 @@ def _collect_root(root, nsweeps: int):
     from ovrecon.proposals.config import ClusterConfig
 
     config = ClusterConfig(nsweeps=nsweeps)
-    rows = []  # (class or "background", features, GT wlh or None)
+    rows = []  # (class or "background", features, GT wlh or None, spans or None: see _spans)
     sizes = defaultdict(list)  # class -> GT wlh of every annotation
     dataset = open_dataset(root)
     for summary in dataset.scenes():
@@ -81,9 +85,57 @@ def _collect_root(root, nsweeps: int):
                     if n > best_n:
                         best, best_n = a, n
                 matched = best is not None and best_n >= 0.5 * len(det.points)
-                rows.append((best.detection_class, det.features, best.box.wlh) if matched
-                            else ("background", det.features, None))
+                rows.append((best.detection_class, det.features, best.box.wlh,
+                             _spans(det.points, best.box, sample.T_ego_lidar.matrix[:2, 3])) if matched
+                            else ("background", det.features, None, None))
     return rows, sizes
+
+
+def _spans(points: np.ndarray, box, sensor_xy: np.ndarray) -> tuple[float, float, float, float]:
+    """Return (lo, hi) of points [N, 3] along the box's length axis, then along its width axis,
+    from its centre and positive away from the sensor."""
+    e1 = np.array([np.cos(box.yaw), np.sin(box.yaw)])
+    ray = box.center[:2] - sensor_xy
+    out = []
+    for axis in (e1, np.array([-e1[1], e1[0]])):
+        u = (points[:, :2] - box.center[:2]) @ axis * (1.0 if ray @ axis >= 0 else -1.0)
+        out += [float(u.min()), float(u.max())]
+    return tuple(out)
+
+
+def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
+    order = np.argsort(x)
+    cum = np.cumsum(w[order])
+    return float(x[order][np.searchsorted(cum, cum[-1] / 2)])
+
+
+def fit_far_share(spans: list, wlh: list, ratio_wl: tuple[float, float]) -> list[float]:
+    """Return (w, l) far shares of one class's matched clusters (`_spans`, GT wlh), whose views
+    first grow about their centres to their extents over `ratio_wl` (as completion does).
+
+    A share s puts the centre of the grown footprint at c + r (s - 1/2), c the centre of the
+    grown view and r what is left to grow; the weighted median of 1/2 - c / r (weights r)
+    minimises the summed |centre error|. An extent's views count where more than 2 % of it is
+    left unseen and the other extent is seen whole (FULL_OTHER_AXIS of its full view): a
+    fragment (a truck's cab, an excavator's arm) says nothing of where the rest of the object
+    lies. With fewer than MIN_CLASS_CLUSTERS such views the share is 1 (all away).
+    """
+    spans, wlh = np.asarray(spans, float).reshape(-1, 4), np.asarray(wlh, float).reshape(-1, 3)
+    seen = {"w": spans[:, 3] - spans[:, 2], "l": spans[:, 1] - spans[:, 0]}
+    true = {"w": wlh[:, 0], "l": wlh[:, 1]}
+    ratio = {"w": ratio_wl[0], "l": ratio_wl[1]}
+    low = {"w": spans[:, 2], "l": spans[:, 0]}
+    out = []
+    for axis, other in (("w", "l"), ("l", "w")):
+        grown = np.minimum(true[axis], seen[axis] / ratio[axis])
+        rest = true[axis] - grown
+        ok = (rest > 0.02 * true[axis]) & (seen[other] >= FULL_OTHER_AXIS * ratio[other] * true[other])
+        if ok.sum() < MIN_CLASS_CLUSTERS:
+            out.append(1.0)
+            continue
+        center = low[axis][ok] + seen[axis][ok] / 2
+        out.append(round(float(np.clip(_weighted_median(0.5 - center / rest[ok], rest[ok]), 0.5, 1.0)), 3))
+    return out
 
 
 BINS = {
@@ -119,11 +171,12 @@ def histogram(fs, name: str) -> list[int]:
 
 
 def summarise(rows, sizes) -> dict:
-    by, ratios = defaultdict(list), defaultdict(list)
-    for label, f, wlh in rows:
+    by, ratios, spans = defaultdict(list), defaultdict(list), defaultdict(list)
+    for label, f, wlh, span in rows:
         by[label].append(f)
         if wlh is not None:  # visible short / true width, visible long / true length
             ratios[label].append((f.visible_lwh[1] / min(wlh[0], wlh[1]), f.visible_lwh[0] / max(wlh[0], wlh[1])))
+            spans[label].append((span, wlh))
     objects = [f for c, fs in by.items() if c != "background" for f in fs]
     background = by.get("background", [])
     counts = {c: len(fs) for c, fs in sorted(by.items()) if c != "background"}
@@ -140,11 +193,14 @@ def summarise(rows, sizes) -> dict:
                  for c, w in sorted(sizes.items()) if len(w) >= 10}
     full_view_ratio = {c: [round(float(min(1.0, v)), 3) for v in np.percentile(np.array(r), FULL_VIEW_QUANTILE, axis=0)]
                        for c, r in sorted(ratios.items()) if len(r) >= MIN_CLASS_CLUSTERS}
+    far_share = {c: fit_far_share([s for s, _ in spans[c]], [w for _, w in spans[c]], tuple(ratio))
+                 for c, ratio in full_view_ratio.items()}
     share = lambda fs: round(float(np.mean([f.high_points >= HIGH_POINT_MIN for f in fs])), 3) if fs else 0.5  # noqa: E731
     return {
         "size_std": size_std,
         "size_mean": size_mean,
         "full_view_ratio": full_view_ratio,
+        "far_share": far_share,
         "frequency": {c: round(n / total, 4) for c, n in counts.items()},
         "background_prior": round(len(background) / max(1, len(rows)), 3),
         "high_point_share": [max(share(objects), 0.002), min(share(background), 0.998)],

@@ -4,13 +4,18 @@
 # (a vocabulary's classes keep its means, the nuScenes class means); size_std: std of the
 # annotated (w, l, h) per class (per annotation, so long-lived objects weigh more); full_view_ratio:
 # the 90th percentile of visible over annotated footprint extent (w, l) per class, at most 1
-# (FULL_VIEW_QUANTILE: the best-seen views show what a fully seen object spans).
+# (FULL_VIEW_QUANTILE: the best-seen views show what a fully seen object spans); far_share: of what
+# a view leaves unseen of each footprint extent (w, l) beyond full_view_ratio, the share on its far
+# side from the sensor, the weighted median that minimises the summed centre error, in [0.5, 1],
+# over views that span the other extent (FULL_OTHER_AXIS), not fragments.
 # frequency: share of each class among LiDAR clusters matched to GT; background_prior: share of
 # clusters matched to no object; high_point_share: share of (object, background) clusters with >= 5
 # returns above 4.6 m over their footprint (ClusterConfig.high_point_height); histograms: counts of
 # ground clearance, top spread and edge fit per class, for all objects and for background, and of
 # the background clusters' visible log length, log width and height; visible_height: measured
 # visible heights per class; speed: measured speeds (sweeps spanning >= 0.3 s) per class and background.
+# far_share was fitted later than the rest (by the same script, on the same 24 datasets, with the
+# clustering of 1672620); the other fields are those of the fit named in `source`.
 version: 1
 size_std:
   barrier: [0.184, 0.061, 0.077]
@@ -51,6 +56,19 @@ full_view_ratio:
   trailer: [0.974, 0.993]
   truck: [0.991, 0.997]
   wheelchair: [0.899, 0.946]
+far_share:
+  barrier: [1.0, 0.768]
+  bicycle: [0.529, 1.0]
+  bus: [0.998, 0.999]
+  car: [0.969, 0.997]
+  construction_vehicle: [1.0, 1.0]
+  motorcycle: [0.581, 0.726]
+  pedestrian: [0.564, 0.645]
+  stroller: [1.0, 0.787]
+  traffic_cone: [0.923, 0.744]
+  trailer: [1.0, 1.0]
+  truck: [0.986, 0.998]
+  wheelchair: [1.0, 0.5]
 frequency: {barrier: 0.0308, bicycle: 0.0182, bus: 0.0575, car: 0.4243, construction_vehicle: 0.035, motorcycle: 0.0197, pedestrian: 0.192, stroller: 0.014, traffic_cone: 0.0268, trailer: 0.0736, truck: 0.0948,
   wheelchair: 0.0133}
 background_prior: 0.462

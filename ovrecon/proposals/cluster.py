@@ -869,22 +869,26 @@ def propose_from_points(points_ego: np.ndarray, config: ClusterConfig | None = N
 
 
 def grow_away_from_sensor(center: np.ndarray, yaw: float, length: float, width: float, min_length: float,
-                          min_width: float, sensor_xy: np.ndarray, toward: tuple[bool, bool] = (False, False)
-                          ) -> tuple[np.ndarray, float, float]:
+                          min_width: float, sensor_xy: np.ndarray, toward: tuple[bool, bool] = (False, False),
+                          far_share: tuple[float, float] = (1.0, 1.0)) -> tuple[np.ndarray, float, float]:
     """Return (centre [2], length, width) of a footprint rectangle grown to at least (min_length, min_width).
 
     The rectangle is centred at `center` [2] with its length along `yaw`. Each side that grows
     grows away from the sensor at `sensor_xy` [2]: a LiDAR sees only an object's near faces;
     `toward` (length axis, width axis) turns a side's growth towards the sensor instead.
+    `far_share` (length axis, width axis) is the share of the growth on the far side, the rest
+    on the near one: 1 for solid bodies, 0.5 (about the centre) for a bicycle seen from its
+    side, whose returns lie along its wheels' plane and not on a near face.
     """
     center = np.asarray(center, float)
     e1 = np.array([math.cos(yaw), math.sin(yaw)])
     e2 = np.array([-e1[1], e1[0]])
     out_l, out_w = max(min_length, length), max(min_width, width)
-    for axis, extent, target, flip in ((e1, length, out_l, toward[0]), (e2, width, out_w, toward[1])):
+    for axis, extent, target, flip, share in ((e1, length, out_l, toward[0], far_share[0]),
+                                              (e2, width, out_w, toward[1], far_share[1])):
         away = 1.0 if float((center - sensor_xy) @ axis) >= 0 else -1.0
         away = -away if flip else away
-        center = center + axis * away * (target - extent) / 2
+        center = center + axis * away * (target - extent) * (share - 0.5)
     return center, out_l, out_w
 
 

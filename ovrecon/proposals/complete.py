@@ -169,18 +169,20 @@ def _robust_max(values: list[float]) -> float:
 
 def amodal_footprint(points_xy: np.ndarray, yaw: float, length: float, width: float,
                      sensor_xy: np.ndarray, full_view_ratio: tuple[float, float] = (1.0, 1.0),
-                     toward: tuple[bool, bool] = (False, False)) -> tuple[np.ndarray, float, float]:
+                     toward: tuple[bool, bool] = (False, False), far_share: tuple[float, float] = (1.0, 1.0)
+                     ) -> tuple[np.ndarray, float, float]:
     """Return (centre [2], length, width) of the amodal footprint of visible points along `yaw`.
 
     The points' rectangle along (yaw, yaw + 90 deg) grows to at least (length, width). It first
     grows about its centre to its extents over `full_view_ratio` (length, width): what any
     view falls short of the whole object on every side (`ShapePrior.full_view_ratio`). The
-    rest grows away from the sensor, which sees only the near faces.
+    rest grows away from the sensor, which sees only the near faces, by `far_share` (length,
+    width; `ShapePrior.far_share`): the share of it on the far side.
     """
     center, vis_l, vis_w = _extents(points_xy, yaw)
     full_l = min(max(length, vis_l), vis_l / full_view_ratio[0])
     full_w = min(max(width, vis_w), vis_w / full_view_ratio[1])
-    return grow_away_from_sensor(center, yaw, full_l, full_w, length, width, sensor_xy, toward)
+    return grow_away_from_sensor(center, yaw, full_l, full_w, length, width, sensor_xy, toward, far_share)
 
 
 def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | None = None, vocab=None,
@@ -244,7 +246,7 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
         if swapped:
             summary = summary.turned()
         boxes = _track_boxes(track, summary, samples, detections, length, width, height, completion,
-                             tuple(model.full_ratio_lw[c]), casters)
+                             tuple(model.full_ratio_lw[c]), casters, tuple(model.far_share_lw[c]))
         kept = 0
         for k, box, num_points, lowest in boxes:
             distance = float(np.hypot(*box.center[:2]))
@@ -396,7 +398,7 @@ _TOWARD = ((True, False), (False, True), (True, True))
 def _box_from_points(det: Detection, yaw_ego: float, length: float, width: float, height: float,
                      sensor_xy: np.ndarray, velocity_ego: np.ndarray | None = None,
                      full_view_ratio: tuple[float, float] = (1.0, 1.0), caster: RayCaster | None = None,
-                     completion: CompletionConfig | None = None) -> Box3D:
+                     completion: CompletionConfig | None = None, far_share: tuple[float, float] = (1.0, 1.0)) -> Box3D:
     """Return a detection's amodal box from its points at the keyframe's time (`_keyframe_xy`).
 
     The hidden sides grow away from the sensor; with `caster` (the keyframe sweep's rays), where
@@ -404,14 +406,15 @@ def _box_from_points(det: Detection, yaw_ego: float, length: float, width: float
     reach it), a side grows towards the sensor instead when that halves the crossing rays.
     """
     xy = _keyframe_xy(det, velocity_ego)
-    center, l, w = amodal_footprint(xy, yaw_ego, length, width, sensor_xy, full_view_ratio)
+    center, l, w = amodal_footprint(xy, yaw_ego, length, width, sensor_xy, full_view_ratio, far_share=far_share)
     h = max(height, det.top - det.bottom)
     if caster is not None and completion is not None and completion.free_space_min_passes > 0:
         passes, reach = caster.count(center, det.bottom, (l, w, h), yaw_ego)
         if passes >= completion.free_space_min_passes and 2 * passes > reach:
             best = passes
             for toward in _TOWARD:
-                c2, l2, w2 = amodal_footprint(xy, yaw_ego, length, width, sensor_xy, full_view_ratio, toward)
+                c2, l2, w2 = amodal_footprint(xy, yaw_ego, length, width, sensor_xy, full_view_ratio, toward,
+                                              far_share)
                 p2, _ = caster.count(c2, det.bottom, (l2, w2, h), yaw_ego)
                 if 2 * p2 <= passes and p2 < best:
                     best, center, l, w = p2, c2, l2, w2
@@ -420,7 +423,8 @@ def _box_from_points(det: Detection, yaw_ego: float, length: float, width: float
 
 def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, length, width, height,
                  completion: CompletionConfig, full_view_ratio: tuple[float, float] = (1.0, 1.0),
-                 casters: Sequence[RayCaster] | None = None) -> list[tuple[int, Box3D, int, float]]:
+                 casters: Sequence[RayCaster] | None = None, far_share: tuple[float, float] = (1.0, 1.0)
+                 ) -> list[tuple[int, Box3D, int, float]]:
     """Return (keyframe, box in its ego frame, points of its own, lowest point height) of a track's keyframes."""
     hit_of = {k: detections[k][i] for k, i in track.hits}
     first, last = track.hits[0][0], track.hits[-1][0]
@@ -434,7 +438,7 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         box_global = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width,
                                       height, sensor, full_view_ratio=full_view_ratio,
                                       caster=casters[k] if casters else None,
-                                      completion=completion).transform(sample.T_global_ego)
+                                      completion=completion, far_share=far_share).transform(sample.T_global_ego)
         # One object in one place: where a keyframe sees only its upper part (a trailer's wheels
         # hidden behind parked cars), its lowest return in the view that saw it lowest stands.
         lowest = float(min(d.lowest for d in hit_of.values()))
@@ -456,7 +460,7 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         # one keyframe, and without it the box lags 0.1 s behind (0.12 m at 1.2 m/s).
         velocity_ego = _velocity_in_ego(sample, summary.velocity)
         box = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width, height, sensor,
-                               velocity_ego, full_view_ratio, casters[k] if casters else None, completion)
+                               velocity_ego, full_view_ratio, casters[k] if casters else None, completion, far_share)
         placed[k] = box.transform(sample.T_global_ego)
         out.append((k, box, len(det.points), det.lowest))
     ks = sorted(placed)

@@ -212,6 +212,11 @@ class ShapePrior:
         full_view_ratio: {class: (width, length)} the share of each true footprint extent that
             a fully seen one spans (the LiDAR's returns lie inside the annotated box: a
             pedestrian's arms and far side, a bicycle's handlebar ends); 1 where not listed.
+        far_share: {class: (width, length)} the share of what a view leaves unseen of each
+            footprint extent (beyond `full_view_ratio`) that lies on its far side from the sensor:
+            near 1 for solid bodies, whose near faces return; near 0.5 for a bicycle or a
+            motorcycle seen from its side, whose returns lie along its wheels' plane; 1 where not
+            listed.
         histograms: {feature: Histogram} of clearance, top spread and edge fit per class, for
             all objects ("objects") and for background; and of the background's visible log
             length, log width and height. Optional: ``visible_height`` per class, and ``speed``
@@ -245,6 +250,7 @@ class ShapePrior:
     size_std: dict = field(default_factory=dict)
     size_mean: dict = field(default_factory=dict)
     full_view_ratio: dict = field(default_factory=dict)
+    far_share: dict = field(default_factory=dict)
     histograms: dict = field(default_factory=dict)
     frequency: dict = field(default_factory=dict)
     default_frequency: float = 0.01
@@ -303,6 +309,10 @@ class ShapePrior:
                                              for k, v in values["full_view_ratio"].items()}
                 if any(len(v) != 2 or not all(0 < x <= 1 for x in v) for v in values["full_view_ratio"].values()):
                     raise ConfigError(f"{source}: full_view_ratio: expected 2 numbers in (0, 1] (w, l) per class")
+            if "far_share" in values:
+                values["far_share"] = {str(k): tuple(float(x) for x in v) for k, v in values["far_share"].items()}
+                if any(len(v) != 2 or not all(0.5 <= x <= 1 for x in v) for v in values["far_share"].values()):
+                    raise ConfigError(f"{source}: far_share: expected 2 numbers in [0.5, 1] (w, l) per class")
             if "histograms" in values:
                 hists = {}
                 for name, h in values["histograms"].items():
@@ -386,6 +396,8 @@ class ShapeModel:
                 self.std_lwh[c] = np.asarray(p.size_std[name], float)[[1, 0, 2]]
         # [C + O, 2] (length, width): what a fully seen footprint spans of the true one
         self.full_ratio_lw = np.array([p.full_view_ratio.get(n, (1.0, 1.0))[::-1] for n in self.names], float)
+        # [C + O, 2] (length, width): the share of the unseen rest of the footprint on the far side
+        self.far_share_lw = np.array([p.far_share.get(n, (1.0, 1.0))[::-1] for n in self.names], float)
         self._rough_log_factor = np.log([p.rough_class_likelihood.get(n, p.rough_rigid_likelihood if n in p.rigid_classes
                                                                      else 1.0) for n in self.names])
         freq = np.array([p.frequency.get(n, p.default_frequency) for n in self.names], float)

@@ -34,6 +34,22 @@ def test_amodal_footprint_grows_a_full_views_shortfall_about_its_centre():
     assert center[1] == pytest.approx(0.09, abs=1e-9)
 
 
+def test_amodal_footprint_splits_the_unseen_rest_by_the_far_share():
+    # A bicycle 15 m ahead seen from its side: its returns lie along its wheels' plane (y = 0),
+    # 1.7 m long and 0.04 m across. A far share of 0.5 grows the 0.6 m width about that plane,
+    # 0.75 puts three quarters of the 0.56 m left on the far side, 1 (the default) all of it.
+    xy = np.stack(np.meshgrid(np.linspace(-0.85, 0.85, 18), np.linspace(14.98, 15.02, 3)), -1).reshape(-1, 2)
+    sensor = np.zeros(2)
+    for share, offset in ((0.5, 0.0), (0.75, 0.56 / 4), (1.0, 0.56 / 2)):
+        center, length, width = amodal_footprint(xy, 0.0, 1.7, 0.6, sensor, far_share=(1.0, share))
+        assert (length, width) == pytest.approx((1.7, 0.6), abs=1e-9)
+        assert center == pytest.approx([0.0, 15.0 + offset], abs=1e-9)
+    # the length axis has its own share; seen end-on from behind, 0.3 m of its 1.7 m
+    end_on = np.c_[np.linspace(5.0, 5.3, 7), np.zeros(7)]
+    center, _, _ = amodal_footprint(end_on, 0.0, 1.7, 0.6, sensor, far_share=(0.5, 0.5))
+    assert center == pytest.approx([5.15, 0.0], abs=1e-9)
+
+
 def test_split_at_gaps_separates_a_row_of_parked_cars():
     rng = np.random.default_rng(0)
     a = rng.uniform([0, 0], [4.5, 1.9], (300, 2))

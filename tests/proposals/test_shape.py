@@ -83,6 +83,9 @@ def test_prior_file_errors(tmp_path):
     bad.write_text("full_view_ratio: {pedestrian: [0.78, 1.2]}\n")
     with pytest.raises(ConfigError, match=r"^[^:]*p\.yaml: full_view_ratio: expected 2 numbers in \(0, 1\] \(w, l\) per class$"):
         ShapePrior.load(bad)
+    bad.write_text("far_share: {bicycle: [0.3, 1.0]}\n")
+    with pytest.raises(ConfigError, match=r"^[^:]*p\.yaml: far_share: expected 2 numbers in \[0\.5, 1\] \(w, l\) per class$"):
+        ShapePrior.load(bad)
     with pytest.raises(ConfigError, match="cannot read shape prior"):
         ShapePrior.load(tmp_path / "absent.yaml")
 
