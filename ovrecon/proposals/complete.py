@@ -308,7 +308,7 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
         yaw_ego = yaw_global - _yaw_of(samples[k].T_global_ego)
         # A moving track's extents from its points moved with its velocity: a bus at 5.5 m/s whose
         # sweeps gave 4.8 m/s stays smeared, and its length would make it a trailer.
-        velocity_ego = _velocity_in_ego(samples[k], velocity) if moving else None
+        velocity_ego = _velocity_in_ego(samples[k], velocity) if moving else np.zeros(2)
         _, l, w = _extents(_keyframe_xy(det, velocity_ego), yaw_ego)
         along.append(l)
         across.append(w)
@@ -384,11 +384,13 @@ def _keyframe_xy(det: Detection, velocity_ego: np.ndarray | None) -> np.ndarray:
     if velocity_ego is None or det.time_lag is None or len(det.time_lag) != len(xy):
         return xy
     velocity_ego = np.asarray(velocity_ego, float)
-    speed = float(np.hypot(*velocity_ego))
-    if speed < 1e-6:
+    change = velocity_ego - det.velocity
+    if float(np.hypot(*change)) < 1e-6:
         return xy
-    moved = xy + (velocity_ego - det.velocity)[None] * det.time_lag[:, None]
-    axis = velocity_ego / speed
+    moved = xy + change[None] * det.time_lag[:, None]
+    # a standing track (velocity 0) undoes the velocity its detection gave itself, along that one
+    motion = velocity_ego if float(np.hypot(*velocity_ego)) >= 1e-6 else det.velocity
+    axis = motion / float(np.hypot(*motion))
     return moved if np.ptp(moved @ axis) < np.ptp(xy @ axis) else xy
 
 
@@ -436,7 +438,7 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         sample = samples[k]
         sensor = sample.T_ego_lidar.matrix[:2, 3]
         box_global = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width,
-                                      height, sensor, full_view_ratio=full_view_ratio,
+                                      height, sensor, np.zeros(2), full_view_ratio=full_view_ratio,
                                       caster=casters[k] if casters else None,
                                       completion=completion, far_share=far_share).transform(sample.T_global_ego)
         # One object in one place: where a keyframe sees only its upper part (a trailer's wheels

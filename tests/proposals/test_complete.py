@@ -234,6 +234,34 @@ def test_a_moving_tracks_box_moves_its_sweeps_with_the_tracks_velocity():
     assert box.center[0] == pytest.approx(12.05, abs=0.02) and box.wlh[1] == pytest.approx(0.7, abs=0.02)
 
 
+def test_a_standing_tracks_detection_drops_a_velocity_its_sweeps_gave_it_falsely():
+    # A parked 13.6 m trailer passed at close range: its ends' returns, shadowed by what stands
+    # between, drift as the ego drives by, so its sweeps gave it 4 m/s along its length and were
+    # moved by it (smeared 1.8 m). Its track stands still (velocity 0): the sweeps go back where
+    # they were, which spans less along that motion; a detection that did move keeps its motion.
+    from ovrecon.proposals.cluster import BoxFit2D, Detection
+    from ovrecon.proposals.complete import _keyframe_xy
+    from ovrecon.proposals.shape import shape_features
+
+    rng = np.random.default_rng(6)
+    lags = np.repeat(np.arange(10) * 0.05, 200)
+    flank = rng.uniform([-6.8, 7.0, 0.3], [6.8, 7.05, 3.8], (len(lags), 3))
+
+    def detection(points, own_velocity):
+        fit = BoxFit2D(np.array([0.0, 7.0]), 13.6, 0.05, 0.0)
+        return Detection(points, points[:, 2], fit, 0.3, 3.8, shape_features(points, points[:, 2], fit.center, 0.0),
+                         np.array([own_velocity, 0.0]), time_lag=lags)
+
+    smeared = flank.copy()
+    smeared[:, 0] += 4.0 * lags  # moved to the keyframe's time by the false 4 m/s
+    xy = _keyframe_xy(detection(smeared, 4.0), np.zeros(2))
+    assert np.ptp(xy[:, 0]) == pytest.approx(13.6, abs=0.05)
+    assert np.ptp(_keyframe_xy(detection(smeared, 4.0), None)[:, 0]) > 13.6 + 1.5  # left as it was: smeared
+    # a passer-by that a standing track took: its own velocity aligns its sweeps, so they stay
+    aligned = detection(flank, 4.0)
+    assert np.ptp(_keyframe_xy(aligned, np.zeros(2))[:, 0]) == pytest.approx(13.6, abs=0.05)
+
+
 def _tree_over(person_xy, rng, person_top=1.8):
     """Points (xyz with z = height) and heights of a pedestrian under a tree's crown, the trunk 1.2 m away."""
     person = np.c_[rng.uniform(-0.25, 0.25, (150, 2)) + person_xy, rng.uniform(0.3, person_top, 150)]
