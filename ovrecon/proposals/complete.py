@@ -374,11 +374,13 @@ def _is_moving(track: Track, hits, samples, config: TrackConfig) -> bool:
 def _keyframe_xy(det: Detection, velocity_ego: np.ndarray | None) -> np.ndarray:
     """Return a detection's points' xy [N, 2] at the keyframe's time.
 
-    With `velocity_ego` [2] (m/s, a moving track's), its sweeps are moved with that velocity
-    instead of the one (if any) they gave themselves, where that aligns them better: the points
-    span less along the motion. A walking pedestrian's sweeps show too little motion to be
-    moved in one keyframe; a parked object that a track took for moving (associated with a
-    passer-by) must not be smeared by the track's velocity.
+    With `velocity_ego` [2] (m/s, its track's; 0 for a standing track), its sweeps are moved
+    with that velocity instead of the one (if any) they gave themselves, where that aligns them
+    better: the points span less along the motion (the track's, or for a standing track the
+    detection's own). A walking pedestrian's sweeps show too little motion to be moved in one
+    keyframe; a parked object that a track took for moving (associated with a passer-by) must
+    not be smeared by the track's velocity, nor a parked trailer by a false velocity its own
+    sweeps measured. None leaves the points as the detection moved them.
     """
     xy = det.points[:, :2]
     if velocity_ego is None or det.time_lag is None or len(det.time_lag) != len(xy):
