@@ -294,6 +294,8 @@ class Detection:
         occluded_below: other returns lie between the sensor and the cluster, lower than its lowest
             point: its bottom is hidden (a pedestrian behind a parked car), not floating.
         time_lag: [N] the points' time lags (s) before the keyframe, or None (all from the keyframe).
+        ground_rise: how far the ground under the box (its sector's plane) lies above the road
+            plane (the global one, fitted where the ego drives) at its centre (m).
     """
 
     points: np.ndarray
@@ -305,11 +307,17 @@ class Detection:
     velocity: np.ndarray
     occluded_below: bool = False
     time_lag: np.ndarray | None = None
+    ground_rise: float = 0.0
 
     @property
     def lowest(self) -> float:
-        """Height of the lowest point above ground for UNION's bottom test (0 when the bottom is hidden)."""
-        return 0.0 if self.occluded_below else float(self.height.min())
+        """Height of the lowest point above the road for UNION's bottom test.
+
+        Its height above its own ground (0 when the bottom is hidden), plus how far that ground
+        rises above the road plane where it does: what stands on an embankment or a terrace
+        1.5 m over the street stands on the ground, but not where traffic does.
+        """
+        return (0.0 if self.occluded_below else float(self.height.min())) + max(0.0, self.ground_rise)
 
 
 def principal_axes(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -823,7 +831,9 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
         if len(search) > config.fit_max_points:
             search = search[rng.choice(len(search), config.fit_max_points, replace=False)]
         fit = fit_box_closeness(xyz[:, :2], config.yaw_step, config.closeness_d0, search)
-        bottom = float(ground.ground_z(np.asarray(fit.center, float)[None])[0])
+        center_xy = np.asarray(fit.center, float)[None]
+        bottom = float(ground.ground_z(center_xy)[0])
+        rise = bottom - float(plane_z(ground.global_plane, center_xy)[0])
         speed = float(np.hypot(*velocity)) if speed_known else SPEED_UNKNOWN
         scan = members[own_sweep[members]]
         roughness = (ring_roughness(points[scan], pre.ring[scan], sensor_xyz, config.roughness_max_step,
@@ -834,7 +844,7 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
         occluded = bool(h.min() > config.max_bottom) and occluded_below(
             points, height, np.asarray(fit.center, float), float(h.min()), config.occlusion_azimuth)
         detections.append(Detection(xyz, h, fit, bottom, float(xyz[:, 2].max()), features, velocity, occluded,
-                                    pre.time_lag[members]))
+                                    pre.time_lag[members], rise))
     return detections
 
 

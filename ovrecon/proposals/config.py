@@ -57,7 +57,9 @@ class ClusterConfig:
         fit_max_points: the yaw search uses at most this many (random) points of a cluster.
         max_length, max_width, min_height, max_bottom, max_aspect, min_area: UNION's filters
             (20, 6, 0.25, 0.75, 8, 0.25): length <= 20 m, width <= 6 m, height >= 0.25 m,
-            lowest point <= 0.75 m above the ground, length/width <= 8, area >= 0.25 m^2.
+            lowest point <= 0.75 m above the ground, length/width <= 8, area >= 0.25 m^2. The
+            lowest point is measured from the road: the rise of its ground (sector plane) above the
+            global plane is added where positive (`Detection.lowest`).
         split_gap: a cluster is split where its points leave an empty stretch this long (m) along
             its long axis (DBSCAN chains parked cars and pedestrians side by side; 0 disables).
         split_min_length: only clusters at least this long (m) are split.

@@ -130,6 +130,11 @@ def test_grabcut_labels_the_real_keyframe(dataset, tmp_path):
     from ovrecon.pipeline.label import PRUNE_REASONS
 
     assert counts["kept"] + sum(counts[r] for r in PRUNE_REASONS) == counts["proposals"]
+    # Issue 9's real-keyframe targets (recall >= 0.85, precision >= 0.70 at BEV IoU 0.3): the three
+    # vehicles are found; of the false ones, those on the bank 1.2-1.5 m above the road fail the
+    # bottom test counted from the road, and a building corner behind a hedge stays.
+    vehicles = summary.report["boxes"]["vehicle"]["iou>=0.3"]
+    assert (vehicles["tp"], vehicles["gt"]) == (3, 3) and vehicles["precision"] >= 0.7
 
 
 def test_select_samples(dataset):

@@ -7,7 +7,7 @@ from ovrecon.errors import ConfigError, ShapeError
 from ovrecon.geometry import Box3D
 from ovrecon.proposals import ClusterConfig, propose_from_points, propose_sample
 from ovrecon.proposals.cluster import (
-    closeness_scores, cluster_dbscan, estimate_ground, fit_box_closeness, fit_plane_ransac, voxel_downsample,
+    closeness_scores, cluster_dbscan, detect_clusters, estimate_ground, fit_box_closeness, fit_plane_ransac, voxel_downsample,
 )
 from proposals.synthetic_lidar import CARS, box_surface_points, ground_points, make_scene, scene_points
 
@@ -135,3 +135,30 @@ def test_config_round_trip_and_errors():
         ClusterConfig(nsweeps=0)
     with pytest.raises(ConfigError, match="ClusterConfig.backend: must be 'auto', 'open3d' or 'sklearn'"):
         ClusterConfig(backend="cuml")
+
+
+def test_a_box_on_ground_far_above_the_road_fails_the_bottom_test():
+    # The road is flat; in one sector the ground climbs from 7 m out at a 6 % grade (an
+    # embankment). A car-sized thing standing on it 25 m out stands on its ground (the sector's
+    # plane), 1.1 m above the road: no road user. The same car on the road passes.
+    rng = np.random.default_rng(3)
+    r, azimuth = rng.uniform(2.0, 50.0, 40000), rng.uniform(-np.pi, np.pi, 40000)  # as dense as a scan
+    ground = np.stack([r * np.cos(azimuth), r * np.sin(azimuth), rng.normal(0, 0.02, len(r))], 1)
+    bank = azimuth < -np.pi * 3 / 4  # sector 0 of 8
+    ground[bank, 2] += 0.06 * np.maximum(r[bank] - 7.0, 0.0)
+    direction = np.array([np.cos(-np.pi * 7 / 8), np.sin(-np.pi * 7 / 8)])
+    on_bank = Box3D.from_yaw([*(25.0 * direction), 1.08 + 0.8], [1.9, 4.5, 1.6], 0.4, "ego")
+    on_road = Box3D.from_yaw([0.0, 25.0, 0.8], [1.9, 4.5, 1.6], 0.4, "ego")
+    pts = np.concatenate([ground, box_surface_points(on_bank, rng), box_surface_points(on_road, rng)])
+    config = ClusterConfig()
+    detections = detect_clusters(pts, config)
+    bank_det, road_det = (min(detections, key=lambda d: np.linalg.norm(d.fit.center - b.center[:2]))
+                          for b in (on_bank, on_road))
+    true_rise = 0.06 * (np.hypot(*bank_det.fit.center) - 7.0)  # at the visible footprint's centre
+    assert true_rise > 0.9 and bank_det.ground_rise == pytest.approx(true_rise, abs=0.1)
+    assert bank_det.height.min() < config.max_bottom  # it stands on its own ground...
+    assert bank_det.lowest > config.max_bottom + config.bottom_slope * 5.0  # ...far above the road's
+    assert abs(road_det.ground_rise) < 0.05 and road_det.lowest < config.max_bottom
+    proposals = propose_from_points(pts, config)
+    assert len(proposals) == 1
+    np.testing.assert_allclose(proposals[0].box.center[:2], on_road.center[:2], atol=0.5)
