@@ -260,15 +260,17 @@ def preprocess_points(points_ego: np.ndarray, config: ClusterConfig,
     keep = (height >= config.ground_threshold) & (height <= config.max_height)
     high = height > config.high_point_height
     index = np.flatnonzero(near)[keep]
-    return Preprocessed(points[keep], height[keep], lag[keep], points[high, :2], ground, rings[keep], index)
+    on_ground = np.abs(height) < config.ground_threshold
+    return Preprocessed(points[keep], height[keep], lag[keep], points[high, :2], ground, rings[keep], index,
+                        points[on_ground])
 
 
 @dataclass(frozen=True, eq=False)
 class Preprocessed:
     """An ego cloud after ground removal: object points [M, 3], heights [M], time lags [M] (s),
     xy of the points above ``high_point_height`` [K, 2] (kept for background tests), the ground
-    model, the points' laser rings [M] (-1 where the data has none) and their indices [M] into
-    the input cloud."""
+    model, the points' laser rings [M] (-1 where the data has none), their indices [M] into
+    the input cloud, and the ground points [G, 3] (within ``ground_threshold`` of the plane)."""
 
     points: np.ndarray
     height: np.ndarray
@@ -277,6 +279,7 @@ class Preprocessed:
     ground: GroundModel
     ring: np.ndarray | None = None
     index: np.ndarray | None = None
+    ground_xyz: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -295,7 +298,8 @@ class Detection:
             point: its bottom is hidden (a pedestrian behind a parked car), not floating.
         time_lag: [N] the points' time lags (s) before the keyframe, or None (all from the keyframe).
         ground_rise: how far the ground under the box (its sector's plane) lies above the road
-            plane (the global one, fitted where the ego drives) at its centre (m).
+            plane (the global one, fitted where the ego drives) at its centre (m), where the ground
+            climbs a kerb on the way to it (`kerb_between`); 0 where it does not (the road climbs).
     """
 
     points: np.ndarray
@@ -314,8 +318,8 @@ class Detection:
         """Height of the lowest point above the road for UNION's bottom test.
 
         Its height above its own ground (0 when the bottom is hidden), plus how far that ground
-        rises above the road plane where it does: what stands on an embankment or a terrace
-        1.5 m over the street stands on the ground, but not where traffic does.
+        rises above the road plane behind a kerb: what stands on a bank or a terrace 1.5 m over
+        the street stands on the ground, but not where traffic does.
         """
         return (0.0 if self.occluded_below else float(self.height.min())) + max(0.0, self.ground_rise)
 
@@ -638,6 +642,42 @@ def occluded_below(points: np.ndarray, height: np.ndarray, center_xy: np.ndarray
     return int(near.sum()) >= min_points
 
 
+def kerb_between(ground_xyz: np.ndarray | None, sensor_xy: np.ndarray, target_xy: np.ndarray, near_range: float,
+                 step: float, run: float, half_width: float = 1.0, bin_size: float = 0.25) -> bool:
+    """Return whether the ground along the ray from the sensor to `target_xy` climbs a kerb before `near_range`.
+
+    Ground points [G, 3] within `half_width` of the ray, from 1 m out to 0.5 m short of
+    `near_range` (the object's nearest return: its own lowest returns are not ground), are
+    binned every `bin_size` m of range. Each bin's ground is the lower fifth of its heights (at
+    least 2 points: another object's low returns lie above the ground beside them); the ground
+    climbs a kerb where a bin lies at least `step` m above one at most `run` m nearer.
+    """
+    offset = np.asarray(target_xy, float) - sensor_xy
+    distance = float(np.hypot(*offset))
+    end = near_range - 0.5
+    if ground_xyz is None or len(ground_xyz) == 0 or distance < 1e-6 or end <= 1.0:
+        return False
+    u = offset / distance
+    rel = ground_xyz[:, :2] - sensor_xy
+    along = rel @ u
+    inside = (along > 1.0) & (along < end) & (np.abs(rel @ np.array([-u[1], u[0]])) <= half_width)
+    bins = np.floor(along[inside] / bin_size).astype(np.int64)
+    z = ground_xyz[inside, 2]
+    order = np.lexsort((z, bins))
+    bins, z = bins[order], z[order]
+    keys, first, counts = np.unique(bins, return_index=True, return_counts=True)
+    enough = counts >= 2
+    keys, low = keys[enough], z[first + (counts - 1) // 5][enough]
+    lag_max = int(round(run / bin_size))
+    for shift in range(1, lag_max + 1):
+        if shift >= len(keys):
+            break
+        close = keys[shift:] - keys[:-shift] <= lag_max
+        if np.any(low[shift:][close] - low[:-shift][close] >= step):
+            return True
+    return False
+
+
 def _ring_scan_order(points: np.ndarray, ring: np.ndarray, sensor_xyz: np.ndarray):
     """Return (order, range, azimuth, ring) of returns sorted as the lasers scanned them: by ring, then
     azimuth about the sensor (measured from the points' mean direction, so a cluster straddling
@@ -761,6 +801,7 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
     starts = np.flatnonzero(np.r_[True, sorted_labels[1:] != sorted_labels[:-1]])
     ends = np.r_[starts[1:], len(idx)]
     rng = np.random.default_rng(config.seed)
+    sensor_xy = np.zeros(2) if sensor_xyz is None else np.asarray(sensor_xyz, float)[:2]
     span = float(np.ptp(pre.time_lag)) if len(pre.time_lag) else 0.0
     moving_sweeps = span > 0.05
     speed_known = span >= config.speed_min_span  # over less time, "no motion found" says little
@@ -833,7 +874,6 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
         fit = fit_box_closeness(xyz[:, :2], config.yaw_step, config.closeness_d0, search)
         center_xy = np.asarray(fit.center, float)[None]
         bottom = float(ground.ground_z(center_xy)[0])
-        rise = bottom - float(plane_z(ground.global_plane, center_xy)[0])
         speed = float(np.hypot(*velocity)) if speed_known else SPEED_UNKNOWN
         scan = members[own_sweep[members]]
         roughness = (ring_roughness(points[scan], pre.ring[scan], sensor_xyz, config.roughness_max_step,
@@ -843,6 +883,11 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
                                   speed=speed, roughness=roughness)
         occluded = bool(h.min() > config.max_bottom) and occluded_below(
             points, height, np.asarray(fit.center, float), float(h.min()), config.occlusion_azimuth)
+        rise = bottom - float(plane_z(ground.global_plane, center_xy)[0])
+        if rise > 0 and config.kerb_step > 0 and (0.0 if occluded else float(h.min())) + rise > config.max_bottom:
+            near = float(np.hypot(*(xyz[:, :2] - sensor_xy).T).min())
+            if not kerb_between(pre.ground_xyz, sensor_xy, center_xy[0], near, config.kerb_step, config.kerb_run):
+                rise = 0.0  # the road itself climbs: a hill the sector's plane follows
         detections.append(Detection(xyz, h, fit, bottom, float(xyz[:, 2].max()), features, velocity, occluded,
                                     pre.time_lag[members], rise))
     return detections

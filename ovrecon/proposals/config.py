@@ -58,8 +58,7 @@ class ClusterConfig:
         max_length, max_width, min_height, max_bottom, max_aspect, min_area: UNION's filters
             (20, 6, 0.25, 0.75, 8, 0.25): length <= 20 m, width <= 6 m, height >= 0.25 m,
             lowest point <= 0.75 m above the ground, length/width <= 8, area >= 0.25 m^2. The
-            lowest point is measured from the road: the rise of its ground (sector plane) above the
-            global plane is added where positive (`Detection.lowest`).
+            lowest point is measured from the road behind a kerb (`kerb_step`).
         split_gap: a cluster is split where its points leave an empty stretch this long (m) along
             its long axis (DBSCAN chains parked cars and pedestrians side by side; 0 disables).
         split_min_length: only clusters at least this long (m) are split.
@@ -94,6 +93,12 @@ class ClusterConfig:
             below that point (its legs or wheels are hidden behind a parked car, not floating).
         bottom_slope: beyond 20 m the bottom test allows this much more per metre (m/m): a distant
             object's lower part is often hidden behind nearer ones.
+        kerb_step, kerb_run: the bottom test counts the lowest point from the road, adding how far
+            the ground under the box (its sector's plane) rises above the global plane, where the
+            ground along the ray to it climbs at least `kerb_step` m within `kerb_run` m of range
+            on the way (`kerb_between`): a kerb, then a bank or a terrace. Where it climbs no
+            such step, the road itself climbs (a hill the sector's plane follows; an 8 % grade
+            climbs 0.05 m over 0.6 m) and its traffic is kept. `kerb_step` 0 counts every rise.
         motion_min_sweep_points: a sweep counts in a cluster's velocity fit with this many points.
         motion_min_shift: a cluster is moved to the keyframe's time only when its estimated motion
             over the aggregated sweeps exceeds this (m); below, the centroid's drift is the
@@ -181,6 +186,8 @@ class ClusterConfig:
     hood_max_length: float = 6.0
     occlusion_azimuth: float = 2.0
     bottom_slope: float = 0.02
+    kerb_step: float = 0.10
+    kerb_run: float = 0.6
     motion_min_sweep_points: int = 5
     motion_min_shift: float = 1.5
     motion_small_extent: float = 1.5
@@ -228,6 +235,9 @@ class ClusterConfig:
             raise ConfigError("ClusterConfig: motion_edge_agreement must be >= 0 and motion_edge_residual, "
                               f"motion_edge_max_length > 0, got {self.motion_edge_agreement}, "
                               f"{self.motion_edge_residual} and {self.motion_edge_max_length}")
+        if self.kerb_step < 0 or not self.kerb_run > 0:
+            raise ConfigError(f"ClusterConfig: kerb_step must be >= 0 and kerb_run > 0, "
+                              f"got {self.kerb_step} and {self.kerb_run}")
         if self.voxel_size < 0:
             raise ConfigError(f"ClusterConfig.voxel_size: must be >= 0, got {self.voxel_size}")
         if self.backend not in ("auto", "open3d", "sklearn"):

@@ -7,7 +7,8 @@ from ovrecon.errors import ConfigError, ShapeError
 from ovrecon.geometry import Box3D
 from ovrecon.proposals import ClusterConfig, propose_from_points, propose_sample
 from ovrecon.proposals.cluster import (
-    closeness_scores, cluster_dbscan, detect_clusters, estimate_ground, fit_box_closeness, fit_plane_ransac, voxel_downsample,
+    closeness_scores, cluster_dbscan, detect_clusters, estimate_ground, fit_box_closeness, fit_plane_ransac,
+    kerb_between, voxel_downsample,
 )
 from proposals.synthetic_lidar import CARS, box_surface_points, ground_points, make_scene, scene_points
 
@@ -137,28 +138,81 @@ def test_config_round_trip_and_errors():
         ClusterConfig(backend="cuml")
 
 
-def test_a_box_on_ground_far_above_the_road_fails_the_bottom_test():
-    # The road is flat; in one sector the ground climbs from 7 m out at a 6 % grade (an
-    # embankment). A car-sized thing standing on it 25 m out stands on its ground (the sector's
-    # plane), 1.1 m above the road: no road user. The same car on the road passes.
+def _scan_ground(rng, n=40000, radius=50.0):
+    """Ground points as dense in range as a scan's (uniform in r), at z = 0 +- 2 cm."""
+    r, azimuth = rng.uniform(2.0, radius, n), rng.uniform(-np.pi, np.pi, n)
+    return np.stack([r * np.cos(azimuth), r * np.sin(azimuth), rng.normal(0, 0.02, n)], 1), r, azimuth
+
+
+def test_a_box_on_a_bank_behind_a_kerb_fails_the_bottom_test(monkeypatch):
+    # The road is flat; in one sector a 0.15 m kerb 7 m out leads onto a bank that climbs at 6 %,
+    # and the sector's plane follows the bank (as on the real keyframe; UNION's own sector fit
+    # falls back here, so the ground model is given). A car-sized thing standing on it 25 m out
+    # stands on its ground, 1.2 m above the road: no road user. The same car on the road passes.
+    import ovrecon.proposals.cluster as cluster
+
     rng = np.random.default_rng(3)
-    r, azimuth = rng.uniform(2.0, 50.0, 40000), rng.uniform(-np.pi, np.pi, 40000)  # as dense as a scan
-    ground = np.stack([r * np.cos(azimuth), r * np.sin(azimuth), rng.normal(0, 0.02, len(r))], 1)
-    bank = azimuth < -np.pi * 3 / 4  # sector 0 of 8
-    ground[bank, 2] += 0.06 * np.maximum(r[bank] - 7.0, 0.0)
+    ground, _, azimuth = _scan_ground(rng)
     direction = np.array([np.cos(-np.pi * 7 / 8), np.sin(-np.pi * 7 / 8)])
-    on_bank = Box3D.from_yaw([*(25.0 * direction), 1.08 + 0.8], [1.9, 4.5, 1.6], 0.4, "ego")
+    across_kerb = ground[:, :2] @ direction - 7.0
+    bank = (azimuth < -np.pi * 3 / 4) & (across_kerb > 0)  # in sector 0 of 8
+    ground[bank, 2] += 0.15 + 0.06 * across_kerb[bank]
+    bank_plane = np.array([-0.06 * direction[0], -0.06 * direction[1], 1.0, 0.06 * 7.0 - 0.15])
+    bank_plane /= np.linalg.norm(bank_plane[:3])
+    fitted = cluster.estimate_ground
+
+    def following_the_bank(points, config):
+        model = fitted(points, config)
+        planes = model.sector_planes.copy()
+        planes[0] = bank_plane
+        return cluster.GroundModel(model.global_plane, planes, model.fallback, model.global_found)
+
+    monkeypatch.setattr(cluster, "estimate_ground", following_the_bank)
+    on_bank = Box3D.from_yaw([*(25.0 * direction), 0.15 + 0.06 * 18.0 + 0.8], [1.9, 4.5, 1.6], 0.4, "ego")
     on_road = Box3D.from_yaw([0.0, 25.0, 0.8], [1.9, 4.5, 1.6], 0.4, "ego")
     pts = np.concatenate([ground, box_surface_points(on_bank, rng), box_surface_points(on_road, rng)])
     config = ClusterConfig()
     detections = detect_clusters(pts, config)
     bank_det, road_det = (min(detections, key=lambda d: np.linalg.norm(d.fit.center - b.center[:2]))
                           for b in (on_bank, on_road))
-    true_rise = 0.06 * (np.hypot(*bank_det.fit.center) - 7.0)  # at the visible footprint's centre
-    assert true_rise > 0.9 and bank_det.ground_rise == pytest.approx(true_rise, abs=0.1)
+    true_rise = 0.15 + 0.06 * (bank_det.fit.center @ direction - 7.0)  # at the visible footprint's centre
+    assert true_rise > 0.9 and bank_det.ground_rise == pytest.approx(true_rise, abs=0.05)
     assert bank_det.height.min() < config.max_bottom  # it stands on its own ground...
     assert bank_det.lowest > config.max_bottom + config.bottom_slope * 5.0  # ...far above the road's
     assert abs(road_det.ground_rise) < 0.05 and road_det.lowest < config.max_bottom
     proposals = propose_from_points(pts, config)
     assert len(proposals) == 1
     np.testing.assert_allclose(proposals[0].box.center[:2], on_road.center[:2], atol=0.5)
+
+
+def test_traffic_up_a_hill_keeps_its_bottom_test():
+    # The road climbs at 5 % from 10 m ahead, and the sector planes follow it: a car 30 m up
+    # the hill stands 1 m above the ego's plane, with no kerb on the way, and is kept.
+    rng = np.random.default_rng(1)
+    ground, _, _ = _scan_ground(rng, n=60000, radius=55.0)
+    ground[:, 2] += 0.05 * np.maximum(ground[:, 0] - 10.0, 0.0)
+    car = Box3D.from_yaw([30.0, 3.0, 1.0 + 0.8], [1.9, 4.5, 1.6], 0.0, "ego")
+    pts = np.concatenate([ground, box_surface_points(car, rng)])
+    config = ClusterConfig()
+    det = min(detect_clusters(pts, config), key=lambda d: np.linalg.norm(d.fit.center - car.center[:2]))
+    assert det.ground_rise == 0.0 and det.lowest < config.max_bottom
+    assert any(np.linalg.norm(p.box.center[:2] - car.center[:2]) < 1.0 for p in propose_from_points(pts, config))
+    # Counting every rise would drop it.
+    assert not any(np.linalg.norm(p.box.center[:2] - car.center[:2]) < 1.0
+                   for p in propose_from_points(pts, ClusterConfig(kerb_step=0.0)))
+
+
+def test_kerb_between_finds_a_step_and_not_a_grade():
+    rng = np.random.default_rng(0)
+    along = rng.uniform(1.0, 30.0, 3000)
+    flat = np.stack([along, rng.uniform(-0.8, 0.8, len(along)), rng.normal(0, 0.02, len(along))], 1)
+    kerb, grade = flat.copy(), flat.copy()
+    kerb[along > 6.0, 2] += 0.15
+    grade[:, 2] += 0.08 * along  # an 8 % climb
+    origin, target = np.zeros(2), np.array([30.0, 0.0])
+    assert kerb_between(kerb, origin, target, 28.0, 0.10, 0.6)
+    assert not kerb_between(grade, origin, target, 28.0, 0.10, 0.6)
+    assert not kerb_between(flat, origin, target, 28.0, 0.10, 0.6)
+    assert not kerb_between(kerb, origin, target, 6.0, 0.10, 0.6)  # the step lies past the object's near face
+    assert not kerb_between(kerb, origin, np.array([0.0, 30.0]), 28.0, 0.10, 0.6)  # another direction: no ground
+    assert not kerb_between(None, origin, target, 28.0, 0.10, 0.6)
