@@ -626,11 +626,18 @@ def split_at_steps(members: np.ndarray, xy: np.ndarray, height: np.ndarray, min_
 
 
 def occluded_below(points: np.ndarray, height: np.ndarray, center_xy: np.ndarray, lowest: float,
-                   half_angle_deg: float, min_points: int = 3) -> bool:
-    """Return whether non-ground returns lie between the sensor and `center_xy`, below `lowest`.
+                   half_angle_deg: float, min_points: int = 3, sensor_height: float | None = None,
+                   beam_step_deg: float = 1.33) -> bool:
+    """Return whether non-ground returns lie between the sensor and `center_xy`, below `lowest`, and hide it.
 
     Such returns (within `half_angle_deg` of the centre's azimuth, at least 0.5 m nearer) hide the
     object's lower part: its lowest visible point is high because it is occluded, not floating.
+    With `sensor_height` (the LiDAR's height above the ground), they must also reach up to what
+    they hide: the line from the sensor over them (the `min_points`-th highest such line) falls,
+    at the object's range, at most two beam steps (`beam_step_deg` each, plus 0.1 m) below its
+    lowest point: an occluder's highest return lies up to one step under its top, and the
+    object's lowest up to one step over the line. Lower occluders leave a gap that the beams
+    passing over them crossed and found empty: a tree's crown over a pedestrian floats.
     """
     distance = float(np.hypot(*center_xy))
     if distance < 1.0:
@@ -639,7 +646,13 @@ def occluded_below(points: np.ndarray, height: np.ndarray, center_xy: np.ndarray
     r = np.hypot(points[:, 0], points[:, 1])
     d_az = np.abs(wrap_angle(np.arctan2(points[:, 1], points[:, 0]) - azimuth))
     near = (r < distance - 0.5) & (d_az <= np.radians(half_angle_deg)) & (height < lowest)
-    return int(near.sum()) >= min_points
+    if int(near.sum()) < min_points:
+        return False
+    if sensor_height is None:
+        return True
+    shadow = sensor_height + (height[near] - sensor_height) * distance / np.maximum(r[near], 0.5)
+    reach = float(np.partition(shadow, len(shadow) - min_points)[len(shadow) - min_points])
+    return reach >= lowest - (distance * np.tan(np.radians(2 * beam_step_deg)) + 0.1)
 
 
 def kerb_between(ground_xyz: np.ndarray | None, sensor_xy: np.ndarray, target_xy: np.ndarray, near_range: float,
@@ -802,6 +815,8 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
     ends = np.r_[starts[1:], len(idx)]
     rng = np.random.default_rng(config.seed)
     sensor_xy = np.zeros(2) if sensor_xyz is None else np.asarray(sensor_xyz, float)[:2]
+    sensor_height = (None if sensor_xyz is None or config.occlusion_beam_step <= 0
+                     else float(sensor_xyz[2] - ground.ground_z(sensor_xy[None])[0]))
     span = float(np.ptp(pre.time_lag)) if len(pre.time_lag) else 0.0
     moving_sweeps = span > 0.05
     speed_known = span >= config.speed_min_span  # over less time, "no motion found" says little
@@ -882,7 +897,8 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
         features = shape_features(xyz, h, np.asarray(fit.center, float), fit.yaw, None if under else pre.high_xy,
                                   speed=speed, roughness=roughness)
         occluded = bool(h.min() > config.max_bottom) and occluded_below(
-            points, height, np.asarray(fit.center, float), float(h.min()), config.occlusion_azimuth)
+            points, height, np.asarray(fit.center, float), float(h.min()), config.occlusion_azimuth,
+            sensor_height=sensor_height, beam_step_deg=config.occlusion_beam_step)
         rise = bottom - float(plane_z(ground.global_plane, center_xy)[0])
         if rise > 0 and config.kerb_step > 0 and (0.0 if occluded else float(h.min())) + rise > config.max_bottom:
             near = float(np.hypot(*(xyz[:, :2] - sensor_xy).T).min())

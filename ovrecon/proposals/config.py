@@ -91,6 +91,10 @@ class ClusterConfig:
         occlusion_azimuth: a cluster whose lowest point fails the bottom test passes it when at
             least 3 returns within this many degrees of its azimuth, nearer to the sensor, lie
             below that point (its legs or wheels are hidden behind a parked car, not floating).
+        occlusion_beam_step: ...and when the line from the LiDAR over those returns falls, at the
+            cluster's range, at most two beam steps (of this many degrees, plus 0.1 m; nuScenes'
+            HDL-32E: 1.33) below its lowest point: a lower occluder leaves a gap that the beams over
+            it crossed and found empty (a tree's crown over a pedestrian floats). 0 skips this.
         bottom_slope: beyond 20 m the bottom test allows this much more per metre (m/m): a distant
             object's lower part is often hidden behind nearer ones.
         kerb_step, kerb_run: the bottom test counts the lowest point from the road, adding how far
@@ -185,6 +189,7 @@ class ClusterConfig:
     hood_max_body_top: float = 2.2
     hood_max_length: float = 6.0
     occlusion_azimuth: float = 2.0
+    occlusion_beam_step: float = 1.33
     bottom_slope: float = 0.02
     kerb_step: float = 0.10
     kerb_run: float = 0.6
@@ -235,6 +240,8 @@ class ClusterConfig:
             raise ConfigError("ClusterConfig: motion_edge_agreement must be >= 0 and motion_edge_residual, "
                               f"motion_edge_max_length > 0, got {self.motion_edge_agreement}, "
                               f"{self.motion_edge_residual} and {self.motion_edge_max_length}")
+        if self.occlusion_beam_step < 0:
+            raise ConfigError(f"ClusterConfig.occlusion_beam_step: must be >= 0, got {self.occlusion_beam_step}")
         if self.kerb_step < 0 or not self.kerb_run > 0:
             raise ConfigError(f"ClusterConfig: kerb_step must be >= 0 and kerb_run > 0, "
                               f"got {self.kerb_step} and {self.kerb_run}")

@@ -69,14 +69,19 @@ def test_masks_and_boxes_agree(box_run):
         assert bev["instance"].max() <= len(boxes)
 
 
-def test_real_truck_is_found_and_is_a_large_vehicle(box_run):
-    """The large truck close on the left of CAM_FRONT is proposed and named a large vehicle."""
+def test_real_truck_is_found_and_is_a_large_vehicle(dataset, box_run):
+    """The large truck close on the left of CAM_FRONT (10.2 m long, 495 points) gets a box of a large vehicle."""
+    from ovrecon.geometry.footprint import bev_iou
+    from ovrecon.labels import LabeledBox
+
     run, _ = box_run
-    token = "ca9a282c9e77460f8360f564131a8af5"
-    boxes = json.loads((run / "boxes" / f"{token}.json").read_text())["boxes"]
-    big = [b for b in boxes if b["wlh"][1] > 6.0 and np.hypot(*b["center"][:2]) < 20]
-    assert big, [b["wlh"] for b in boxes]
-    assert {b["label"] for b in big} <= {"truck", "bus", "trailer", "construction_vehicle"}
+    sample = dataset.scene(dataset.default_scene()).samples[0]
+    truck = max((a for a in sample.annotations if a.detection_class == "truck"), key=lambda a: a.num_lidar_pts)
+    assert truck.num_lidar_pts == 495 and truck.box.wlh[1] > 10
+    boxes = [LabeledBox.from_dict(b) for b in json.loads((run / "boxes" / f"{sample.token}.json").read_text())["boxes"]]
+    best = max(boxes, key=lambda b: bev_iou(b.box, truck.box))
+    assert bev_iou(best.box, truck.box) >= 0.3, [b.box.wlh for b in boxes]
+    assert best.label in {"truck", "bus", "trailer", "construction_vehicle"}
 
 
 def test_rerun_skips_and_force_redoes(dataset, box_run):
@@ -131,8 +136,9 @@ def test_grabcut_labels_the_real_keyframe(dataset, tmp_path):
 
     assert counts["kept"] + sum(counts[r] for r in PRUNE_REASONS) == counts["proposals"]
     # Issue 9's real-keyframe targets (recall >= 0.85, precision >= 0.70 at BEV IoU 0.3): the three
-    # vehicles are found; of the false ones, those on the bank 1.2-1.5 m above the road fail the
-    # bottom test counted from the road, and a building corner behind a hedge stays.
+    # vehicles are found; the false ones on a bank 1.2-1.5 m above the road fail the bottom test
+    # counted from the road, and a glass front over a low hedge is not hidden by it (0 false now;
+    # the last by a 0.01 m margin, so the test asks for the target, not for 0).
     vehicles = summary.report["boxes"]["vehicle"]["iou>=0.3"]
     assert (vehicles["tp"], vehicles["gt"]) == (3, 3) and vehicles["precision"] >= 0.7
 

@@ -131,6 +131,16 @@ def test_occluded_below_sees_a_pedestrian_behind_a_parked_car():
     assert occluded_below(car, car_h, np.array([12.0, 0.0]), lowest=1.2, half_angle_deg=2.0)
     assert not occluded_below(car, car_h, np.array([0.0, 12.0]), lowest=1.2, half_angle_deg=2.0)  # other azimuth
     assert not occluded_below(car, car_h, np.array([12.0, 0.0]), lowest=0.2, half_angle_deg=2.0)  # nothing lower
+    # With the sensor's height: the line over the car's top (1.4 m at 9 m, the LiDAR 1.84 m up)
+    # falls to 1.25 m at 12 m, so it hides a pedestrian's legs below 1.2 m...
+    assert occluded_below(car, car_h, np.array([12.0, 0.0]), lowest=1.2, half_angle_deg=2.0, sensor_height=1.84)
+    # ...and up to two beam steps (0.56 m at 12 m) and 0.1 m above that line (the car's top return
+    # may lie a step under its top, the pedestrian's lowest a step over the line)...
+    assert occluded_below(car, car_h, np.array([12.0, 0.0]), lowest=1.85, half_angle_deg=2.0, sensor_height=1.84)
+    # ...but not what floats from 2.3 m up (a crown over it): the beams over the car crossed
+    # 1.25-2.3 m there and found it empty.
+    assert not occluded_below(car, car_h, np.array([12.0, 0.0]), lowest=2.3, half_angle_deg=2.0, sensor_height=1.84)
+    assert occluded_below(car, car_h, np.array([12.0, 0.0]), lowest=2.3, half_angle_deg=2.0)  # without the sensor's height
 
 
 def test_suppress_overlaps_keeps_the_better_of_two_completed_halves():
