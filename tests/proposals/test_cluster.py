@@ -136,6 +136,10 @@ def test_config_round_trip_and_errors():
         ClusterConfig(nsweeps=0)
     with pytest.raises(ConfigError, match="ClusterConfig.backend: must be 'auto', 'open3d' or 'sklearn'"):
         ClusterConfig(backend="cuml")
+    with pytest.raises(ConfigError, match="ClusterConfig: kerb_step must be >= 0 and kerb_run > 0, got 0.1 and 0.0"):
+        ClusterConfig(kerb_run=0.0)
+    with pytest.raises(ConfigError, match="ClusterConfig.occlusion_beam_step: must be >= 0, got -1.0"):
+        ClusterConfig(occlusion_beam_step=-1.0)
 
 
 def _scan_ground(rng, n=40000, radius=50.0):
