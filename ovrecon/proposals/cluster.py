@@ -894,10 +894,10 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
         roughness = (ring_roughness(points[scan], pre.ring[scan], sensor_xyz, config.roughness_max_step,
                                     config.roughness_min_triplets) if len(scan) else ROUGHNESS_UNKNOWN)
         # What rises above an object split from its overhang is the overhang's.
-        features = shape_features(xyz, h, np.asarray(fit.center, float), fit.yaw, None if under else pre.high_xy,
+        features = shape_features(xyz, h, center_xy[0], fit.yaw, None if under else pre.high_xy,
                                   speed=speed, roughness=roughness)
         occluded = bool(h.min() > config.max_bottom) and occluded_below(
-            points, height, np.asarray(fit.center, float), float(h.min()), config.occlusion_azimuth,
+            points, height, center_xy[0], float(h.min()), config.occlusion_azimuth,
             sensor_height=sensor_height, beam_step_deg=config.occlusion_beam_step)
         rise = bottom - float(plane_z(ground.global_plane, center_xy)[0])
         if rise > 0 and config.kerb_step > 0 and (0.0 if occluded else float(h.min())) + rise > config.max_bottom:
