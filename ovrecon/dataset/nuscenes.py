@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ovrecon.dataset import schema
 from ovrecon.dataset.index import TableIndex
 from ovrecon.dataset.model import (
     Annotation, CameraImage, LidarSweep, Sample, Scene, SceneSummary,
@@ -21,6 +22,11 @@ _REQUIRED = object()
 def _short(value, limit: int = 60) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _record(row) -> str:
+    token = row.get("token") if isinstance(row, dict) else None
+    return f"row {_short(token, 80) if not isinstance(token, str) else token}" if token is not None else ""
 
 
 def _bad(version_dir: Path, table: str, row, message: str) -> CorruptFileError:
@@ -69,6 +75,12 @@ class NuScenesTables:
             target = key.removesuffix("_token").removesuffix("_tokens")
             raise _bad(self.version_dir, table, row, f"field '{key}': token {_short(token)} not found in {target}.json") from None
 
+    def _timestamp(self, table: str, row) -> int:
+        """Return ``row['timestamp']`` as int microseconds between 2000 and 2100 (`schema.check_timestamp_us`)."""
+        if not isinstance(row, dict) or "timestamp" not in row:
+            self._field(table, row, "timestamp", int)  # raises: not an object, or the field is missing
+        return schema.check_timestamp_us(self.version_dir / f"{table}.json", _record(row), "timestamp", row["timestamp"])
+
     # -- small tables, loaded whole -------------------------------------------------------------
     def _small_table(self, table: str, value_key: str | None) -> dict:
         out = {}
@@ -103,7 +115,7 @@ class NuScenesTables:
         for row in self.index.all("scene"):
             first = self.index.get("sample", self._field("scene", row, "first_sample_token", str))
             last = self.index.get("sample", self._field("scene", row, "last_sample_token", str))
-            duration = (self._field("sample", last, "timestamp", int) - self._field("sample", first, "timestamp", int)) / 1e6
+            duration = (self._timestamp("sample", last) - self._timestamp("sample", first)) / 1e6
             out.append(SceneSummary(self._field("scene", row, "name", str), self._field("scene", row, "token", str),
                                     self._field("scene", row, "nbr_samples", int), duration,
                                     self._field("scene", row, "description", str, "")))
@@ -135,7 +147,8 @@ class NuScenesTables:
         token = self._field("scene", row, "token", str)
         self._check_sample_scenes()
         samples = self.index.where("sample", "scene_token", token)
-        samples = sorted(samples, key=lambda r: self._field("sample", r, "timestamp", int))
+        samples = sorted(samples, key=lambda r: self._timestamp("sample", r))
+        self._check_sample_order(samples)
         if len(samples) != self._field("scene", row, "nbr_samples", int, len(samples)):
             raise _bad(self.version_dir, "scene", row, f"field 'nbr_samples': {row['nbr_samples']} but "
                                                        f"sample.json holds {len(samples)} samples of this scene")
@@ -145,17 +158,30 @@ class NuScenesTables:
             self._field("scene", row, "description", str, ""),
         )
 
+    def _check_sample_order(self, samples: list[dict]) -> None:
+        """Refuse two keyframes of one scene at one timestamp (their order, and each one's sweeps, would be arbitrary)."""
+        path = self.version_dir / "sample.json"
+        for before, row in zip(samples, samples[1:]):
+            if row["timestamp"] == before["timestamp"]:
+                raise schema.bad_record(path, _record(row), "timestamp", f"{row['timestamp']} is also the timestamp of "
+                                                                         f"sample {_short(before.get('token'))}")
+
     # -- rows -> model --------------------------------------------------------------------------
     def _pose(self, ego_pose_token: str, to_frame: str = "global", from_frame: str = "ego") -> RigidTransform:
         row = self.index.get("ego_pose", ego_pose_token)
         return self._transform("ego_pose", row, to_frame, from_frame)
 
     def _transform(self, table: str, row: dict, to_frame: str, from_frame: str) -> RigidTransform:
+        """Return the pose of an ego_pose or calibrated_sensor row, checked by `schema.check_pose`."""
+        for key in ("rotation", "translation"):
+            self._field(table, row, key, list)
+        limit = schema.MAX_MOUNT_OFFSET_M if table == "calibrated_sensor" else schema.MAX_TRANSLATION_M
+        M = schema.check_pose(self.version_dir / f"{table}.json", _record(row), row["rotation"], row["translation"],
+                              max_translation=limit)
         try:
-            return RigidTransform.from_quat(np.asarray(row["rotation"], float), np.asarray(row["translation"], float),
-                                            to_frame, from_frame)
-        except (InvalidValueError, KeyError, TypeError, ValueError) as exc:
-            raise CorruptFileError(self.version_dir / f"{table}.json", f"row {row.get('token')}: {exc}") from None
+            return RigidTransform(M, to_frame, from_frame)
+        except (InvalidValueError, ValueError) as exc:
+            raise CorruptFileError(self.version_dir / f"{table}.json", f"{_record(row)}: {exc}") from None
 
     def _sensor_file(self, row: dict) -> Path:
         """Return the data file of a sample_data row; its filename must stay inside the dataroot."""
@@ -177,19 +203,25 @@ class NuScenesTables:
     def _sweep(self, sd: dict) -> LidarSweep:
         calib = self._calib_of(sd)
         return LidarSweep(
-            self._sensor_file(sd), self._field("sample_data", sd, "timestamp", int),
+            self._sensor_file(sd), self._timestamp("sample_data", sd),
             self._pose(self._field("sample_data", sd, "ego_pose_token", str)),
             self._transform("calibrated_sensor", calib, "ego", "lidar"),
         )
 
     def _sample(self, row: dict, scene_name: str, index: int) -> Sample:
         token = self._field("sample", row, "token", str)
-        keyframes = {}
+        sample_json, sd_json = self.version_dir / "sample.json", self.version_dir / "sample_data.json"
+        timestamp = self._timestamp("sample", row)
+        found = []
         for sd in self.index.where("sample_data", "sample_token", token):
             if self._field("sample_data", sd, "is_key_frame", bool):
-                keyframes[self._channel(sd)] = sd
+                found.append((self._channel(sd), sd))
+        schema.check_unique_channels(sd_json, f"sample {token}", ((_record(sd), channel) for channel, sd in found))
+        keyframes = dict(found)
         if LIDAR_CHANNEL not in keyframes:
-            raise CorruptFileError(self.version_dir / "sample_data.json", f"sample {token} has no {LIDAR_CHANNEL} keyframe")
+            raise CorruptFileError(sd_json, f"sample {token} has no {LIDAR_CHANNEL} keyframe")
+        schema.check_keyframe_timestamps(sample_json, _record(row), timestamp, {
+            channel: (f"sample_data.json {_record(sd)}", self._timestamp("sample_data", sd)) for channel, sd in found})
         lidar_sd = keyframes[LIDAR_CHANNEL]
         lidar = self._sweep(lidar_sd)
         T_global_ego = lidar.T_global_ego
@@ -202,7 +234,13 @@ class NuScenesTables:
                                        f"row {prev}: field 'prev': the sweep chain of sample {token} loops back to it")
             seen.add(prev)
             sd = self.index.get("sample_data", prev)
-            sweeps.append(self._sweep(sd))
+            sweep = self._sweep(sd)
+            later = sweeps[-1].timestamp if sweeps else lidar.timestamp
+            if sweep.timestamp >= later:
+                raise schema.bad_record(sd_json, _record(sd), "timestamp", f"{sweep.timestamp} is not before the "
+                                                                           f"{later} of the sweep after it in the prev "
+                                                                           f"chain of sample {token}")
+            sweeps.append(sweep)
             prev = self._field("sample_data", sd, "prev", str, "")
 
         cameras = {}
@@ -214,12 +252,15 @@ class NuScenesTables:
             T_global_egocam = self._pose(self._field("sample_data", sd, "ego_pose_token", str), "global", "ego_cam")
             T_egocam_cam = self._transform("calibrated_sensor", calib, "ego_cam", f"cam:{channel}")
             T_ego_cam = T_ego_global @ T_global_egocam @ T_egocam_cam
+            width, height = schema.check_image_size(sd_json, _record(sd), self._field("sample_data", sd, "width", int),
+                                                    self._field("sample_data", sd, "height", int))
+            K = schema.check_intrinsics(self.version_dir / "calibrated_sensor.json", _record(calib), "camera_intrinsic",
+                                        intrinsic, width, height)
             try:
-                camera = Camera(channel, np.asarray(intrinsic, float), self._field("sample_data", sd, "width", int),
-                                self._field("sample_data", sd, "height", int), T_ego_cam)
+                camera = Camera(channel, K, width, height, T_ego_cam)
             except (InvalidValueError, TypeError, ValueError) as exc:
                 raise _bad(self.version_dir, "calibrated_sensor", calib, f"field 'camera_intrinsic': {exc}") from None
-            cameras[channel] = CameraImage(channel, self._sensor_file(sd), self._field("sample_data", sd, "timestamp", int),
+            cameras[channel] = CameraImage(channel, self._sensor_file(sd), self._timestamp("sample_data", sd),
                                            camera, T_global_egocam, T_egocam_cam, sd["token"])
 
         annotations = []
@@ -249,7 +290,7 @@ class NuScenesTables:
                 num_lidar_pts=self._field("sample_annotation", ann, "num_lidar_pts", int, -1),
             ))
         return Sample(
-            token=token, scene_name=scene_name, index=index, timestamp=self._field("sample", row, "timestamp", int),
+            token=token, scene_name=scene_name, index=index, timestamp=timestamp,
             T_global_ego=T_global_ego, lidar=lidar, sweeps=tuple(sweeps), cameras=cameras,
             annotations=tuple(annotations), has_annotations=self.has_annotations,
         )
