@@ -1,8 +1,9 @@
 """Reader of mmdet3d v1.x info pickles (``info_version`` 1.x), through a restricted unpickler.
 
 Pickles from elsewhere can run arbitrary code when loaded with `pickle.load`. `load_info_pickle`
-only lets numpy arrays, numpy scalars and dtypes, and plain builtins through; any other class
-raises `ForbiddenPickleError` naming the file and the class, before anything is constructed.
+reads them through `ovrecon.dataset.unpickle`, which lets only plain data through (numbers,
+strings, containers, numeric and fixed-width string arrays) and refuses anything else with one line
+naming the file.
 
 Convention:
     mmdet3d boxes ``bbox_3d = [x, y, z, l, w, h, yaw]`` are in the LiDAR frame, z at the box
@@ -15,87 +16,21 @@ Convention:
 
 from __future__ import annotations
 
-import io
-import pickle
 from pathlib import Path
 
 import numpy as np
 
 from ovrecon.dataset.model import VISIBILITY_UNKNOWN, Annotation, CameraImage, LidarSweep, Sample, Scene, SceneSummary
-from ovrecon.errors import CorruptFileError, ForbiddenPickleError, InvalidValueError, SceneNotFoundError
+from ovrecon.dataset.unpickle import load_data_pickle
+from ovrecon.errors import CorruptFileError, InvalidValueError, SceneNotFoundError
 from ovrecon.geometry import Box3D, Camera, RigidTransform
 
-_ALLOWED_GLOBALS = {
-    ("numpy", "dtype"), ("numpy", "ndarray"),
-    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
-    ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
-    ("numpy.core.numeric", "_frombuffer"), ("numpy._core.numeric", "_frombuffer"),
-    ("_codecs", "encode"),  # numpy scalars pickled under protocol 2 encode their bytes this way
-    ("builtins", "set"), ("builtins", "frozenset"), ("builtins", "complex"), ("builtins", "slice"),
-    ("builtins", "bytearray"), ("builtins", "range"),
-    ("collections", "OrderedDict"),
-}
-# (numpy arrays allocate from their pickled bytes, or lazily for an uninitialised shape: not counted)
-_COUNTED = {("builtins", "bytearray"), ("builtins", "set"), ("builtins", "frozenset")}
 SCENE_GAP_S = 2.0  # keyframes are 0.5 s apart; a larger gap starts a new scene when no scene token is given
 
 
-# A 30-byte pickle can ask for bytearray(1.5e9) or set(range(1e10)): constructors that allocate
-# from a count are capped before they run. 1 GiB is far above any info file's single array.
-MAX_PICKLE_ALLOCATION = 1 << 30
-
-
-class _RestrictedUnpickler(pickle.Unpickler):
-    def __init__(self, file, path: Path):
-        super().__init__(file)
-        self._path = path
-
-    def _capped(self, constructor):
-        path = self._path
-
-        def build(*args, **kwargs):
-            size = _requested_size(constructor, args)
-            if size > MAX_PICKLE_ALLOCATION:
-                raise CorruptFileError(path, f"pickle asks {constructor.__name__} for {size:.3g} bytes/items "
-                                             f"(at most {MAX_PICKLE_ALLOCATION:.3g})")
-            return constructor(*args, **kwargs)
-
-        return build
-
-    def find_class(self, module: str, name: str):
-        if (module, name) in _ALLOWED_GLOBALS:
-            found = super().find_class(module, name)
-            if (module, name) in _COUNTED:
-                return self._capped(found)
-            return found
-        raise ForbiddenPickleError(self._path, f"pickle refers to forbidden class {module}.{name} (only numpy arrays and builtins are allowed)")
-
-
-def _requested_size(constructor, args) -> float:
-    """Return how much a capped constructor would allocate for `args` (bytes or items; 0 when unknown)."""
-    if not args:
-        return 0
-    first = args[0]
-    if isinstance(first, (int, np.integer)) and not isinstance(first, bool):
-        return float(first)
-    if isinstance(first, range):
-        return float(len(first))
-    return 0
-
-
 def load_info_pickle(path: str | Path) -> dict:
-    """Return the content of an mmdet3d info pickle, refusing anything but numpy and builtins."""
-    path = Path(path)
-    if not path.is_file():
-        from ovrecon.errors import MissingFileError
-
-        raise MissingFileError(path, "info pickle not found")
-    try:
-        return _RestrictedUnpickler(io.BytesIO(path.read_bytes()), path).load()
-    except ForbiddenPickleError:
-        raise
-    except Exception as exc:
-        raise CorruptFileError(path, f"not a readable pickle: {type(exc).__name__}: {exc}") from None
+    """Return the content of an mmdet3d info pickle, refusing anything but plain data (`load_data_pickle`)."""
+    return load_data_pickle(path)
 
 
 class MMDet3DInfos:

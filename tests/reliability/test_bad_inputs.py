@@ -340,6 +340,38 @@ def out_is_dataroot(sub):
     return setup
 
 
+class _Reduce:
+    """Pickles as the `__reduce__` tuple it is given: how a crafted pickle is written."""
+
+    def __init__(self, *reduce):
+        self.reduce = reduce
+
+    def __reduce__(self):
+        return self.reduce
+
+
+def _crafted_pickles() -> dict:
+    from numpy._core.multiarray import _reconstruct
+
+    state = list(np.dtype([("a", "O")]).__reduce__()[2])
+    state[-1] = 0  # flags 0 around an 'O' field: raw bytes would be read as object pointers
+    flags0 = _Reduce(np.dtype, ("V8", False, True), tuple(state))
+    objects = _Reduce(np.dtype, ("O8", False, True), (3, "|", None, None, None, -1, -1, 63))
+    floats = _Reduce(np.dtype, ("f8", False, True), (3, "<", None, None, None, -1, -1, 0))
+
+    def array(dtype, shape, raw):
+        return _Reduce(_reconstruct, (np.ndarray, (0,), b"b"), (1, shape, dtype, False, raw))
+
+    return {name: pickle.dumps({"data_list": [], "x": obj}, protocol=2) for name, obj in {
+        "dtype-object-field-flags-0": array(flags0, (16,), b"A" * 128),
+        "object-array-1e9": array(objects, (10**9,), []),
+        "float-array-1.5e9": array(floats, (1_500_000_000,), b""),
+    }.items()}
+
+
+CRAFTED_PICKLES = _crafted_pickles()
+
+
 def pickle_bytes(text: bytes):
     def setup(ws, mp):
         return ["info", "--dataroot", info_pickle(ws, content=text)]
@@ -453,9 +485,20 @@ CASES = [
     # 3. memory
     Case("samples-huge-range", label_ds(samples="0-3000000000"), 1, ("has 10 keyframes; no index 3000000000",), "none"),
     Case("pickle-bytearray-1.5e9", pickle_bytes(b"cbuiltins\nbytearray\n(I1500000000\ntR."), 1,
-         ("asks bytearray for 1.5e+09",), "none"),
+         ("forbidden class builtins.bytearray",), "none"),
     Case("pickle-set-of-range-1e10", pickle_bytes(b"cbuiltins\nset\n(cbuiltins\nrange\n(I10000000000\ntRtR."), 1,
-         ("asks set for 1e+10",), "none"),
+         ("forbidden class builtins.range",), "none"),
+    Case("pickle-dtype-object-field-flags-0", pickle_bytes(CRAFTED_PICKLES["dtype-object-field-flags-0"]), 1,
+         ("asks for dtype 'V8'",), "none"),
+    Case("pickle-object-array-1e9", pickle_bytes(CRAFTED_PICKLES["object-array-1e9"]), 1, ("asks for dtype 'O8'",), "none"),
+    Case("pickle-uninitialised-float-array-1.5e9", pickle_bytes(CRAFTED_PICKLES["float-array-1.5e9"]), 1,
+         ("needs 1.2e+10 bytes",), "none"),
+    Case("pickle-binbytes8-1TB", pickle_bytes(b"\x80\x04\x8e" + (10**12).to_bytes(8, "little") + b"ab."), 1,
+         ("not a readable pickle",), "none"),
+    Case("pickle-memo-index-2^31", pickle_bytes(b"\x80\x04Nr" + (2**31).to_bytes(4, "little") + b"."), 1,
+         ("memo index",), "none"),
+    Case("pickle-list-3e5-deep", pickle_bytes(b"\x80\x04" + b"]" * 300_000 + b"a" * 299_999 + b"."), 1,
+         ("nests deeper than 64 levels",), "none"),
     Case("image-30000x30000", pickle_huge_image, 1, ("big.png", "camera image", "above the limit of 64,000,000 pixels"), "none"),
     # 4. malformed tables: one line naming the file and the field
     Case("timestamp-string", tiny_info(first("timestamp", "noon"), "sample"), 1, ("sample.json", "field 'timestamp'")),
