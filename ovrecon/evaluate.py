@@ -151,6 +151,7 @@ class _Accumulator:
     boxes: dict = field(default_factory=dict)
     gt_count: dict = field(default_factory=dict)
     pred_count: dict = field(default_factory=dict)
+    per_sample: dict = field(default_factory=dict)  # token -> vehicle IoU of that sample (None: no vehicle cells)
 
     def __post_init__(self):
         self.inter = np.zeros(len(self.classes), np.int64)
@@ -211,6 +212,8 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
         pred_vehicle = pred_r.union(VEHICLE_CLASSES) if labeled else pred_any
         vehicle_valid = valid if labeled else valid & ~(gt_object & ~gt_vehicle)
         acc.add_iou("vehicle", pred_vehicle, gt_vehicle, vehicle_valid)
+        union = int(((pred_vehicle | gt_vehicle) & vehicle_valid).sum())
+        acc.per_sample[s.token] = int((pred_vehicle & gt_vehicle & vehicle_valid).sum()) / union if union else None
         acc.add_iou("object", pred_any, gt_object, valid)
         if not raster_mode:
             _box_counts(acc, s, labeled, max_distance, min_points, iou_threshold, distance_threshold)
@@ -252,29 +255,71 @@ def _countable(b: EvalBox, max_distance: float, min_visibility: int) -> bool:
     return _within(b, max_distance) and (b.visibility == 0 or b.visibility >= min_visibility)
 
 
-def _box_counts(acc, s: SampleEval, labeled, max_distance, min_points, iou_threshold, distance_threshold):
-    near = lambda b: _within(b, max_distance)  # noqa: E731
-    gts = [g for g in s.gt if near(g)]
+@dataclass(frozen=True)
+class BoxOutcomes:
+    """Each box's part in one matching of a sample (the figures of `evaluate_samples` count these).
+
+    Attributes:
+        predictions: per ``SampleEval.predictions``: "tp", "fp", "ignored" (matched to a far,
+            sparse or, for proposals, non-vehicle GT) or "excluded" (not in the matching: beyond
+            ``max_distance`` or outside the group).
+        gt: per ``SampleEval.gt``: "tp" (matched), "missed" (counted and unmatched) or "ignored".
+    """
+
+    predictions: tuple[str, ...]
+    gt: tuple[str, ...]
+
+
+def box_outcomes(s: SampleEval, key: str = "object", labeled: bool | None = None, criterion: str = "iou",
+                 threshold: float = 0.3, max_distance: float = 50.0, min_points: int = 10,
+                 classes: Sequence[str] = ()) -> BoxOutcomes:
+    """Return each box's outcome (`BoxOutcomes`) in the box-level matching of one sample.
+
+    `key` is ``"vehicle"`` or ``"object"`` (the report's two rows, same rules), or ``"classes"``:
+    predictions and GT of `classes` only. `labeled` defaults to whether any prediction has a label.
+    """
+    if key not in ("vehicle", "object", "classes"):
+        raise InvalidValueError(f"key: expected 'vehicle', 'object' or 'classes', got {key!r}")
+    if labeled is None:
+        labeled = any(p.label is not None for p in s.predictions)
+    gt_index = [i for i, g in enumerate(s.gt) if _within(g, max_distance)
+                and (key != "classes" or g.label in classes)]
+    gts = [s.gt[i] for i in gt_index]
     eligible = [g.num_points < 0 or g.num_points >= min_points for g in gts]
     is_vehicle = [g.label in VEHICLE_CLASSES for g in gts]
-    preds_all = [p for p in s.predictions if near(p)]
-    for key in ("vehicle", "object"):
-        if key == "vehicle":
-            preds = [p for p in preds_all if p.label in VEHICLE_CLASSES] if labeled else preds_all
-            counted = [e and v for e, v in zip(eligible, is_vehicle)]
+    near = [i for i, p in enumerate(s.predictions) if _within(p, max_distance)]
+    if key == "vehicle":
+        pred_index = [i for i in near if s.predictions[i].label in VEHICLE_CLASSES] if labeled else near
+        counted = [e and v for e, v in zip(eligible, is_vehicle)]
+    elif key == "object":
+        pred_index, counted = near, [e and g.label in DETECTION_CLASSES for e, g in zip(eligible, gts)]
+    else:
+        pred_index, counted = [i for i in near if s.predictions[i].label in classes], eligible
+    pred_out = ["excluded"] * len(s.predictions)
+    gt_out = ["ignored"] * len(s.gt)
+    for i, c in zip(gt_index, counted):
+        if c:
+            gt_out[i] = "missed"
+    for i, j in zip(pred_index, match_greedy([s.predictions[i] for i in pred_index], gts, criterion, threshold)):
+        if j < 0:
+            pred_out[i] = "fp"
+        elif counted[j]:
+            pred_out[i], gt_out[gt_index[j]] = "tp", "tp"
+        elif key == "vehicle" and labeled and not is_vehicle[j]:
+            pred_out[i] = "fp"  # a vehicle label on a non-vehicle object is a false vehicle
         else:
-            preds, counted = preds_all, [e and g.label in DETECTION_CLASSES for e, g in zip(eligible, gts)]
+            pred_out[i] = "ignored"  # matched to a far / sparse GT, or (proposals) to a non-vehicle
+    return BoxOutcomes(tuple(pred_out), tuple(gt_out))
+
+
+def _box_counts(acc, s: SampleEval, labeled, max_distance, min_points, iou_threshold, distance_threshold):
+    for key in ("vehicle", "object"):
         for criterion, threshold in (("iou", iou_threshold), ("distance", distance_threshold)):
+            outcome = box_outcomes(s, key, labeled, criterion, threshold, max_distance, min_points)
             counts = acc.boxes[key][criterion]
-            counts.gt += sum(counted)
-            for j in match_greedy(preds, gts, criterion, threshold):
-                if j < 0:
-                    counts.fp += 1
-                elif counted[j]:
-                    counts.tp += 1
-                elif key == "vehicle" and labeled and not is_vehicle[j]:
-                    counts.fp += 1  # a vehicle label on a non-vehicle object is a false vehicle
-                # else: matched to a far / sparse GT, or (proposals) to a non-vehicle: ignored
+            counts.gt += sum(g in ("tp", "missed") for g in outcome.gt)
+            counts.tp += outcome.predictions.count("tp")
+            counts.fp += outcome.predictions.count("fp")
 
 
 def _mean(values):
@@ -306,6 +351,7 @@ def _report(acc, split, labeled, n_samples, min_visibility, max_distance, min_po
             **{key: {f"iou>={iou_thr}": acc.boxes[key]["iou"].to_dict(),
                      f"distance<={dist_thr}m": acc.boxes[key]["distance"].to_dict()} for key in ("vehicle", "object")},
         },
+        "sample_vehicle_iou": dict(acc.per_sample),
         "statistics": {
             "gt": dict(sorted(acc.gt_count.items())),
             "pseudo": dict(sorted(acc.pred_count.items())),
