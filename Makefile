@@ -25,7 +25,9 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 	touch $@
 
 $(TEST_STAMP): $(STAMP)
-	$(PIP) -e '.[models,test,distributed]'
+	# Headless Chromium for the viewer's browser test (apt when root; the test skips where it is missing).
+	bash scripts/system-deps.sh --browser
+	$(PIP) -e '.[models,test,distributed,viz]'
 	# The devkit is a test oracle only: it declares numpy<2, but the readers we use work on numpy 2.
 	$(PIP) --no-deps nuscenes-devkit==1.2.0
 	touch $@
