@@ -172,3 +172,52 @@ class SceneSummary:
     num_samples: int
     duration: float
     description: str = ""
+    complete: int = -1  # keyframes with every sensor file they name; -1 where the reader does not check
+
+
+def missing_sensor_files(sample: Sample) -> list[str]:
+    """Return what a keyframe lacks on disk: ``LIDAR_TOP``, camera channels, ``sweeps 9/9``; empty when complete."""
+    missing = [] if sample.lidar.path.is_file() else ["LIDAR_TOP"]
+    missing += [channel for channel, image in sample.cameras.items() if not image.path.is_file()]
+    absent = sum(not sweep.path.is_file() for sweep in sample.sweeps)
+    if absent:
+        missing.append(f"sweeps {absent}/{len(sample.sweeps)}")
+    return missing
+
+
+def split_by_files(samples, needs: str) -> tuple[list[Sample], list[tuple[Sample, str]]]:
+    """Return the samples whose files allow a stage to run, and (sample, what it lacks) for the others.
+
+    Args:
+        samples: keyframes of a scene.
+        needs: ``"lidar"`` (the LiDAR keyframe file; sweeps whose files are missing are dropped from the
+            returned samples, so aggregation uses those present) or ``"cameras"`` (at least one camera
+            image; cameras whose image is missing are dropped).
+    """
+    from dataclasses import replace
+
+    usable, skipped = [], []
+    for sample in samples:
+        if needs == "lidar":
+            if not sample.lidar.path.is_file():
+                skipped.append((sample, f"LiDAR file {sample.lidar.path}"))
+                continue
+            sweeps = tuple(sw for sw in sample.sweeps if sw.path.is_file())
+            usable.append(sample if len(sweeps) == len(sample.sweeps) else replace(sample, sweeps=sweeps))
+        elif needs == "cameras":
+            cameras = {c: image for c, image in sample.cameras.items() if image.path.is_file()}
+            if not cameras:
+                skipped.append((sample, "every camera image"))
+                continue
+            usable.append(sample if len(cameras) == len(sample.cameras) else replace(sample, cameras=cameras))
+        else:
+            raise ValueError(f"needs must be 'lidar' or 'cameras', got {needs!r}")
+    return usable, skipped
+
+
+def warn_skipped(log, stage: str, scene_name: str, skipped: list[tuple[Sample, str]], total: int) -> None:
+    """Log one line for the keyframes a stage skips because their files are missing."""
+    if skipped:
+        first = skipped[0]
+        log.warning("%s %s: %d of %d keyframe(s) skipped, their files are missing (%s lacks %s%s)", stage, scene_name,
+                    len(skipped), total, first[0].token, first[1], ", ..." if len(skipped) > 1 else "")

@@ -15,7 +15,7 @@ class Dataset:
     """Scenes of a dataset on disk, each opened on demand."""
 
     dataroot: Path
-    sources: list = field(default_factory=list)  # NuScenesTables or MMDet3DInfos
+    sources: list = field(default_factory=list)  # NuScenesTables, MMDet3DInfos or MMDet3DInfosV0
 
     def scenes(self) -> list[SceneSummary]:
         """Return a summary of every scene, without opening any."""
@@ -42,14 +42,14 @@ class Dataset:
 
 
 def open_dataset(dataroot: str | os.PathLike | None = None, version: str | None = None, max_sweeps: int = 10) -> Dataset:
-    """Open a nuScenes root (a folder holding ``v1.0-*/``) or an mmdet3d v1.x info ``.pkl``.
+    """Open a nuScenes root (a folder holding ``v1.0-*/``) or an mmdet3d info ``.pkl`` (v1.x or v0.x).
 
     Args:
         dataroot: the root or pickle; default ``$OVRECON_DATAROOT``, else the bundled ``data_samples/``.
         version: one version folder (``v1.0-mini``...) of a root holding several; default: all.
         max_sweeps: how many LiDAR sweeps (keyframe included) each sample keeps references to.
     """
-    from ovrecon.dataset.mmdet3d import MMDet3DInfos
+    from ovrecon.dataset.mmdet3d_v0 import open_info_pickle
     from ovrecon.dataset.nuscenes import NuScenesTables
 
     if dataroot is None:
@@ -60,7 +60,7 @@ def open_dataset(dataroot: str | os.PathLike | None = None, version: str | None 
     if root.is_file():
         if root.suffix != ".pkl":
             raise DatasetError(root, "not a dataset: expected a nuScenes root folder or an mmdet3d info .pkl")
-        return Dataset(root, [MMDet3DInfos(root, max_sweeps=max_sweeps)])
+        return Dataset(root, [open_info_pickle(root, max_sweeps=max_sweeps)])
     versions = sorted(p.name for p in root.glob("v1.0-*") if p.is_dir())
     if version is not None:
         if version not in versions:

@@ -64,19 +64,26 @@ def propose_scene(scene: "Scene", run: RunDirectory, config: ClusterConfig | Non
         from ovrecon.proposals.importers import load_imported_proposals
 
         imported = load_imported_proposals(boxes, scene.samples)
+    from ovrecon.dataset.model import split_by_files, warn_skipped
+
+    samples, skipped_files = split_by_files(scene.samples, "lidar")
+    if imported is None:  # clustering needs the LiDAR; imported boxes are written for every keyframe
+        warn_skipped(log, "propose", scene.name, skipped_files, len(scene.samples))
+    else:
+        samples = list(scene.samples)
     run.start(command=command, dataroot=os.fspath(dataroot) if dataroot is not None else None, scene=scene.name)
     run.update_manifest(stage="proposals", config=stage_config,
-                        stage_info={"status": "running", "total": len(scene.samples)})
+                        stage_info={"status": "running", "total": len(samples)})
     start = time.perf_counter()
     written = skipped = count = 0
     scene_boxes = None
-    if imported is None and (force or not all(run.is_done(s.token, "proposals") for s in scene.samples)):
+    if imported is None and (force or not all(run.is_done(s.token, "proposals") for s in samples)):
         from ovrecon.proposals.complete import propose_scene_boxes
 
-        result = propose_scene_boxes(scene.samples, config, vocab)
+        result = propose_scene_boxes(samples, config, vocab)
         scene_boxes = result.proposals
         log.info("propose %s: %s", scene.name, ", ".join(f"{k} {v}" for k, v in sorted(result.counts.items())))
-    for sample in progress(scene.samples, desc=f"propose {scene.name}"):
+    for sample in progress(samples, desc=f"propose {scene.name}"):
         if not force and run.is_done(sample.token, "proposals"):
             skipped += 1
             continue
@@ -96,6 +103,6 @@ def propose_scene(scene: "Scene", run: RunDirectory, config: ClusterConfig | Non
         count += len(proposals)
     seconds = time.perf_counter() - start
     run.update_manifest(stage="proposals", stage_info={
-        "status": "done", "total": len(scene.samples), "written": written, "skipped": skipped,
+        "status": "done", "total": len(samples), "written": written, "skipped": skipped,
         "seconds": round(seconds, 3)})
     return ProposeSummary(written, skipped, count, seconds, source)
