@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import stat
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -15,14 +16,82 @@ if TYPE_CHECKING:
     from ovrecon.dataset.model import Sample
 
 PCD_BIN_COLUMNS = 5  # x, y, z, intensity, ring (float32)
+# The largest real nuScenes sweep holds about 35,000 points (34,688 in the scene-0061 keyframe);
+# 20 times that bounds any one file, and 10 such sweeps one aggregation. The budget is checked
+# from the files' sizes before anything is read, so a 2 GB sparse file fails at once, naming it.
+MAX_POINTS_PER_FILE = 700_000
+MAX_SWEEPS_BUDGET = 10
+MAX_POINTS_ENV = "OVRECON_MAX_LIDAR_POINTS"  # overrides MAX_POINTS_PER_FILE (a denser LiDAR)
+
+
+def max_points_per_file() -> int:
+    """Return the point budget of one LiDAR file: ``$OVRECON_MAX_LIDAR_POINTS`` when set, else `MAX_POINTS_PER_FILE`."""
+    from ovrecon.errors import ConfigError
+
+    text = os.environ.get(MAX_POINTS_ENV, "").strip()
+    if not text:
+        return MAX_POINTS_PER_FILE
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise ConfigError(f"${MAX_POINTS_ENV}: expected a positive integer, got {text[:40]!r}")
+    return value
+
+
+def lidar_file_size(path: str | os.PathLike, columns: int = PCD_BIN_COLUMNS) -> int:
+    """Return the size in bytes of a LiDAR file after checking it is a regular file within the point budget.
+
+    A folder, a FIFO or a device (``/dev/zero`` behind a symbolic link) is refused by what it is,
+    not as "not found"; a file above `max_points_per_file` points is refused before it is read.
+    """
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise MissingFileError(path, "LiDAR file not found") from None
+    except OSError as exc:
+        raise CorruptFileError(path, f"cannot read the LiDAR file: {exc.strerror or exc}") from None
+    _check_regular(path, st.st_mode)
+    budget = max_points_per_file()
+    if st.st_size > budget * 4 * columns:
+        raise CorruptFileError(path, f"LiDAR file of {st.st_size:,} bytes holds {st.st_size // (4 * columns):,} points, "
+                                     f"above the budget of {budget:,} per file (${MAX_POINTS_ENV} raises it)")
+    return st.st_size
+
+
+def _check_regular(path: Path, mode: int) -> None:
+    if stat.S_ISREG(mode):
+        return
+    kind = ("a folder" if stat.S_ISDIR(mode) else "a FIFO (named pipe)" if stat.S_ISFIFO(mode)
+            else "a character device" if stat.S_ISCHR(mode) else "a block device" if stat.S_ISBLK(mode)
+            else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+    raise CorruptFileError(path, f"LiDAR file is {kind}, not a regular file")
+
+
+def _read_bounded(path: Path, size: int) -> bytes:
+    """Read a regular file of `size` bytes; never blocks on a FIFO swapped in, never reads past `size` + 1."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise CorruptFileError(path, f"cannot read the LiDAR file: {exc.strerror or exc}") from None
+    with os.fdopen(fd, "rb") as f:
+        _check_regular(path, os.fstat(fd).st_mode)
+        raw = f.read(size + 1)
+    if len(raw) != size:
+        raise CorruptFileError(path, f"LiDAR file changed size while read ({size} bytes expected)")
+    return raw
 
 
 def load_pcd_bin(path: str | os.PathLike, columns: int = PCD_BIN_COLUMNS) -> np.ndarray:
-    """Return the raw points [N, columns] float32 of a nuScenes ``.pcd.bin`` file (LiDAR frame)."""
+    """Return the raw points [N, columns] float32 of a nuScenes ``.pcd.bin`` file (LiDAR frame).
+
+    The file must be a regular file of at most `max_points_per_file` points (`lidar_file_size`).
+    """
     path = Path(path)
-    if not path.is_file():
-        raise MissingFileError(path, "LiDAR file not found")
-    raw = path.read_bytes()
+    size = lidar_file_size(path, columns)
+    raw = _read_bounded(path, size)
     record = 4 * columns
     if len(raw) % record:
         raise CorruptFileError(
@@ -35,13 +104,36 @@ def load_pcd_bin(path: str | os.PathLike, columns: int = PCD_BIN_COLUMNS) -> np.
     return points
 
 
+def check_sweep_files(sample: "Sample", nsweeps: int) -> tuple:
+    """Return the keyframe and up to ``nsweeps - 1`` earlier sweeps of `sample`, their files checked from their sizes.
+
+    Each must be a regular file within the per-file budget, and all of them together within
+    `MAX_SWEEPS_BUDGET` times it; nothing is read but the files' sizes.
+    """
+    chosen = (sample.lidar, *sample.sweeps[: max(nsweeps, 1) - 1])
+    total, budget = 0, max_points_per_file() * MAX_SWEEPS_BUDGET
+    for sweep in chosen:
+        total += lidar_file_size(sweep.path) // (4 * PCD_BIN_COLUMNS)
+        if total > budget:
+            raise CorruptFileError(sweep.path, f"the {len(chosen)} LiDAR sweeps of sample {sample.token} hold more than "
+                                               f"{budget:,} points together (reached at this file)")
+    return chosen
+
+
+def check_lidar_files(samples, nsweeps: int) -> None:
+    """Check the LiDAR files `nsweeps` sweeps of every sample would read (`check_sweep_files`), before a first write."""
+    for sample in samples:
+        check_sweep_files(sample, nsweeps)
+
+
 def load_sweeps(sample: "Sample", nsweeps: int = 1, remove_ego_radius: float = 0.0) -> PointCloud:
     """Aggregate the keyframe and up to ``nsweeps - 1`` earlier sweeps into the sample's ego frame."""
     if nsweeps < 1:
         raise ValueError(f"nsweeps must be >= 1, got {nsweeps}")
     clouds = []
     T_ego_global = sample.T_global_ego.inverse()
-    for sweep in (sample.lidar, *sample.sweeps[: nsweeps - 1]):
+    chosen = check_sweep_files(sample, nsweeps)  # every file's size first: the budget fails before any point is read
+    for sweep in chosen:
         raw = load_pcd_bin(sweep.path)
         xyz = raw[:, :3].astype(np.float64)
         keep = np.ones(len(xyz), bool)

@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from ovrecon.atomic import write_json, write_png
-from ovrecon.errors import InvalidValueError, RunDirectoryError, SceneNotFoundError
+from ovrecon.errors import InvalidValueError, MissingFileError, RunDirectoryError, SceneNotFoundError
 from ovrecon.pipeline.config import LabelConfig
+from ovrecon.dataset.lidar import check_lidar_files
 from ovrecon.images import check_camera_images
 from ovrecon.lock import holding_lock
 from ovrecon.paths import check_scene_names, safe_name
@@ -162,6 +163,40 @@ def _records_failure(function):
     return wrapper
 
 
+def _cluster_sweeps(cluster_config) -> int:
+    """Return how many sweeps LiDAR clustering reads with `cluster_config` (its default when None)."""
+    if cluster_config is None:
+        from ovrecon.proposals.config import ClusterConfig
+
+        cluster_config = ClusterConfig()
+    return cluster_config.nsweeps
+
+
+def _with_sensor_files(scene_name: str, chosen: list, lidar_needed: bool) -> list:
+    """The keyframes `label` can process: with a camera image, and a LiDAR file unless boxes are imported.
+
+    The others are skipped with one warning line (v0.x infos name many files a copy lacks); a
+    keyframe with some of its images is kept, and the missing image is then an error, as before.
+    """
+    from ovrecon.dataset.model import warn_skipped
+
+    usable, skipped = [], []
+    for sample in chosen:
+        if sample.cameras and not any(image.path.is_file() for image in sample.cameras.values()):
+            skipped.append((sample, "every camera image"))
+        elif lidar_needed and not sample.lidar.path.is_file():
+            skipped.append((sample, f"LiDAR file {sample.lidar.path} (give --boxes to label from images alone)"))
+        elif sample.lidar.path.is_file() and not all(sw.path.is_file() for sw in sample.sweeps):
+            usable.append(replace(sample, sweeps=tuple(sw for sw in sample.sweeps if sw.path.is_file())))
+        else:
+            usable.append(sample)
+    warn_skipped(log, "label", scene_name, skipped, len(chosen))
+    if chosen and not usable:
+        raise MissingFileError(chosen[0].lidar.path.parent, f"no keyframe of scene {scene_name} has the sensor files "
+                                                            "label needs (camera images, and LiDAR without --boxes)")
+    return usable
+
+
 @holding_lock("run_root")
 @_records_failure
 def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelConfig(), boxes=None,
@@ -192,8 +227,10 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     if changed and run.samples_done("boxes") and not force:
         raise RunDirectoryError(f"{run.root}: labeled before with another configuration; use --force or another --out")
     chosen = select_samples(scene, every, samples)
+    chosen = _with_sensor_files(scene.name, chosen, lidar_needed=boxes is None)
     check_scene_names(scene, chosen)
     check_camera_images(chosen)
+    check_lidar_files([s for s in chosen if s.lidar.path.is_file()], max(config.nsweeps, 1 if boxes is not None else _cluster_sweeps(cluster_config)))
     run.check_folders()
     subset = replace(scene, samples=tuple(chosen))
     if models is None:
