@@ -55,12 +55,36 @@ def _open(path: Path, what: str):
     return im
 
 
+def camera_record(image) -> str:
+    """Return how errors name a camera image's record: its channel and sample_data token."""
+    return f"{image.channel} sample_data {image.token}" if image.token else image.channel
+
+
+def check_camera_image(image) -> tuple[int, int]:
+    """Return (width, height) of a `CameraImage`'s file after checking its header against the declared size.
+
+    Only the header is read. A file of another size than its record declares (320 x 180 declared
+    1600 x 900) is refused: the camera would project at the wrong scale and write masks of the
+    declared size.
+    """
+    from ovrecon.dataset.schema import check_image_file
+
+    return check_image_file(image.path, image.camera.width, image.camera.height, camera_record(image))
+
+
+def read_camera_image(image, mode: str = "RGB") -> np.ndarray:
+    """Return the pixels of a `CameraImage` [H, W, 3] after `check_camera_image` (header first, then decoding)."""
+    check_camera_image(image)
+    return read_image(image.path, mode, what="camera image")
+
+
 def check_camera_images(samples) -> None:
-    """Read the header of every camera image of `samples`: missing, unreadable or huge files fail here.
+    """Read the header of every camera image of `samples`: missing, unreadable, huge or mis-sized files fail here.
 
     Called before a command's first write, so a 30000 x 30000 image stops the run with nothing
-    written instead of being decoded (Pillow's own guard can be switched off by other libraries).
+    written instead of being decoded (Pillow's own guard can be switched off by other libraries),
+    and an image whose size differs from its record's stops it before any mask is written.
     """
     for sample in samples:
         for image in sample.cameras.values():
-            image_size(image.path, "camera image")
+            check_camera_image(image)

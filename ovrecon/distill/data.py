@@ -33,14 +33,14 @@ def load_student_input(sample, width: int, height: int) -> StudentInput:
     import torch
     from PIL import Image
 
-    from ovrecon.images import read_image
+    from ovrecon.images import read_camera_image
 
     if not sample.cameras:
         raise InvalidValueError(f"sample {sample.token}: no camera images (the student is camera-only)")
     images, cameras = [], []
     for channel in sample.cameras:
         cam = sample.cameras[channel]
-        pixels = Image.fromarray(read_image(cam.path, "RGB", what="camera image"))
+        pixels = Image.fromarray(read_camera_image(cam, "RGB"))
         array = np.asarray(pixels.resize((width, height), Image.BILINEAR), np.float32) / 255.0
         images.append(array.transpose(2, 0, 1))
         cameras.append(cam.camera.scaled(width, height))

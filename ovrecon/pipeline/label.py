@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ovrecon.bev.visibility import lidar_depth_maps, visibility_token, visible_fraction
-from ovrecon.errors import MissingFileError
+from ovrecon.images import check_camera_image
 from ovrecon.labels import LabeledBox
 from ovrecon.pipeline.config import LabelConfig
 from ovrecon.pipeline.views import BoxView, best_views, box_views
@@ -43,7 +43,7 @@ def own_box_points(sample, boxes, config: LabelConfig, points: np.ndarray, insid
     """
     own = [points[inside[i]] for i in range(len(boxes))]
     sparse = [i for i, p in enumerate(own) if len(p) < config.prompt_min_points]
-    if config.prompt_sweeps <= config.nsweeps or not sparse:
+    if config.prompt_sweeps <= config.nsweeps or not sparse or not sample.lidar.path.is_file():
         return own
     cloud = sample.load_lidar(config.prompt_sweeps).xyz
     if len(cloud) <= len(points):
@@ -114,18 +114,10 @@ class SampleLabels:
 
 
 def load_image(path) -> np.ndarray:
-    """Return an image file as RGB uint8 [H, W, 3]."""
-    from PIL import Image
+    """Return an image file as RGB uint8 [H, W, 3] (`ovrecon.images.read_image`: header checked first)."""
+    from ovrecon.images import read_image
 
-    from ovrecon.errors import CorruptFileError
-
-    if not path.is_file():
-        raise MissingFileError(path, "camera image not found")
-    try:
-        with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"))
-    except OSError as exc:
-        raise CorruptFileError(path, f"unreadable image: {exc}") from None
+    return read_image(path, "RGB", what="camera image")
 
 
 def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelConfig = LabelConfig()) -> SampleLabels:
@@ -146,7 +138,8 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
     counts = Counter({"proposals": len(proposals), **{r: 0 for r in PRUNE_REASONS}, "small-mask-kept-by-lidar": 0})
     channels = list(sample.cameras)
     cameras = [sample.camera(c) for c in channels]
-    points = sample.load_lidar(config.nsweeps).xyz
+    # a camera-only keyframe (boxes imported, no LiDAR file): no occlusion test, no point prompts
+    points = sample.load_lidar(config.nsweeps).xyz if sample.lidar.path.is_file() else np.zeros((0, 3))
     boxes = [p.box for p in proposals]
     candidates = np.ones(len(boxes), bool)
     if config.prune.max_size_sigma is not None and boxes:
@@ -180,6 +173,7 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
             if not views:
                 continue
             t0 = time.perf_counter()
+            check_camera_image(sample.cameras[channel])  # its header gives the declared size, or it is refused
             image = load_image(sample.cameras[channel].path)
             if image.shape[:2] != (camera.height, camera.width):
                 camera_scaled = camera.scaled(image.shape[1], image.shape[0])

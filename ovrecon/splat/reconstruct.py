@@ -133,12 +133,12 @@ class _View:
     lang: "object" = None  # LanguageTargets with config.language
 
 
-def _load_image(path, width: int, height: int) -> np.ndarray:
+def _load_image(camera_image, width: int, height: int) -> np.ndarray:
     from PIL import Image
 
-    from ovrecon.images import read_image
+    from ovrecon.images import read_camera_image
 
-    image = Image.fromarray(read_image(path, "RGB", what="camera image"))
+    image = Image.fromarray(read_camera_image(camera_image, "RGB"))
     return np.asarray(image.resize((width, height), Image.BILINEAR), np.float32) / 255.0
 
 
@@ -171,7 +171,7 @@ def _prepare(scene, labels_dir: Path, config: ReconstructConfig, mono):
             cam_k = sample.cameras[ch].camera
             height = max(8, int(round(cam_k.height * config.render_width / cam_k.width)))
             cam_small = cam_k.scaled(config.render_width, height)
-            image = _load_image(sample.cameras[ch].path, config.render_width, height)
+            image = _load_image(sample.cameras[ch], config.render_width, height)
             prior = depth_prior(config.depth_prior, cloud.xyz, cam_small, image=image, mono=mono)
             imgs.append(image)
             masks.append(_resize_mask(sup.masks[ch], config.render_width, height))
