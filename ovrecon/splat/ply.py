@@ -113,50 +113,102 @@ _TYPES = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8", "ucha
           "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4"}
 
 
+MAX_HEADER_BYTES = 1 << 16  # a 3DGS header with 45 f_rest and 512 language properties is ~15 kB
+MAX_COORDINATE_M = 1e7  # as dataset poses: a mean farther than this is no position on Earth
+MAX_ABS_LOG_SCALE = 40.0  # exp(2 * 40) still fits float32 covariances; 3DGS scales live within [-15, 5]
+_REQUIRED = ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1", "scale_2",
+             "rot_0", "rot_1", "rot_2", "rot_3"]
+
+
+@dataclass(frozen=True)
+class _Element:
+    name: str
+    count: int
+    props: list  # (name, numpy dtype string); empty when the element has a list property
+    has_list: bool
+
+
+def _read_header(path: Path, f) -> tuple[list[_Element], int]:
+    """Return the header's elements and the byte offset where the body starts (reading at most `MAX_HEADER_BYTES`)."""
+    head = f.read(MAX_HEADER_BYTES)
+    end = head.find(b"end_header\n")
+    if not head.startswith(b"ply") or end < 0:
+        more = " within its first 64 KiB" if len(head) == MAX_HEADER_BYTES else ""
+        raise CorruptFileError(path, f"not a PLY file (no 'ply' magic or 'end_header'{more})")
+    lines = head[:end].decode("ascii", "replace").splitlines()
+    if "format binary_little_endian 1.0" not in lines:
+        raise CorruptFileError(path, "only binary_little_endian 1.0 PLY is supported")
+    elements: list[_Element] = []
+    for number, line in enumerate(lines, 1):
+        parts = line.split()
+        if parts[:1] == ["element"]:
+            if len(parts) != 3 or not parts[2].isdigit():
+                raise CorruptFileError(path, f"header line {number}: {line[:80]!r}: the element count must be a "
+                                             "non-negative integer")
+            elements.append(_Element(parts[1], int(parts[2]), [], False))
+        elif parts[:1] == ["property"]:
+            if not elements:
+                raise CorruptFileError(path, f"header line {number}: property before any element")
+            element = elements[-1]
+            if len(parts) >= 2 and parts[1] == "list":
+                elements[-1] = _Element(element.name, element.count, element.props, True)
+                continue
+            if len(parts) != 3 or parts[1] not in _TYPES:
+                raise CorruptFileError(path, f"unsupported {element.name} property '{line[:80]}'")
+            if any(name == parts[2] for name, _ in element.props):
+                raise CorruptFileError(path, f"header line {number}: duplicate {element.name} property '{parts[2]}'")
+            element.props.append((parts[2], "<" + _TYPES[parts[1]]))
+    return elements, end + len(b"end_header\n")
+
+
 def read_ply(path: str | os.PathLike) -> GaussianCloud:
-    """Return the `GaussianCloud` of a binary little-endian 3DGS PLY (any property order, float or double)."""
+    """Return the `GaussianCloud` of a binary little-endian 3DGS PLY (any property order, float or double).
+
+    The header is read first (at most 64 KiB) and the vertex count checked against the file's
+    size before the body is read, so a header claiming 10^12 vertices fails at once; only the
+    vertex element's bytes are read. Refused, naming the file (and the vertex): a count that is
+    not a non-negative integer, zero vertices, a duplicate property, a list property in the vertex
+    element, a non-finite value, a mean beyond `MAX_COORDINATE_M`, a log-scale beyond
+    `MAX_ABS_LOG_SCALE` and a zero quaternion.
+    """
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(path, "PLY file not found")
-    raw = path.read_bytes()
-    end = raw.find(b"end_header\n")
-    if not raw.startswith(b"ply") or end < 0:
-        raise CorruptFileError(path, "not a PLY file (no 'ply' magic or 'end_header')")
-    lines = raw[:end].decode("ascii", "replace").splitlines()
-    if "format binary_little_endian 1.0" not in lines:
-        raise CorruptFileError(path, "only binary_little_endian 1.0 PLY is supported")
-    count, props, in_vertex = None, [], False
-    for line in lines:
-        parts = line.split()
-        if parts[:1] == ["element"]:
-            in_vertex = parts[1] == "vertex"
-            if in_vertex:
-                count = int(parts[2])
-        elif parts[:1] == ["property"] and in_vertex:
-            if parts[1] == "list" or parts[1] not in _TYPES:
-                raise CorruptFileError(path, f"unsupported vertex property '{line}'")
-            props.append((parts[2], "<" + _TYPES[parts[1]]))
-    if count is None:
-        raise CorruptFileError(path, "no vertex element")
-    dtype = np.dtype(props)
-    body = raw[end + len(b"end_header\n"):]
-    if len(body) < count * dtype.itemsize:
-        raise CorruptFileError(path, f"truncated: {count} vertices need {count * dtype.itemsize} bytes, got {len(body)}")
-    v = np.frombuffer(body, dtype=dtype, count=count)
+    with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        elements, offset = _read_header(path, f)
+        vertex = next((e for e in elements if e.name == "vertex"), None)
+        if vertex is None:
+            raise CorruptFileError(path, "no vertex element")
+        for element in elements[: elements.index(vertex) + 1]:
+            if element.has_list:
+                raise CorruptFileError(path, f"element '{element.name}' has a list property; a 3DGS PLY's vertices "
+                                             "come first and hold plain values")
+            offset += element.count * np.dtype(element.props).itemsize if element is not vertex else 0
+        if vertex.count == 0:
+            raise CorruptFileError(path, "the PLY holds 0 vertices (no Gaussians)")
+        dtype = np.dtype(vertex.props)
+        need, have = vertex.count * dtype.itemsize, max(size - offset, 0)
+        if have < need:
+            raise CorruptFileError(path, f"truncated: {vertex.count} vertices need {need} bytes, got {have}")
+        f.seek(offset)
+        v = np.fromfile(f, dtype=dtype, count=vertex.count)
+    if len(v) != vertex.count:
+        raise CorruptFileError(path, f"truncated: {vertex.count} vertices need {need} bytes (the file shrank while read)")
+    count = vertex.count
     names = set(dtype.names)
-    required = ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1", "scale_2",
-                "rot_0", "rot_1", "rot_2", "rot_3"]
-    missing = [r for r in required if r not in names]
+    missing = [r for r in _REQUIRED if r not in names]
     if missing:
         raise CorruptFileError(path, f"missing 3DGS properties {missing}")
     stack = lambda keys: np.stack([v[key].astype(np.float32) for key in keys], axis=1)  # noqa: E731
     rest_keys = sorted((k for k in names if re.fullmatch(r"f_rest_\d+", k)), key=lambda k: int(k[7:]))
     if len(rest_keys) % 3:
         raise CorruptFileError(path, f"{len(rest_keys)} f_rest_* properties is not a multiple of 3")
-    rest = stack(rest_keys).reshape(count, 3, -1).transpose(0, 2, 1) if rest_keys else None
     lang_keys = sorted((k for k in names if re.fullmatch(r"lang_\d+", k)), key=lambda k: int(k[5:]))
     if lang_keys != [f"lang_{i}" for i in range(len(lang_keys))]:
         raise CorruptFileError(path, f"language properties {lang_keys} are not lang_0..lang_{len(lang_keys) - 1}")
+    _check_values(path, v, _REQUIRED + rest_keys + lang_keys)
+    rest = stack(rest_keys).reshape(count, 3, -1).transpose(0, 2, 1) if rest_keys else None
     return GaussianCloud(
         means=stack(["x", "y", "z"]),
         quats=stack(["rot_0", "rot_1", "rot_2", "rot_3"]),
@@ -166,3 +218,29 @@ def read_ply(path: str | os.PathLike) -> GaussianCloud:
         sh_rest=rest,
         lang=stack(lang_keys) if lang_keys else None,
     )
+
+
+def _check_values(path: Path, v: np.ndarray, keys: list[str]) -> None:
+    """Refuse the first vertex holding a non-finite value, an absurd mean or scale, or a zero quaternion."""
+    def refuse(mask: np.ndarray, problem: str):
+        index = int(np.flatnonzero(mask)[0])
+        raise CorruptFileError(path, f"vertex {index}: {problem(index)} ({int(mask.sum())} vertex(es) in all)")
+
+    for key in keys:
+        values = v[key].astype(np.float32)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            refuse(bad, lambda i, key=key, values=values: f"property '{key}' is {float(values[i])} (NaN or inf)")
+    for key in ("x", "y", "z"):
+        far = np.abs(v[key].astype(np.float64)) > MAX_COORDINATE_M
+        if far.any():
+            refuse(far, lambda i, key=key: f"mean '{key}' = {float(v[key][i]):.3g} m is beyond {MAX_COORDINATE_M:g} m")
+    for key in ("scale_0", "scale_1", "scale_2"):
+        big = np.abs(v[key].astype(np.float64)) > MAX_ABS_LOG_SCALE
+        if big.any():
+            refuse(big, lambda i, key=key: f"log-scale '{key}' = {float(v[key][i]):.3g} is beyond "
+                                           f"+-{MAX_ABS_LOG_SCALE:g} (a scale of e^{float(v[key][i]):.0f} m)")
+    norm = np.sqrt(sum(v[f"rot_{j}"].astype(np.float64) ** 2 for j in range(4)))
+    zero = norm < 1e-8
+    if zero.any():
+        refuse(zero, lambda i: "quaternion rot_0..rot_3 is zero (no rotation)")
