@@ -76,7 +76,8 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     if device == "cuda" and not torch.cuda.is_available():
         raise ConfigError("--device cuda: no CUDA device is available to torch")
     state = load_checkpoint(model, device)
-    student = build_student(state, device).eval()
+    ckpt = Path(model) / "checkpoint.pt" if Path(model).is_dir() else Path(model)
+    student = build_student(state, device, ckpt).eval()
     classes = list(classes) if classes else list(state["classes"])
     if len(set(classes)) != len(classes):
         raise ConfigError(f"--classes: duplicate names in {','.join(classes)}")

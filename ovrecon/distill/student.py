@@ -22,6 +22,16 @@ from ovrecon.errors import ConfigError, ShapeError
 from ovrecon.distill.lifting import DEPTH_BINS, DEPTH_MAX, DEPTH_MIN, LIFT_FLOOR, MIN_OPACITY
 
 MAX_IMAGE_SIDE = 2048
+# Bounds checked before any module is built: a checkpoint's config comes from a file, and
+# depth_bins=1e7 used to allocate 2.8 GB before the weight shapes were compared.
+MAX_DEPTH_BINS = 256
+MAX_CHANNELS = 1024  # backbone, feature and decoder widths (a 1024-wide 3x3 decoder conv is 9.4 M weights)
+MAX_EMBED_DIM = 4096  # text embeddings: 384 (MiniLM), 512 / 768 (CLIP)
+MAX_DEPTH_M = 1000.0
+_INT_FIELDS = ("image_width", "image_height", "backbone_channels", "feature_channels", "depth_bins",
+               "decoder_channels", "embed_dim")
+_FLOAT_FIELDS = ("depth_min", "depth_max", "lift_floor", "min_opacity", "bev_half_extent", "bev_resolution",
+                 "logit_scale", "logit_bias")
 
 
 @dataclass(frozen=True)
@@ -61,17 +71,38 @@ class StudentConfig:
     logit_bias: float = -5.0
 
     def __post_init__(self):
+        import math
+
+        for name in _INT_FIELDS:  # types first: a checkpoint's "image_height": "224" is refused, not compared
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool):
+                raise ConfigError(f"{name}: expected an integer, got {v!r:.60}")
+        for name in _FLOAT_FIELDS:
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                raise ConfigError(f"{name}: expected a finite number, got {v!r:.60}")
+        if not isinstance(self.backbone, str) or not self.backbone:
+            raise ConfigError(f"backbone: expected 'tiny' or a model folder, got {self.backbone!r:.60}")
         for name in ("image_width", "image_height"):
             v = getattr(self, name)
             if not 16 <= v <= MAX_IMAGE_SIDE:
                 raise ConfigError(f"{name}: expected 16..{MAX_IMAGE_SIDE}, got {v}")
-        for name in ("backbone_channels", "feature_channels", "decoder_channels", "embed_dim"):
-            if not 1 <= getattr(self, name) <= 4096:
-                raise ConfigError(f"{name}: expected 1..4096, got {getattr(self, name)}")
+        for name in ("backbone_channels", "feature_channels", "decoder_channels"):
+            if not 1 <= getattr(self, name) <= MAX_CHANNELS:
+                raise ConfigError(f"{name}: expected 1..{MAX_CHANNELS}, got {getattr(self, name)}")
+        if not 1 <= self.embed_dim <= MAX_EMBED_DIM:
+            raise ConfigError(f"embed_dim: expected 1..{MAX_EMBED_DIM}, got {self.embed_dim}")
+        if not 2 <= self.depth_bins <= MAX_DEPTH_BINS:
+            raise ConfigError(f"depth_bins: expected 2..{MAX_DEPTH_BINS}, got {self.depth_bins}")
+        if not self.depth_max <= MAX_DEPTH_M:
+            raise ConfigError(f"depth_max: expected at most {MAX_DEPTH_M:g} m, got {self.depth_max}")
+        if not 0 < self.logit_scale <= 1e4 or abs(self.logit_bias) > 1e4:
+            raise ConfigError(f"logit_scale must lie in (0, 1e4] and |logit_bias| <= 1e4, got "
+                              f"{self.logit_scale}, {self.logit_bias}")
         if self.depth_bins < 2 or not 0 < self.depth_min < self.depth_max:
             raise ConfigError(f"depth bins: need >= 2 bins and 0 < depth_min < depth_max, got "
                               f"{self.depth_bins}, {self.depth_min}, {self.depth_max}")
-        size = 2 * self.bev_half_extent / self.bev_resolution
+        size = 2 * self.bev_half_extent / self.bev_resolution if self.bev_resolution > 0 else float("nan")
         if not (self.bev_resolution > 0 and abs(size - round(size)) < 1e-6 and round(size) % 4 == 0 and size <= 1024):
             raise ConfigError(f"BEV grid: 2 * half_extent / resolution must be a multiple of 4 up to 1024, got {size:g}")
         if self.lift_floor <= 0 or not 0 <= self.min_opacity < 1:
@@ -86,8 +117,10 @@ class StudentConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "StudentConfig":
+        if not isinstance(data, dict):
+            raise ConfigError(f"student config: expected a mapping, got {type(data).__name__}")
         known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
+        unknown = sorted(str(k)[:40] for k in set(data) - known)
         if unknown:
             raise ConfigError(f"student config: unknown key(s) {', '.join(unknown)}")
         return cls(**data)

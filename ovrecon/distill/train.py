@@ -73,6 +73,25 @@ class DistillConfig:
     student: StudentConfig = field(default_factory=StudentConfig)
 
     def __post_init__(self):
+        import math
+
+        kinds = {"iters": int, "top_k": int, "every": int, "min_visibility": int, "seed": int, "checkpoint_every": int,
+                 "lr": float, "weight_decay": float, "use_bagd": bool, "base_only": bool, "seg_loss": str, "device": str}
+        for name, kind in kinds.items():  # types first: a checkpoint's config is data from a file
+            v = getattr(self, name)
+            ok = isinstance(v, bool) if kind is bool else isinstance(v, str) if kind is str else \
+                isinstance(v, int) and not isinstance(v, bool) if kind is int else \
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            if not ok:
+                raise ConfigError(f"{name}: expected {'a finite number' if kind is float else kind.__name__}, got {v!r:.60}")
+        if self.text_model is not None and not isinstance(self.text_model, str):
+            raise ConfigError(f"text_model: expected a folder name or null, got {self.text_model!r:.60}")
+        if not isinstance(self.weights, LossWeights) or not all(
+                isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and w >= 0
+                for w in (self.weights.seg, self.weights.bagd)):
+            raise ConfigError(f"weights: expected finite non-negative seg and bagd, got {self.weights!r:.80}")
+        if not isinstance(self.student, StudentConfig):
+            raise ConfigError(f"student: expected a student config, got {type(self.student).__name__}")
         if not 1 <= self.iters <= MAX_ITERS:
             raise ConfigError(f"iters: expected 1..{MAX_ITERS}, got {self.iters}")
         if not (self.lr > 0 and self.weight_decay >= 0):
@@ -91,12 +110,17 @@ class DistillConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "DistillConfig":
+        if not isinstance(data, dict):
+            raise ConfigError(f"distill config: expected a mapping, got {type(data).__name__}")
         data = dict(data)
         known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
+        unknown = sorted(str(k)[:40] for k in set(data) - known)
         if unknown:
             raise ConfigError(f"distill config: unknown key(s) {', '.join(unknown)}")
-        data["weights"] = LossWeights(**data.get("weights", {}))
+        weights = data.get("weights", {})
+        if not isinstance(weights, dict) or set(weights) - {"seg", "bagd"}:
+            raise ConfigError(f"weights: expected a mapping of seg and bagd, got {weights!r:.80}")
+        data["weights"] = LossWeights(**weights)
         data["student"] = StudentConfig.from_dict(data.get("student", {}))
         return cls(**data)
 
@@ -211,20 +235,29 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> dict:
     needed = ("format", "step", "config", "student", "classes", "embeddings", "text")
     if not isinstance(state, dict) or any(k not in state for k in needed) or state.get("format") != CHECKPOINT_FORMAT:
         raise CorruptFileError(path, f"not an ovrecon student checkpoint (expected format {CHECKPOINT_FORMAT})")
+    checkpoint_config(path, state)  # every dimension typed and bounded before a module is built
     return state
 
 
-def build_student(state: dict, device: str = "cpu"):
-    """Return the `Student` of a checkpoint state, its weights loaded."""
+def checkpoint_config(path: str | Path, state: dict) -> DistillConfig:
+    """Return the `DistillConfig` a checkpoint state holds, or `CorruptFileError` naming the file and the field."""
+    try:
+        return DistillConfig.from_dict(state["config"])
+    except (ConfigError, TypeError, ValueError) as exc:
+        raise CorruptFileError(path, f"config: {' '.join(str(exc).split())[:200]}") from None
+
+
+def build_student(state: dict, device: str = "cpu", path: str | Path = "checkpoint.pt"):
+    """Return the `Student` of a checkpoint state (from `path`, named in errors), its weights loaded."""
     from ovrecon.distill.student import Student
 
-    config = DistillConfig.from_dict(state["config"])
+    config = checkpoint_config(path, state)
     student = Student(config.student, device)
     try:
         student.module.load_state_dict(state["student"])
-    except (RuntimeError, KeyError) as exc:
-        raise CorruptFileError(Path("checkpoint.pt"), f"weights do not fit the student config: "
-                                                      f"{' '.join(str(exc).split())[:200]}") from None
+    except (RuntimeError, KeyError, TypeError, AttributeError) as exc:
+        raise CorruptFileError(path, f"weights do not fit the student config: "
+                                     f"{' '.join(str(exc).split())[:200]}") from None
     return student
 
 
