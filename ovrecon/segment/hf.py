@@ -33,6 +33,8 @@ def load_pretrained(model_cls, processor_cls, model: str | os.PathLike, what: st
     looks_like_path = path.exists() or source.startswith((".", "/", "~")) or source.count("/") > 1
     if looks_like_path and not path.is_dir():
         raise ConfigError(f"{what} {source}: no such model directory")
+    if path.is_dir():
+        check_model_folder(path, model_cls, what)
     try:
         loaded_model = model_cls.from_pretrained(str(path) if path.is_dir() else source, local_files_only=True)
         processor = processor_cls.from_pretrained(str(path) if path.is_dir() else source, local_files_only=True)
@@ -42,6 +44,36 @@ def load_pretrained(model_cls, processor_cls, model: str | os.PathLike, what: st
         raise ConfigError(f"{what} {source}: cannot load this {where}: {first_line}") from exc
     loaded_model.eval()
     return loaded_model, processor
+
+
+MAX_CONFIG_BYTES = 1 << 20  # a transformers config.json is a few kB
+
+
+def check_model_folder(path: Path, model_cls, what: str) -> None:
+    """Refuse a model folder whose ``config.json`` is missing, unreadable or of another model type.
+
+    A CLIP folder given as ``--sam-model`` would otherwise load with transformers' warning and a
+    model of random weights (or a traceback); this reads only the folder's config.json (at most
+    1 MiB) and compares its ``model_type`` with the one `model_cls` is for.
+    """
+    import json
+
+    config = path / "config.json"
+    try:
+        size = config.stat().st_size
+        if size > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{what} {path}: cannot load this directory: config.json of {size:,} bytes is not a transformers config")
+        data = json.loads(config.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{what} {path}: cannot load this directory: no config.json (not a transformers model folder)") from None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise ConfigError(f"{what} {path}: cannot load this directory: unreadable config.json ({type(exc).__name__})") from None
+    found = data.get("model_type") if isinstance(data, dict) else None
+    expected = getattr(getattr(model_cls, "config_class", None), "model_type", None)
+    if not isinstance(found, str):
+        raise ConfigError(f"{what} {path}: cannot load this directory: config.json names no model_type")
+    if expected and found != expected:
+        raise ConfigError(f"{what} {path}: cannot load this directory: a '{found[:40]}' model folder, not a '{expected}' one")
 
 
 def resolve_device(device: str | None) -> str:
