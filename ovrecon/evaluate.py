@@ -402,11 +402,13 @@ def gt_visibility(sample) -> list[int]:
         from ovrecon.bev.visibility import estimate_visibility
 
         cameras = [sample.camera(c) for c in sample.cameras]
-        computed = estimate_visibility([sample.annotations[i].box for i in unknown], cameras, sample.load_lidar(1).xyz)
+        has_lidar = sample.lidar.path.is_file()  # a camera-only keyframe: the field of view alone, no occlusion
+        points = sample.load_lidar(1).xyz if has_lidar else np.zeros((0, 3))
+        computed = estimate_visibility([sample.annotations[i].box for i in unknown], cameras, points)
         for i, t in zip(unknown, computed):
             tokens[i] = int(t)
-        log.info("sample %s: %d GT visibility token(s) unknown, computed from the LiDAR depth test",
-                 sample.token, len(unknown))
+        log.info("sample %s: %d GT visibility token(s) unknown, computed from %s", sample.token, len(unknown),
+                 "the LiDAR depth test" if has_lidar else "the cameras' field of view (no LiDAR file: no occlusion)")
     return [t if t else 4 for t in tokens]
 
 

@@ -68,9 +68,11 @@ def import_mmdet3d_pkl(path: str | os.PathLike, samples: Sequence["Sample"]) -> 
 
     path = Path(path)
     infos = load_info_pickle(path)
+    if isinstance(infos, dict) and "infos" in infos and "data_list" not in infos:
+        return _import_v0_infos(path, infos, samples)
     data_list = infos.get("data_list") if isinstance(infos, dict) else None
     if not isinstance(data_list, list):
-        raise CorruptFileError(path, "not an mmdet3d v1.x info pickle (no 'data_list' list)")
+        raise CorruptFileError(path, "not an mmdet3d info pickle (no 'data_list' list of v1.x, no 'infos' of v0.x)")
     by_token = {s.token: s for s in samples}
     entries = {str(e.get("token")): e for e in data_list if isinstance(e, dict)}
     _check_overlap(path, entries.keys(), by_token)
@@ -85,6 +87,32 @@ def import_mmdet3d_pkl(path: str | os.PathLike, samples: Sequence["Sample"]) -> 
         return Proposal(box, score, source, int(inst.get("num_lidar_pts", -1)))
 
     return _convert(path, {t: e.get("instances") for t, e in entries.items()}, by_token, to_proposal, "instance")
+
+
+def _import_v0_infos(path: Path, content: dict, samples: Sequence["Sample"]) -> dict[str, list[Proposal]]:
+    """{sample_token: proposals} of a v0.x info pickle's ``gt_boxes``, read as `MMDet3DInfosV0` reads them."""
+    from ovrecon.dataset.mmdet3d_v0 import MMDet3DInfosV0
+
+    reader = MMDet3DInfosV0(path, content=content)
+    by_token = {s.token: s for s in samples}
+    entries = {str(e.get("token")): (i, e) for i, e in enumerate(reader.entries)}
+    _check_overlap(path, entries.keys(), by_token)
+    source = f"mmdet3d:{path.name}"
+    log.info("%s: mmdet3d v0.x infos: gt_boxes read as %s in the LiDAR frame", path,
+             "[x, y, z, w, l, h, -yaw - pi/2]" if reader.legacy_boxes else "[x, y, z, l, w, h, yaw]")
+    out = {}
+    for token, sample in by_token.items():
+        if token not in entries:
+            continue
+        i, info = entries[token]
+        record = f"infos[{i}]"
+        T_ego_lidar = reader._pose(record, info, "lidar2ego", "ego", "lidar")
+        scores = np.asarray(info.get("score", np.ones(len(info.get("gt_boxes", [])))), float).reshape(-1)
+        annotations = reader._annotations(info, record, token, T_ego_lidar)
+        if len(scores) != len(annotations):
+            raise CorruptFileError(path, f"{record}: score: expected {len(annotations)} scores, got {len(scores)}")
+        out[token] = [Proposal(a.box, float(sc), source, a.num_lidar_pts) for a, sc in zip(annotations, scores)]
+    return out
 
 
 def import_nuscenes_results(path: str | os.PathLike, samples: Sequence["Sample"],

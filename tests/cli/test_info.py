@@ -97,9 +97,14 @@ def test_missing_and_truncated_sensor_files(tiny_copy):
     lidar[0].write_bytes(lidar[0].read_bytes()[:-7])
     line = one_line_error(run("info", "scene-0001", "--dataroot", tiny_copy))
     assert lidar[0].name in line and "truncated .pcd.bin" in line
-    lidar[0].unlink()
-    line = one_line_error(run("info", "scene-0001", "--dataroot", tiny_copy))
-    assert lidar[0].name in line and "LiDAR file not found" in line
+    lidar[0].unlink()  # a missing file is listed as missing, not an error: v0.x infos name many absent files
+    result = run("info", "scene-0001", "--dataroot", tiny_copy, "--json")
+    assert result.exit_code == 0, result.output
+    rows = [json.loads(line) for line in result.output.splitlines()]
+    lacking = [r for r in rows if "LIDAR_TOP" in r["missing"]]
+    assert len(lacking) == 1 and lacking[0]["missing"] == ["LIDAR_TOP"] and lacking[0]["lidar_points"] is None
+    later = [r for r in rows if r["index"] > lacking[0]["index"]]  # the file is a sweep of the keyframes after it
+    assert later and all(r["missing"] and r["missing"][0].startswith("sweeps 1/") for r in later)
 
 
 def test_nan_points(tiny_copy):
