@@ -167,7 +167,27 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
     seconds = Counter()
     wants_crops = getattr(classifier, "uses_crops", True)
 
+    # A LiDAR-only keyframe (its images absent, as in v0.x copies without camera files): every plausible
+    # box is named from its LiDAR points alone; no masks, visibility from the calibrated cameras.
+    lidar_only = not any(sample.cameras[c].path.is_file() for c in channels)
+    if lidar_only and wants_crops:
+        from ovrecon.errors import InvalidValueError
+
+        raise InvalidValueError(f"sample {sample.token}: no camera image on disk, and the classifier needs image "
+                                "crops; name LiDAR-only keyframes with --classifier shape-prior or size-prior")
+    if lidar_only:
+        counts["not-visible"] = 0
+
+    def produce_from_lidar():
+        for i in np.flatnonzero(candidates):
+            kept[int(i)] = (None, None, 1.0)
+            produced.append(int(i))
+            yield CropItem(boxes[i], crop=None, points=points[inside[i]], key=int(i), features=proposals[i].features)
+
     def produce():
+        if lidar_only:
+            yield from produce_from_lidar()
+            return
         for channel, camera in zip(channels, cameras):
             views = [v for v in best.values() if v.channel == channel]
             if not views:
@@ -245,8 +265,8 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
             visibility=visibility_token(fraction), source=proposals[i].source, velocity=proposals[i].velocity,
         ))
         views.append(kept[i][0])
-    masks = {ch: np.zeros((cam.height, cam.width), np.uint16) for ch, cam in zip(channels, cameras)}
-    for k in sorted(range(len(order)), key=lambda k: -views[k].min_depth):
+    masks = {} if lidar_only else {ch: np.zeros((cam.height, cam.width), np.uint16) for ch, cam in zip(channels, cameras)}
+    for k in sorted(range(len(order) if masks else 0), key=lambda k: -views[k].min_depth):
         mask = kept[order[k]][1]
         target = masks[views[k].channel]
         if mask.shape != target.shape:

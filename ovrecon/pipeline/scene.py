@@ -173,17 +173,20 @@ def _cluster_sweeps(cluster_config) -> int:
 
 
 def _with_sensor_files(scene_name: str, chosen: list, lidar_needed: bool) -> list:
-    """The keyframes `label` can process: with a camera image, and a LiDAR file unless boxes are imported.
+    """The keyframes `label` can process: with a LiDAR file, or camera images and imported boxes.
 
-    The others are skipped with one warning line (v0.x infos name many files a copy lacks); a
-    keyframe with some of its images is kept, and the missing image is then an error, as before.
+    A keyframe without images is named from its LiDAR alone (`label_sample`); one without LiDAR
+    needs imported boxes. The others are skipped with one warning line (v0.x infos name many files
+    a copy lacks); a keyframe with some of its images is kept, and the missing image is then an
+    error, as before.
     """
     from ovrecon.dataset.model import warn_skipped
 
     usable, skipped = [], []
     for sample in chosen:
-        if sample.cameras and not any(image.path.is_file() for image in sample.cameras.values()):
-            skipped.append((sample, "every camera image"))
+        has_images = any(image.path.is_file() for image in sample.cameras.values())
+        if not has_images and not sample.lidar.path.is_file():
+            skipped.append((sample, "its LiDAR file and every camera image"))
         elif lidar_needed and not sample.lidar.path.is_file():
             skipped.append((sample, f"LiDAR file {sample.lidar.path} (give --boxes to label from images alone)"))
         elif sample.lidar.path.is_file() and not all(sw.path.is_file() for sw in sample.sweeps):
@@ -193,7 +196,7 @@ def _with_sensor_files(scene_name: str, chosen: list, lidar_needed: bool) -> lis
     warn_skipped(log, "label", scene_name, skipped, len(chosen))
     if chosen and not usable:
         raise MissingFileError(chosen[0].lidar.path.parent, f"no keyframe of scene {scene_name} has the sensor files "
-                                                            "label needs (camera images, and LiDAR without --boxes)")
+                                                            "label needs (LiDAR, or camera images with --boxes)")
     return usable
 
 
@@ -229,7 +232,7 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     chosen = select_samples(scene, every, samples)
     chosen = _with_sensor_files(scene.name, chosen, lidar_needed=boxes is None)
     check_scene_names(scene, chosen)
-    check_camera_images(chosen)
+    check_camera_images([s for s in chosen if any(im.path.is_file() for im in s.cameras.values())])
     check_lidar_files([s for s in chosen if s.lidar.path.is_file()], max(config.nsweeps, 1 if boxes is not None else _cluster_sweeps(cluster_config)))
     run.check_folders()
     subset = replace(scene, samples=tuple(chosen))
