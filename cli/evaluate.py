@@ -43,8 +43,11 @@ def _check_complete(directory) -> None:
               help="Class split 'base=car,trailer;novel=truck,bus' (default: the paper's).")
 @click.option("--min-visibility", type=click.IntRange(1, 4), default=2, show_default=True,
               help="Ignore cells covered only by GT boxes below this visibility token.")
+@click.option("--figures", type=click.IntRange(0), default=3, show_default=True,
+              help="Draw the show figures of this many worst keyframes (by vehicle IoU) and a precision/recall "
+                   "plot into RUN/show/, linked from report.md (0: none).")
 @json_option
-def evaluate(run, gt, split, min_visibility, as_json):
+def evaluate(run, gt, split, min_visibility, figures, as_json):
     """Evaluate RUN's boxes/ (labeled) or proposals/ (class-agnostic) against GT; write report.json and report.md."""
     from ovrecon.evaluate import evaluate_run
     from ovrecon.run import RunDirectory
@@ -52,7 +55,7 @@ def evaluate(run, gt, split, min_visibility, as_json):
     directory = RunDirectory(run)
     with directory.lock():
         _check_complete(directory)
-        report = evaluate_run(directory, dataroot=gt, split=split, min_visibility=min_visibility)
+        report = evaluate_run(directory, dataroot=gt, split=split, min_visibility=min_visibility, figures=figures)
     if as_json:
         click.echo(json.dumps(report))
         return

@@ -422,8 +422,13 @@ def _read_previous_report(path) -> dict:
     return data if isinstance(data, dict) else {}
 
 
-def evaluate_run(run, scene=None, dataroot=None, split=None, min_visibility: int = 2, grid: BEVGrid | None = None) -> dict:
+def evaluate_run(run, scene=None, dataroot=None, split=None, min_visibility: int = 2, grid: BEVGrid | None = None,
+                 figures: int = 0) -> dict:
     """Return the report of a run directory against GT, and write RUN/report.json and RUN/report.md.
+
+    With ``figures > 0`` the show figures of that many keyframes with the lowest vehicle IoU and
+    the precision/recall-against-score plot are drawn into RUN/show/ and linked from report.md
+    (`ovrecon.viz.figures.write_report_figures`).
 
     The GT scene is `scene` when given, else ``manifest["scene"]`` opened from `dataroot`
     (default ``manifest["dataroot"]``). Labeled boxes (``boxes/``) are evaluated when present,
@@ -483,5 +488,11 @@ def evaluate_run(run, scene=None, dataroot=None, split=None, min_visibility: int
     if "labeling" in previous:  # the label stage's counts and timings stay in the report
         report["labeling"] = previous["labeling"]
     write_json(run.report_json, report)
-    write_text(run.report_md, report_markdown(report, f"ovrecon evaluation: {scene.name}"))
+    markdown = report_markdown(report, f"ovrecon evaluation: {scene.name}")
+    if figures > 0:
+        from ovrecon.viz.figures import write_report_figures
+
+        lines = write_report_figures(run, scene, samples, report, figures)
+        markdown += ("\n" + "\n".join(lines)) if lines else ""
+    write_text(run.report_md, markdown)
     return report

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ovrecon.errors import CorruptFileError, InvalidValueError, RunDirectoryError, SceneNotFoundError
+from ovrecon.errors import CorruptFileError, InvalidValueError, OvreconError, RunDirectoryError, SceneNotFoundError
 from ovrecon.geometry import BEVGrid
 from ovrecon.geometry.box import BOX_EDGES
 from ovrecon.geometry.camera import NEAR_PLANE, Camera
@@ -726,7 +726,12 @@ def write_report_figures(run, scene, samples: Sequence, report: dict, worst: int
                       "| keyframe | token | vehicle IoU (%) | figure |", "|---|---|---|---|"]
         for value, token in ranked:
             sample = by_token[token]
-            path = draw_keyframe(view.keyframe(sample)).write(folder / figure_name(sample))
+            try:
+                path = draw_keyframe(view.keyframe(sample)).write(folder / figure_name(sample))
+            except OvreconError as exc:  # a figure is a by-product: an unreadable image must not cost the report
+                log.warning("keyframe %s: no figure: %s", token, exc)
+                lines.append(f"| {sample.index} | `{token}` | {100 * value:.1f} | not drawn: {exc} |")
+                continue
             lines.append(f"| {sample.index} | `{token}` | {100 * value:.1f} | [{path.name}](show/{path.name}) |")
         lines.append("")
     curves = score_curves(samples, {k: tuple(v) for k, v in report.get("split", {}).items()} or None,

@@ -160,3 +160,19 @@ def test_show_real_keyframe(real_pkl, tmp_path):
     uv = panel.pixel_to_canvas(panel.camera.project(box.corners()).uv)
     assert sum(_near(fig.image, xy, GT_COLOURS["missed"]) for xy in uv) >= 6
     assert fig.image.shape[1] > 3 * 480
+
+
+def test_evaluate_links_the_worst_keyframes_and_the_score_curves(gt_run_no_recon, tmp_path):
+    import json
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(gt_run_no_recon.root, run)
+    result = run_cli("evaluate", run, "--figures", "1", "--json")
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output.strip().splitlines()[-1])
+    worst = min(report["sample_vehicle_iou"], key=lambda t: report["sample_vehicle_iou"][t])
+    markdown = (run / "report.md").read_text()
+    assert f"(show/{worst}.png)" in markdown and "(show/score_curves.png)" in markdown
+    assert (run / "show" / f"{worst}.png").is_file() and (run / "show" / "score_curves.png").is_file()
+    assert len(list((run / "show").glob("*.png"))) == 2
