@@ -150,12 +150,7 @@ def _index_table(con: sqlite3.Connection, table: str, json_path: Path) -> None:
     insert = f"INSERT INTO {table} VALUES ({placeholders})"
     batch = []
     for i, row in enumerate(iter_json_array(json_path)):
-        if not isinstance(row, dict) or "token" not in row:
-            raise CorruptFileError(json_path, f"row {i} is not an object with a 'token'")
-        values = [row["token"], json.dumps(row, separators=(",", ":"))]
-        for _, key in lookups:
-            values.append(row.get(key))
-        batch.append(values)
+        batch.append(_index_values(json_path, i, row, lookups))
         if len(batch) >= _BATCH:
             _insert(con, insert, batch, json_path)
             batch = []
@@ -164,11 +159,43 @@ def _index_table(con: sqlite3.Connection, table: str, json_path: Path) -> None:
         con.execute(f"CREATE INDEX {table}_{column} ON {table} ({column})")
 
 
+_SQLITE_INT = (-(2**63), 2**63 - 1)
+
+
+def _index_values(json_path: Path, i: int, row, lookups) -> list:
+    """Return the index columns of row `i`: its token (a string), its JSON text and its lookup values.
+
+    A lookup value sqlite cannot hold as given (an integer beyond 64 bits, a list, an object)
+    is stored as NULL, so the row is found by no lookup and the reader's own checks name it;
+    a row nested too deeply to encode again is refused here, naming the file and the row.
+    """
+    if not isinstance(row, dict) or "token" not in row:
+        raise CorruptFileError(json_path, f"row {i} is not an object with a 'token'")
+    token = row["token"]
+    if not isinstance(token, str):
+        raise CorruptFileError(json_path, f"row {i}: field 'token': expected a string, got {type(token).__name__}")
+    try:
+        values = [token, json.dumps(row, separators=(",", ":"))]
+    except (RecursionError, ValueError, OverflowError) as exc:
+        raise CorruptFileError(json_path, f"row {token[:80]}: cannot be indexed ({type(exc).__name__}: values nested "
+                                          "too deeply or too large)") from None
+    for _, key in lookups:
+        value = row.get(key)
+        if isinstance(value, bool) or not (isinstance(value, str) or (
+                isinstance(value, int) and _SQLITE_INT[0] <= value <= _SQLITE_INT[1]) or isinstance(value, float)):
+            value = None
+        values.append(value)
+    return values
+
+
 def _insert(con, sql, batch, json_path):
     try:
         con.executemany(sql, batch)
     except sqlite3.IntegrityError as exc:
         raise CorruptFileError(json_path, f"duplicate token ({exc})") from None
+    except (OverflowError, sqlite3.InterfaceError) as exc:  # a value sqlite cannot bind (checked above; kept as a guard)
+        raise CorruptFileError(json_path, f"a row sqlite cannot store ({type(exc).__name__}: "
+                                          f"{' '.join(str(exc).split())[:120]})") from None
 
 
 class TableIndex:
@@ -182,14 +209,22 @@ class TableIndex:
         row = self.con.execute(f"SELECT row FROM {table} WHERE token = ?", (token,)).fetchone()
         if row is None:
             raise CorruptFileError(self.version_dir / f"{table}.json", f"no row with token '{token}'")
-        return json.loads(row[0])
+        return self._row(table, row[0])
 
     def where(self, table: str, column: str, value: str) -> list[dict]:
         rows = self.con.execute(f"SELECT row FROM {table} WHERE {column} = ?", (value,)).fetchall()
-        return [json.loads(r[0]) for r in rows]
+        return [self._row(table, r[0]) for r in rows]
 
     def all(self, table: str) -> list[dict]:
-        return [json.loads(r[0]) for r in self.con.execute(f"SELECT row FROM {table}")]
+        return [self._row(table, r[0]) for r in self.con.execute(f"SELECT row FROM {table}")]
+
+    def _row(self, table: str, text: str) -> dict:
+        try:
+            return json.loads(text)
+        except RecursionError:  # decoded once while indexing, but deeper calls may leave less stack now
+            token = text[10:60] if text.startswith('{"token":') else "?"
+            raise CorruptFileError(self.version_dir / f"{table}.json", f"row {token}: values nested too deeply "
+                                                                         "to decode") from None
 
     def count(self, table: str) -> int:
         return self.con.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0]

@@ -20,7 +20,10 @@ _REQUIRED = object()
 
 
 def _short(value, limit: int = 60) -> str:
-    text = repr(value)
+    try:
+        text = repr(value)
+    except RecursionError:
+        return f"<{type(value).__name__} nested too deeply to show>"
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
@@ -91,7 +94,10 @@ class NuScenesTables:
 
     @functools.cached_property
     def _sensor_channel(self) -> dict[str, str]:
-        return self._small_table("sensor", "channel")
+        channels = self._small_table("sensor", "channel")
+        schema.check_unique_channels(self.version_dir / "sensor.json", "",
+                                     ((f"row {token}", channel) for token, channel in channels.items()))
+        return channels
 
     @functools.cached_property
     def _category_name(self) -> dict[str, str]:

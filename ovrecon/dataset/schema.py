@@ -94,8 +94,8 @@ def _check_rotation(path, record, field, R: np.ndarray) -> None:
 def _check_translation(path, record, field, t: np.ndarray, limit: float) -> None:
     largest = float(np.abs(t).max())
     if largest > limit:
-        raise bad_record(path, record, field, f"translation {largest:.3g} m is beyond the bound of {limit:g} m "
-                                              "(not a position on Earth)")
+        why = " (not a position on Earth)" if limit >= MAX_TRANSLATION_M else ""
+        raise bad_record(path, record, field, f"translation {largest:.3g} m is beyond the bound of {limit:g} m{why}")
 
 
 def check_pose(path: str | os.PathLike, record: str, rotation, translation, *, rotation_field: str = "rotation",
@@ -223,15 +223,16 @@ def check_keyframe_timestamps(path: str | os.PathLike, record: str, sample_times
 
 
 def check_unique_channels(path: str | os.PathLike, record: str, channels: Iterable[tuple[str, str]]) -> None:
-    """Refuse two sensor records of one channel within a sample (one would be dropped silently).
+    """Refuse two sensor records of one channel (one would be dropped silently).
 
     Args:
-        channels: (sensor record label, channel) for every keyframe sensor record of the sample.
+        record: the record holding them (``sample <token>``), or "" for a whole table (``sensor.json``).
+        channels: (record label, channel) for every sensor (or keyframe sensor data) record.
     """
     seen: dict[str, str] = {}
     for sd_record, channel in channels:
         if channel in seen:
-            raise bad_record(path, record, None, f"two keyframe records of channel {channel} ({seen[channel]} and "
+            raise bad_record(path, record, None, f"two records of channel {channel} ({seen[channel]} and "
                                                  f"{sd_record}); one sensor per channel expected")
         seen[channel] = sd_record
 
