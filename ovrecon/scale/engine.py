@@ -333,6 +333,39 @@ class RayEngine(Engine):
         return jobs
 
 
+ADDRESS_PROBE_SECONDS = 5.0
+
+
+def check_ray_address(address: str | None, timeout: float = ADDRESS_PROBE_SECONDS) -> None:
+    """Refuse a Ray ``--address`` that is malformed or where nothing listens, within `timeout` seconds.
+
+    ``ray.init`` retries an unreachable address for minutes (still retrying after 240 s), so
+    ``HOST:PORT`` and ``ray://HOST:PORT`` are parsed here (port 1..65535) and probed with one
+    bounded TCP connect first. ``auto``, ``local`` and None are left to Ray (they name no host).
+    """
+    import socket
+
+    if address is None or address.strip() in ("auto", "local"):
+        return
+    text = address.strip()
+    rest = text[len("ray://"):] if text.startswith("ray://") else text
+    host, sep, port_text = rest.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or "/" in rest:
+        raise ConfigError(f"--address {text[:80]!r}: expected auto, HOST:PORT or ray://HOST:PORT")
+    if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
+        raise ConfigError(f"--address {text[:80]}: port {port_text[:20]!r} is not a port number (1..65535)")
+    try:
+        with socket.create_connection((host, int(port_text)), timeout=timeout):
+            pass
+    except socket.timeout:
+        raise ConfigError(f"--address {text[:80]}: no answer within {timeout:g} s; is the Ray cluster running "
+                          "(`ray start --head`) and reachable?") from None
+    except OSError as exc:
+        raise ConfigError(f"--address {text[:80]}: cannot connect ({exc.strerror or exc}); is the Ray cluster "
+                          "running there (`ray start --head`)?") from None
+
+
 def get_engine(name: str, jobs: int = 1, max_retries: int = 2, address: str | None = None,
                gpus_per_worker: float = 0.0) -> Engine:
     """Return the engine called `name` (``local`` or ``ray``)."""
@@ -343,6 +376,7 @@ def get_engine(name: str, jobs: int = 1, max_retries: int = 2, address: str | No
             raise ConfigError("--gpus-per-worker applies to --engine ray only")
         return LocalEngine(jobs, max_retries)
     if name == "ray":
+        check_ray_address(address)  # before Ray is imported: a bad address fails in seconds, not minutes
         import_ray()
         return RayEngine(jobs, max_retries, address=address, gpus_per_worker=gpus_per_worker)
     raise ConfigError(f"unknown engine '{name}' (choose local or ray)")
