@@ -190,6 +190,7 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
     acc = _Accumulator(classes)
     for key in ("vehicle", "object"):
         acc.boxes[key] = {"iou": _Counts(), "distance": _Counts()}
+    acc.boxes["pedestrian"] = {"pedestrian": _Counts()}
     eval_classes = tuple(dict.fromkeys(classes + DETECTION_CLASSES))
     for s in samples:
         gt_r = rasterize_boxes([g.box for g in s.gt], [g.label or "" for g in s.gt], eval_classes, grid,
@@ -227,6 +228,12 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
                      iou_threshold, distance_threshold)
     if raster_mode:
         report["mode"] = "raster"
+    else:
+        report["ap"] = {key: {f"{t:g}m": average_precision(samples, key, t, max_distance) for t in AP_THRESHOLDS_M}
+                        for key in ("vehicle", "object")}
+        for row in report["ap"].values():
+            values = [v for v in row.values() if v is not None]
+            row["mean"] = float(np.mean(values)) if values else None
     return report
 
 
@@ -312,14 +319,53 @@ def box_outcomes(s: SampleEval, key: str = "object", labeled: bool | None = None
     return BoxOutcomes(tuple(pred_out), tuple(gt_out))
 
 
+PEDESTRIAN_DISTANCE_M = 1.0  # pedestrians are matched by centre distance: a 0.7 m footprint makes IoU 0.3 a lottery
+AP_THRESHOLDS_M = (0.5, 1.0, 2.0, 4.0)  # nuScenes' centre-distance thresholds
+
+
 def _box_counts(acc, s: SampleEval, labeled, max_distance, min_points, iou_threshold, distance_threshold):
-    for key in ("vehicle", "object"):
-        for criterion, threshold in (("iou", iou_threshold), ("distance", distance_threshold)):
-            outcome = box_outcomes(s, key, labeled, criterion, threshold, max_distance, min_points)
-            counts = acc.boxes[key][criterion]
-            counts.gt += sum(g in ("tp", "missed") for g in outcome.gt)
-            counts.tp += outcome.predictions.count("tp")
-            counts.fp += outcome.predictions.count("fp")
+    rows = [(key, criterion, threshold, ()) for key in ("vehicle", "object")
+            for criterion, threshold in (("iou", iou_threshold), ("distance", distance_threshold))]
+    if labeled:
+        rows.append(("classes", "pedestrian", PEDESTRIAN_DISTANCE_M, ("pedestrian",)))
+    for key, row, threshold, classes in rows:
+        criterion = "distance" if key == "classes" else row
+        outcome = box_outcomes(s, key, labeled, criterion, threshold, max_distance, min_points, classes)
+        counts = acc.boxes["pedestrian" if key == "classes" else key][row]
+        counts.gt += sum(g in ("tp", "missed") for g in outcome.gt)
+        counts.tp += outcome.predictions.count("tp")
+        counts.fp += outcome.predictions.count("fp")
+
+
+def average_precision(samples: Sequence[SampleEval], key: str = "object", threshold: float = 2.0,
+                      max_distance: float = 50.0, min_points: int = 1, min_recall: float = 0.1,
+                      min_precision: float = 0.1) -> float | None:
+    """Return the class-agnostic AP of nuScenes' detection benchmark at one centre-distance threshold.
+
+    Every prediction competes, whatever its label (class-agnostic, as UNION reports it), ranked by
+    score; `key` picks the GT (``"vehicle"``: the five vehicle classes, predictions matched to
+    other objects ignored; ``"object"``: the ten detection classes). GT with fewer than
+    `min_points` LiDAR points (nuScenes: 1) or beyond `max_distance` is not counted. The
+    precision/recall curve is sampled at 101 recall points and AP is the mean precision above
+    `min_recall`, less `min_precision`, normalised (nuScenes' ``calc_ap``). None without GT.
+    """
+    scored, n_gt = [], 0
+    for s in samples:
+        outcome = box_outcomes(s, key, False, "distance", threshold, max_distance, min_points)
+        n_gt += sum(g in ("tp", "missed") for g in outcome.gt)
+        scored += [(p.score, o == "tp") for p, o in zip(s.predictions, outcome.predictions) if o in ("tp", "fp")]
+    if not n_gt:
+        return None
+    if not scored:
+        return 0.0
+    scored.sort(key=lambda t: -t[0])
+    tp = np.cumsum([t for _, t in scored])
+    fp = np.cumsum([not t for _, t in scored])
+    precision, recall = tp / (tp + fp), tp / n_gt
+    curve = np.interp(np.linspace(0, 1, 101), recall, precision, right=0)
+    curve = curve[round(100 * min_recall) + 1:] - min_precision
+    curve[curve < 0] = 0
+    return float(np.mean(curve)) / (1.0 - min_precision)
 
 
 def _mean(values):
@@ -350,6 +396,8 @@ def _report(acc, split, labeled, n_samples, min_visibility, max_distance, min_po
             "criteria": {"iou": iou_thr, "distance_m": dist_thr, "max_distance_m": max_distance, "min_points": min_points},
             **{key: {f"iou>={iou_thr}": acc.boxes[key]["iou"].to_dict(),
                      f"distance<={dist_thr}m": acc.boxes[key]["distance"].to_dict()} for key in ("vehicle", "object")},
+            **({"pedestrian": {f"distance<={PEDESTRIAN_DISTANCE_M:g}m": acc.boxes["pedestrian"]["pedestrian"].to_dict()}}
+               if labeled else {}),
         },
         "sample_vehicle_iou": dict(acc.per_sample),
         "statistics": {

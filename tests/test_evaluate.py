@@ -110,3 +110,52 @@ def test_raster_predictions_are_scored_per_cell():
     with pytest.raises(InvalidValueError, match="mix of raster and box predictions"):
         evaluate_samples([SampleEval("a", gt, [], BEVRaster(exact.labels, *zeros, ("car", "truck"), grid)),
                           SampleEval("b", gt, gt)])
+
+
+def _car(x, y, score=1.0, points=50, label="car"):
+    return EvalBox(Box3D.from_yaw([x, y, 0.8], [1.9, 4.6, 1.7], 0.0, "ego"), label, score, 4, points)
+
+
+def test_average_precision_matches_the_nuscenes_devkit():
+    """Class-agnostic AP against the devkit's own accumulate + calc_ap on the same boxes."""
+    pytest.importorskip("nuscenes")
+    from nuscenes.eval.common.data_classes import EvalBoxes
+    from nuscenes.eval.common.utils import center_distance
+    from nuscenes.eval.detection.algo import accumulate, calc_ap
+    from nuscenes.eval.detection.data_classes import DetectionBox
+
+    from ovrecon.evaluate import average_precision
+
+    rng = np.random.default_rng(3)
+    samples = []
+    for k in range(4):
+        gts = [_car(*rng.uniform(-40, 40, 2)) for _ in range(6)]
+        preds = [_car(g.box.center[0] + rng.normal(0, 1.2), g.box.center[1] + rng.normal(0, 1.2), rng.uniform())
+                 for g in gts[:5]]
+        preds += [_car(*rng.uniform(-40, 40, 2), score=rng.uniform(0, 0.6)) for _ in range(3)]
+        samples.append(SampleEval(f"s{k}", gts, preds))
+
+    def boxes(which):
+        out = EvalBoxes()
+        for s in samples:
+            out.add_boxes(s.token, [DetectionBox(s.token, tuple(b.box.center), tuple(b.box.wlh), tuple(b.box.wxyz),
+                                                 detection_name="car", detection_score=b.score if which else -1.0)
+                                    for b in (s.predictions if which else s.gt)])
+        return out
+
+    for threshold in (0.5, 1.0, 2.0, 4.0):
+        reference = calc_ap(accumulate(boxes(False), boxes(True), "car", center_distance, threshold), 0.1, 0.1)
+        assert average_precision(samples, "vehicle", threshold) == pytest.approx(reference, abs=1e-9)
+
+
+def test_average_precision_edges_and_pedestrian_row():
+    from ovrecon.evaluate import average_precision
+
+    assert average_precision([SampleEval("s", [], [_car(5, 5)])]) is None  # no GT
+    assert average_precision([SampleEval("s", [_car(5, 5)], [])]) == 0.0
+    assert average_precision([SampleEval("s", [_car(5, 5)], [_car(5.1, 5)])], "vehicle") == pytest.approx(1.0)
+    ped = lambda x, y, label="pedestrian": EvalBox(Box3D.from_yaw([x, y, 0.9], [0.7, 0.7, 1.8], 0.0, "ego"), label, 0.9, 4, 30)  # noqa: E731
+    report = evaluate_samples([SampleEval("s", [ped(10, 0), ped(20, 0)], [ped(10.5, 0), ped(21.5, 0), ped(30, 5)])])
+    row = report["boxes"]["pedestrian"]["distance<=1m"]
+    assert (row["tp"], row["fp"], row["gt"]) == (1, 2, 2)  # 1.5 m off is a miss at 1 m
+    assert set(report["ap"]["object"]) == {"0.5m", "1m", "2m", "4m", "mean"}
