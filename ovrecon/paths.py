@@ -70,13 +70,37 @@ def check_output_root(out: str | os.PathLike, dataroot: str | os.PathLike | None
         raise UnsafePathError(f"--out {path}: {parent} is a file, not a folder")
     if dataroot is not None:
         root = Path(dataroot)
-        root = root.parent if root.is_file() else root
-        forbidden = {root.resolve(), *(p.resolve() for p in root.glob("v1.0-*") if p.is_dir())}
-        for name in ("samples", "sweeps"):
-            forbidden.add((root / name).resolve())
-        if path.resolve() in forbidden:
-            raise UnsafePathError(f"--out {path}: is the dataset's own folder; choose a separate run directory")
+        if root.is_file():  # an info pickle: its folder and the dataset's own folders beside it
+            root = root.parent
+            forbidden = {root.resolve(), *(p.resolve() for p in root.glob("v1.0-*") if p.is_dir())}
+            for name in ("samples", "sweeps"):
+                forbidden.add((root / name).resolve())
+            if path.resolve() in forbidden:
+                raise UnsafePathError(f"--out {path}: is the dataset's own folder; choose a separate run directory")
+        elif _inside_dataroot(path, root):
+            raise UnsafePathError(f"--out {path}: is the dataset's own folder or inside it ({root}); "
+                                  "choose a run directory outside the dataset")
     return path
+
+
+def _inside_dataroot(path: Path, root: Path) -> bool:
+    """Return whether `path` is `root` or below it, lexically or once links are resolved.
+
+    The dataroot's own entries may be symbolic links (``samples -> /data/nuscenes/samples``):
+    below their targets is inside the dataset too.
+    """
+    def below(p: Path, top: Path) -> bool:
+        return p == top or top in p.parents
+
+    lexical, root_abs = Path(os.path.abspath(path)), Path(os.path.abspath(root))
+    resolved, root_real = path.resolve(), root.resolve()
+    if below(lexical, root_abs) or below(resolved, root_real):
+        return True
+    try:
+        linked = [entry.resolve() for entry in root.iterdir() if entry.is_symlink() and entry.is_dir()]
+    except OSError:
+        return False
+    return any(below(resolved, target) for target in linked)
 
 
 def check_scene_names(scene, samples=None) -> None:

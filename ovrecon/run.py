@@ -161,7 +161,13 @@ class RunDirectory:
         return manifest
 
     def start(self, command: str | None = None, **fields) -> dict:
-        """Record the command line (default: sys.argv) and top-level fields; return the manifest."""
+        """Record the command line (default: sys.argv) and top-level fields; return the manifest.
+
+        A ``dataroot`` is recorded as an absolute path, so `distill`, `evaluate` and `reconstruct`
+        find the dataset from any working directory.
+        """
+        if fields.get("dataroot") is not None:
+            fields["dataroot"] = os.path.abspath(os.fspath(fields["dataroot"]))
         return self.update_manifest(command=command or " ".join(sys.argv), versions=package_versions(), **fields)
 
     def check_folders(self) -> None:

@@ -40,6 +40,10 @@ def parse_scene_list(spec: str) -> list[str] | None:
     return list(dict.fromkeys(names))
 
 
+def _clip(name: str, limit: int) -> str:
+    return name if len(name) <= limit else name[: limit - 3] + "..."
+
+
 def split_scenes(split: str) -> set[str]:
     """Return the scene names of the official nuScenes split `split` (train, val, test, mini_train, mini_val, ...).
 
@@ -73,8 +77,13 @@ def select_scenes(available: list[str], spec: str = "all", split: str | None = N
         names = list(available)
     else:
         missing = [n for n in wanted if n not in known]
+        if missing and spec.strip().startswith("@"):
+            # The file may be anything (@/etc/passwd): say how many names were unknown, show a few, clipped.
+            shown = ", ".join(repr(_clip(n, 12)) for n in missing[:3])
+            raise SceneNotFoundError(f"{dataroot}: {len(missing)} of the {len(wanted)} name(s) in {spec.strip()[1:]} "
+                                     f"are no scene of the dataset (first: {shown})")
         if missing:
-            shown = ", ".join(missing[:5]) + (f", ... ({len(missing)} in all)" if len(missing) > 5 else "")
+            shown = ", ".join(_clip(n, 40) for n in missing[:5]) + (f", ... ({len(missing)} in all)" if len(missing) > 5 else "")
             raise SceneNotFoundError(f"{dataroot}: no scene {shown}")
         names = wanted
     if split is not None:

@@ -100,6 +100,6 @@ def build_gt_supervision(scene, out_dir: str | os.PathLike, dataroot: str | os.P
         for ch, image in sample.cameras.items():
             write_png(out / "masks" / sample.token / f"{ch}.png", paint_box_masks(image.camera, [b.box for b in boxes]))
         write_bev_npz(out / "bev" / f"{sample.token}.npz", rasterize_labeled_boxes(boxes, DETECTION_CLASSES))
-    write_json(out / "manifest.json", {"command": "gt-supervision", "scene": scene.name, "dataroot": str(dataroot),
-                                       "stages": {"boxes": {"status": "done"}}})
+    write_json(out / "manifest.json", {"command": "gt-supervision", "scene": scene.name,
+                                       "dataroot": os.path.abspath(str(dataroot)), "stages": {"boxes": {"status": "done"}}})
     return out
