@@ -172,18 +172,14 @@ class _Item:
     teacher: object = None  # TeacherTargets or None
 
 
-def _load_items(runs: list[TrainingRun], classes, base, config: DistillConfig):
-    """Return the training `_Item`s of every run (images, targets, teacher targets)."""
-    import torch
+def _open_inputs(runs: list[TrainingRun], config: DistillConfig) -> list:
+    """Return (run, sample, teacher) of every training keyframe: runs opened, teachers read and checked.
 
-    from ovrecon.bev.export import read_bev_npz
-    from ovrecon.distill.data import load_student_input, training_targets
-    from ovrecon.distill.targets import load_teacher, sample_targets
-    from ovrecon.progress import progress
-    from ovrecon.splat.projection import BEVCamera
+    Done before the output folder is created, so a bad run or teacher (a PLY with NaN means)
+    fails with nothing written.
+    """
+    from ovrecon.distill.targets import load_teacher
 
-    grid = _grid(config.student)
-    bev_cam = BEVCamera(grid.half_extent, grid.resolution)
     todo = []
     for tr in runs:
         run, scene = _open_run(tr.run)
@@ -193,6 +189,21 @@ def _load_items(runs: list[TrainingRun], classes, base, config: DistillConfig):
             raise InvalidValueError(f"{tr.run}: no labeled keyframes (bev/*.npz) of scene {scene.name}")
         teacher = load_teacher(tr.teacher, scene) if (tr.teacher is not None and config.use_bagd) else None
         todo += [(run, s, teacher) for s in samples]
+    return todo
+
+
+def _load_items(todo: list, classes, base, config: DistillConfig):
+    """Return the training `_Item`s of `_open_inputs`' keyframes (images, targets, teacher targets)."""
+    import torch
+
+    from ovrecon.bev.export import read_bev_npz
+    from ovrecon.distill.data import load_student_input, training_targets
+    from ovrecon.distill.targets import sample_targets
+    from ovrecon.progress import progress
+    from ovrecon.splat.projection import BEVCamera
+
+    grid = _grid(config.student)
+    bev_cam = BEVCamera(grid.half_extent, grid.resolution)
     items = []
     for run, sample, teacher in progress(todo, desc="distill: inputs"):
         pseudo = None if config.base_only else read_bev_npz(run.bev_path(sample.token))
@@ -326,6 +337,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
     if not runs:
         raise InvalidValueError("distill: no training runs given")
     out = Path(out)
+    todo = _open_inputs(runs, config)  # bad runs and teachers fail before the output folder exists
     out.mkdir(parents=True, exist_ok=True)
     vocab = Vocabulary.load()
     classes = list(classes) if classes else vocab.base + vocab.novel
@@ -365,7 +377,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
             if isinstance(state.get("rng"), torch.Tensor):
                 torch.set_rng_state(state["rng"])
         finished = state is not None and step >= config.iters
-        items = [] if finished else _load_items(runs, classes, base, config)
+        items = [] if finished else _load_items(todo, classes, base, config)
         emb = torch.as_tensor(embeddings, device=config.device)
         seg_fn = SEG_LOSSES[config.seg_loss]
         w = config.weights
