@@ -269,7 +269,7 @@ class Figure:
 
         from ovrecon.atomic import write_bytes
 
-        ok, data = cv2.imencode(".png", self.image[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 3])
+        ok, data = cv2.imencode(".png", self.image[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 1])
         if not ok:
             raise CorruptFileError(path, "PNG encoding failed")
         write_bytes(path, data.tobytes())
@@ -439,7 +439,10 @@ def _camera_tile(data: KeyframeData, channel: str, cam: Camera, pred_colours, gt
 
 def box_edges_pixels(camera: Camera, box, near: float = NEAR_PLANE) -> list[tuple[np.ndarray, np.ndarray]]:
     """Return the box's edges in the camera's pixels, each clipped at the near plane: [(uv_a [2], uv_b [2]), ...]."""
-    corners_cam = camera.T_cam_ego.apply(box.corners())
+    return _edges_from_cam(camera.T_cam_ego.apply(box.corners()), camera.K, near)
+
+
+def _edges_from_cam(corners_cam: np.ndarray, K: np.ndarray, near: float = NEAR_PLANE) -> list:
     segments = []
     for a, b in BOX_EDGES:
         pa, pb = corners_cam[a], corners_cam[b]
@@ -449,7 +452,7 @@ def box_edges_pixels(camera: Camera, box, near: float = NEAR_PLANE) -> list[tupl
             t = (near - pa[2]) / (pb[2] - pa[2])
             clipped = pa + t * (pb - pa)
             pa, pb = (clipped, pb) if pa[2] < near else (pa, clipped)
-        uv = np.stack([pa, pb]) @ camera.K.T
+        uv = np.stack([pa, pb]) @ K.T
         segments.append((uv[0, :2] / uv[0, 2], uv[1, :2] / uv[1, 2]))
     return segments
 
@@ -459,25 +462,29 @@ def _draw_boxes_on(canvas: np.ndarray, panel: Panel, data: KeyframeData, pred_co
     import cv2
 
     cam = panel.camera
-    shift = 4  # sub-pixel endpoints: coordinates in 1/16 px
+    T = cam.T_cam_ego.matrix
     limit = 1e5
     for boxes, colours, thickness in ((data.gt, gt_colours, 1), (data.predictions, pred_colours, 2)):
-        for k, b in enumerate(boxes):
-            proj = cam.project_box(b.box)
-            if not proj.visible:
+        if not boxes:
+            continue
+        corners = np.stack([b.box.corners() for b in boxes]) @ T[:3, :3].T + T[:3, 3]  # [B, 8, 3] camera frame
+        for k in np.flatnonzero((corners[:, :, 2] >= NEAR_PLANE).any(1)):
+            segments = _edges_from_cam(corners[k], cam.K)
+            ends = np.array(segments).reshape(-1, 2)
+            (u0, v0), (u1, v1) = ends.min(0), ends.max(0)
+            if u1 < 0 or v1 < 0 or u0 >= cam.width or v0 >= cam.height:
                 continue
             colour = tuple(int(v) for v in colours[k])
-            for ua, ub in box_edges_pixels(cam, b.box):
+            for ua, ub in segments:
                 pa = np.clip(panel.pixel_to_canvas(ua[None])[0], -limit, limit)
                 pb = np.clip(panel.pixel_to_canvas(ub[None])[0], -limit, limit)
                 cv2.line(canvas, tuple(int(round(v * 16)) for v in pa), tuple(int(round(v * 16)) for v in pb),
-                         colour, thickness, cv2.LINE_8, shift)
+                         colour, thickness, cv2.LINE_8, 4)  # shift 4: endpoints in 1/16 px
             if labels and thickness == 2:
-                text = f"{b.label or 'object'} {b.score:.2f}"
-                u0, v0, _, _ = proj.bbox
-                x = int(np.clip(panel.x + u0, panel.x, panel.x + panel.width - 60))
-                y = int(np.clip(panel.y + v0 - 3, panel.y + 12, panel.y + panel.height - 2))
-                _text(canvas, text, x, y, colour)
+                b = boxes[k]
+                x = int(np.clip(panel.x + max(u0, 0), panel.x, panel.x + panel.width - 60))
+                y = int(np.clip(panel.y + max(v0, 0) - 3, panel.y + 12, panel.y + panel.height - 2))
+                _text(canvas, f"{b.label or 'object'} {b.score:.2f}", x, y, colour)
 
 
 def _bev_lidar(panel: Panel, xyz: np.ndarray) -> np.ndarray:

@@ -21,8 +21,10 @@ Convention:
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -242,7 +244,8 @@ class Viewer:
         from ovrecon.geometry import matrix_to_quat
 
         self.scene = scene
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        with contextlib.redirect_stdout(sys.stderr):  # viser's banner is a log, not data: stdout keeps our URL line
+            self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.nodes: dict = {}
         s = self.server.scene
         s.set_up_direction("+z")
@@ -356,7 +359,8 @@ class Viewer:
         """Stop the server (idempotent)."""
         server, self.server = getattr(self, "server", None), None
         if server is not None:
-            server.stop()
+            with contextlib.redirect_stdout(sys.stderr):
+                server.stop()
 
 
 def serve(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 8080, **load_options) -> tuple[Viewer, dict]:
