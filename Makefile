@@ -12,7 +12,7 @@ export MPLCONFIGDIR := $(TMP)/mpl
 export TORCH_EXTENSIONS_DIR := $(TMP)/torch_extensions
 export HF_HUB_OFFLINE := 1
 
-.PHONY: demo test install bench clean
+.PHONY: demo test install bench figures clean
 
 $(STAMP): setup.cfg pyproject.toml constraints.txt
 	bash scripts/system-deps.sh
@@ -47,6 +47,18 @@ test: $(TEST_STAMP)
 
 bench: $(TEST_STAMP)
 	for script in benchmarks/bench_*.py; do echo "== $$script"; OMP_NUM_THREADS=1 $(BIN)/python $$script || exit 1; done
+
+# The README's picture: `ovrecon show` of a data_samples keyframe (synthetic, so it may be committed).
+# With ../shared/fixtures present, the real keyframe's figure goes to runs/figures-real/ only:
+# the fixtures' licence forbids copying them (or pictures of them) into the repository.
+REAL_PKL := ../shared/fixtures/nuscenes-scene-0061-kf0/n015-2018-07-24-11-22-45+0800.pkl
+figures: $(TEST_STAMP)
+	$(BIN)/ovrecon -q label --out runs/figures
+	mkdir -p docs/figures
+	cp "$$($(BIN)/ovrecon -q show runs/figures 5 --out runs/figures/show --tile-width 400)" docs/figures/show_data_samples.png
+	@echo "docs/figures/show_data_samples.png"
+	if [ -f "$(REAL_PKL)" ]; then $(BIN)/ovrecon -q label --dataroot "$(REAL_PKL)" --out runs/figures-real \
+	  && $(BIN)/ovrecon -q show runs/figures-real --out runs/figures-real/show; fi
 
 clean:
 	rm -rf $(VENV) build *.egg-info
