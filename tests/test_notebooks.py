@@ -18,3 +18,4 @@ def test_notebook_runs(name, data_samples, monkeypatch):
                             resources={"metadata": {"path": str(NOTEBOOKS)}}).execute()
     outputs = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert "vehicle BEV IoU on this keyframe" in outputs
+    assert "green: true positive" in outputs  # the show figure cell (ovrecon.viz.figures)

@@ -26,6 +26,7 @@ Convention:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from collections.abc import Sequence
@@ -83,6 +84,26 @@ class KeyframeData:
     @property
     def has_gt(self) -> bool:
         return bool(self.sample.has_annotations)
+
+
+def keyframe_data(sample, boxes=(), masks: dict | None = None, mode: str = "boxes", raster=None) -> KeyframeData:
+    """Return the `KeyframeData` of a sample and its boxes (LabeledBox, Proposal or EvalBox), matched against its GT.
+
+    `masks` maps camera channels to instance ids (k + 1 = boxes[k]), as ``LabelResult.masks``;
+    this is how a notebook draws a keyframe it labeled in memory, without a run directory.
+    """
+    from ovrecon.evaluate import EvalBox, SampleEval, box_outcomes
+
+    predictions = tuple(b if isinstance(b, EvalBox) else
+                        EvalBox(b.box, getattr(b, "label", None), float(getattr(b, "score", 1.0)),
+                                int(getattr(b, "visibility", 0)), int(getattr(b, "num_points", -1))) for b in boxes)
+    gt = ()
+    if sample.has_annotations:
+        gt = tuple(EvalBox(a.box, a.detection_class, 1.0, a.visibility, a.num_lidar_pts) for a in sample.annotations)
+    outcomes = None
+    if sample.has_annotations and raster is None:
+        outcomes = box_outcomes(SampleEval(sample.token, gt, predictions), "object")
+    return KeyframeData(sample, predictions, gt, outcomes, dict(masks or {}), raster, mode=mode)
 
 
 def _run_mode(run) -> tuple[str, list[str]]:
@@ -155,32 +176,24 @@ class RunView:
 
     def keyframe(self, sample) -> KeyframeData:
         """Return the `KeyframeData` of one of the run's samples."""
-        from ovrecon.evaluate import EvalBox, SampleEval, box_outcomes
         from ovrecon.paths import safe_name
 
         token = sample.token
-        predictions, raster, masks = [], None, {}
+        boxes, raster, masks = [], None, {}
         if self.mode == "boxes":
             from ovrecon.labels import read_labeled_boxes
 
             _, boxes = read_labeled_boxes(self.run.boxes_path(token))
-            predictions = [EvalBox(b.box, b.label, b.score, b.visibility) for b in boxes]
             masks = self._masks(sample)
         elif self.mode == "proposals":
             from ovrecon.proposals.model import read_proposals
 
-            predictions = [EvalBox(p.box, None, p.score, 0, p.num_points)
-                           for p in read_proposals(self.run.proposal_path(token)).proposals]
+            boxes = read_proposals(self.run.proposal_path(token)).proposals
         else:
             from ovrecon.bev.export import read_bev_npz
 
             raster = read_bev_npz(self.run.bev_path(token))
-        gt = []
-        if sample.has_annotations:
-            gt = [EvalBox(a.box, a.detection_class, 1.0, a.visibility, a.num_lidar_pts) for a in sample.annotations]
-        outcomes = None
-        if sample.has_annotations and raster is None:
-            outcomes = box_outcomes(SampleEval(token, gt, predictions), "object")
+        data = keyframe_data(sample, boxes, masks, self.mode, raster)
         renders, occupancy = {}, None
         if self.recon is not None and (self.recon / "renders").is_dir():
             folder = self.recon / "renders"
@@ -190,8 +203,7 @@ class RunView:
                     renders[channel] = path
             path = folder / f"{safe_name(token, 'sample token')}_bev_occupancy.png"
             occupancy = path if path.is_file() else None
-        return KeyframeData(sample, tuple(predictions), tuple(gt), outcomes, masks, raster, renders, occupancy,
-                            self.mode)
+        return dataclasses.replace(data, renders=renders, bev_occupancy=occupancy)
 
     def _masks(self, sample) -> dict:
         from ovrecon.images import read_image
