@@ -338,10 +338,10 @@ def draw_keyframe(data: KeyframeData, tile_width: int = 480, lidar_sweeps: int =
                 continue
             x, y = c * (tile_w + GAP), TITLE_H + r * (tile_h + GAP)
             cam = sample.camera(channel).scaled(tile_w, tile_h)
-            tile = _camera_tile(data, channel, cam, pred_colours, gt_colours)
+            tile, found = _camera_tile(data, channel, cam, pred_colours, gt_colours)
             canvas[y:y + tile_h, x:x + tile_w] = tile
             panels[channel] = Panel(channel, x, y, tile_w, tile_h, camera=cam)
-            _caption(canvas, channel, x, y)
+            _caption(canvas, channel if found else f"{channel}: image file missing", x, y)
             if render_rows:
                 ry = y + real_h + GAP
                 rpanel = Panel(f"render:{channel}", x, ry, tile_w, tile_h, camera=cam)
@@ -359,14 +359,17 @@ def draw_keyframe(data: KeyframeData, tile_width: int = 480, lidar_sweeps: int =
     bx = cams_w + (GAP if channels else GAP)
     bev = Panel("bev", bx, TITLE_H, bev_side, bev_side, grid=grid)
     panels["bev"] = bev
-    lidar = sample.load_lidar(max(1, int(lidar_sweeps))).xyz
+    lidar, lidar_note = load_lidar_or_none(sample, lidar_sweeps), ""
+    if lidar is None:
+        lidar, lidar_note = np.zeros((0, 3)), " (no LiDAR file)"
     under = _bev_lidar(bev, lidar)
     if data.raster is not None:
         under = _blend_raster(under, data.raster, bev)
     tile = under.copy()
     _bev_footprints(tile, bev, data, pred_colours, gt_colours)
     canvas[bev.y:bev.y + bev_side, bev.x:bev.x + bev_side] = tile
-    _caption(canvas, "BEV: student" if data.raster is not None else "BEV: LiDAR, pseudo and GT footprints", bev.x, bev.y)
+    _caption(canvas, ("BEV: student" if data.raster is not None else "BEV: LiDAR, pseudo and GT footprints") + lidar_note,
+             bev.x, bev.y)
     if data.raster is not None:
         from ovrecon.bev.rasterize import rasterize_annotations
 
@@ -427,13 +430,28 @@ def _read_rgb(path: Path, width: int, height: int, interpolation=None) -> np.nda
     return np.ascontiguousarray(image[..., ::-1])
 
 
-def _camera_tile(data: KeyframeData, channel: str, cam: Camera, pred_colours, gt_colours) -> np.ndarray:
-    """Return one camera's tile: the image, the masks blended, GT and pseudo boxes with their labels."""
+def load_lidar_or_none(sample, sweeps: int = 1):
+    """Return the sample's LiDAR points [N, 3] (ego frame, `sweeps` aggregated), or None when its file is missing
+    (a keyframe of a partial dataset, as a camera-only keyframe of mmdet3d v0.x infos)."""
+    from ovrecon.errors import MissingFileError
+
+    try:
+        return sample.load_lidar(max(1, int(sweeps))).xyz
+    except MissingFileError as exc:
+        log.warning("keyframe %s: %s; drawn without LiDAR", sample.token, exc)
+        return None
+
+
+def _camera_tile(data: KeyframeData, channel: str, cam: Camera, pred_colours, gt_colours) -> tuple[np.ndarray, bool]:
+    """Return one camera's tile (the image, the masks blended, GT and pseudo boxes with their labels) and whether
+    the image file was there (a missing one leaves a grey tile with the boxes still projected)."""
     import cv2
 
     from ovrecon.bev.export import class_colour
 
-    tile = _read_rgb(data.sample.cameras[channel].path, cam.width, cam.height)
+    path = data.sample.cameras[channel].path
+    found = Path(path).is_file()
+    tile = _read_rgb(path, cam.width, cam.height) if found else np.full((cam.height, cam.width, 3), 200, np.uint8)
     ids = data.masks.get(channel)
     if ids is not None and len(data.predictions) and ids.any():
         if ids.shape != tile.shape[:2]:
@@ -446,7 +464,7 @@ def _camera_tile(data: KeyframeData, channel: str, cam: Camera, pred_colours, gt
         tile[on] = np.clip(blended + 0.5, 0, 255).astype(np.uint8)
     panel = Panel(channel, 0, 0, cam.width, cam.height, camera=cam)
     _draw_boxes_on(tile, panel, data, pred_colours, gt_colours, labels=True)
-    return tile
+    return tile, found
 
 
 def box_edges_pixels(camera: Camera, box, near: float = NEAR_PLANE) -> list[tuple[np.ndarray, np.ndarray]]:

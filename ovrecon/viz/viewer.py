@@ -174,15 +174,16 @@ def load_scene(path: str | os.PathLike, gt: str | os.PathLike | None = None, lan
     T_ref_global = reference.T_global_ego.inverse().matrix
     keyframes = []
     sweeps_per = [1 + len(s.sweeps) if max_sweeps is None else min(max_sweeps, 1 + len(s.sweeps)) for s in view.samples]
-    clouds = [s.load_lidar(n) for s, n in zip(view.samples, sweeps_per)]
-    total = sum(len(c.xyz) for c in clouds)
+    clouds = [_load_cloud(s, n) for s, n in zip(view.samples, sweeps_per)]
+    total = sum(len(c.xyz) for c in clouds if c is not None)
     stride = max(1, int(np.ceil(total / max(1, max_points))))
     for sample, cloud in zip(view.samples, clouds):
         data = view.keyframe(sample)
         T = T_ref_global @ sample.T_global_ego.matrix
         kf = KeyframeScene(sample.index, sample.token, T)
-        lags = np.asarray(cloud.time_lag) if getattr(cloud, "time_lag", None) is not None else np.zeros(len(cloud.xyz))
-        for j, lag in enumerate(np.unique(lags)):
+        lags = np.zeros(0) if cloud is None else (
+            np.asarray(cloud.time_lag) if cloud.time_lag is not None else np.zeros(len(cloud.xyz)))
+        for lag in np.unique(lags):
             xyz = cloud.xyz[lags == lag][::stride]
             kf.sweeps.append((_apply(T, xyz).astype(np.float32), _height_colours(xyz[:, 2])))
         pred_colours, gt_colours = _box_colours(data)
@@ -204,9 +205,12 @@ def load_scene(path: str | os.PathLike, gt: str | os.PathLike | None = None, lan
                 rgba[on, 3] = BEV_TEXTURE_ALPHA
             kf.bev_rgba = rgba
         for channel, image in sample.cameras.items():
+            if not Path(image.path).is_file():  # a partial dataset (mmdet3d v0.x LiDAR-only keyframes): frustum only
+                log.warning("keyframe %s: %s image missing; its frustum is drawn empty", sample.token, channel)
             cam = image.camera
             h = max(8, int(round(FRUSTUM_IMAGE_WIDTH * cam.height / cam.width)))
-            pixels = _read_rgb(image.path, FRUSTUM_IMAGE_WIDTH, h, cv2.INTER_AREA)
+            pixels = (_read_rgb(image.path, FRUSTUM_IMAGE_WIDTH, h, cv2.INTER_AREA) if Path(image.path).is_file()
+                      else np.full((h, FRUSTUM_IMAGE_WIDTH, 3), 200, np.uint8))
             M = T @ cam.T_ego_cam.matrix
             from ovrecon.geometry import matrix_to_quat
 
@@ -222,6 +226,17 @@ def load_scene(path: str | os.PathLike, gt: str | os.PathLike | None = None, lan
             relevancy = gaussian_relevancy(recon, language, text_model=text_model)
     return ViewerScene(view.scene.name, reference.token, keyframes, gaussians=gaussians, relevancy=relevancy,
                        query=language or None)
+
+
+def _load_cloud(sample, sweeps: int):
+    """Return the sample's LiDAR cloud (`sweeps` aggregated), or None when its file is missing."""
+    from ovrecon.errors import MissingFileError
+
+    try:
+        return sample.load_lidar(sweeps)
+    except MissingFileError as exc:
+        log.warning("keyframe %s: %s; shown without LiDAR", sample.token, exc)
+        return None
 
 
 def _box_segments(boxes: list) -> tuple[np.ndarray, np.ndarray]:

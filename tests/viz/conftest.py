@@ -57,7 +57,7 @@ def _free_spot(sample) -> Box3D:
     pytest.skip("data_samples: no free spot for a false positive")
 
 
-def make_gt_run(dataroot: Path, scene_name: str | None, root: Path, keyframes: int = 2) -> GTRun:
+def make_gt_run(dataroot: Path, scene_name: str | None, root: Path, keyframes: int = 2, tokens=None) -> GTRun:
     from ovrecon.bev.export import write_bev_npz
     from ovrecon.bev.rasterize import rasterize_labeled_boxes
     from ovrecon.dataset import open_dataset
@@ -70,7 +70,8 @@ def make_gt_run(dataroot: Path, scene_name: str | None, root: Path, keyframes: i
     run = RunDirectory(root)
     run.start(command="test", scene=scene.name, dataroot=str(dataroot))
     missed, fps = {}, {}
-    for sample in scene.samples[:keyframes]:
+    picked = [s for s in scene.samples if s.token in tokens] if tokens else scene.samples[:keyframes]
+    for sample in picked:
         miss = _pick_missed(sample)
         fp = _free_spot(sample)
         boxes = [LabeledBox(a.box, a.detection_class, 0.9 - 0.01 * (i % 20), {}, a.visibility, "gt")

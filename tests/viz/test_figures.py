@@ -56,6 +56,7 @@ def test_missed_gt_corners_land_where_the_camera_projects_them(figure):
     canvas = panel.pixel_to_canvas(proj.uv)
     hits = [_near(fig.image, xy, GT_COLOURS["missed"]) for xy in canvas]
     assert sum(hits) >= 6, hits  # a corner may be overdrawn by a nearer box's edge
+    assert _all_corners_drawn(data, index, channel)  # drawn alone, every corner
     # The edges the figure draws start and end at the same corners.
     ends = np.array([e for seg in box_edges_pixels(camera, box) for e in seg])
     assert all(np.min(np.hypot(*(ends - uv).T)) < 1e-6 for uv in proj.uv)
@@ -155,10 +156,7 @@ def test_show_real_keyframe(real_pkl, tmp_path):
     fig = draw_keyframe(view.keyframe(view.samples[0]))
     sample = view.samples[0]
     index, channel = run.missed[sample.token]
-    panel = fig.panels[channel]
-    box = sample.annotations[index].box
-    uv = panel.pixel_to_canvas(panel.camera.project(box.corners()).uv)
-    assert sum(_near(fig.image, xy, GT_COLOURS["missed"]) for xy in uv) >= 6
+    assert _all_corners_drawn(view.keyframe(sample), index, channel)
     assert fig.image.shape[1] > 3 * 480
 
 
@@ -176,3 +174,39 @@ def test_evaluate_links_the_worst_keyframes_and_the_score_curves(gt_run_no_recon
     assert f"(show/{worst}.png)" in markdown and "(show/score_curves.png)" in markdown
     assert (run / "show" / f"{worst}.png").is_file() and (run / "show" / "score_curves.png").is_file()
     assert len(list((run / "show").glob("*.png"))) == 2
+
+
+@pytest.mark.fixture_data
+def test_show_v0x_keyframes_with_missing_files(tmp_path):
+    """mmdet3d v0.x infos of scene-0103: fdc39b23 has its LiDAR but no images, 3950bd41 its images but no LiDAR."""
+    from pathlib import Path
+
+    from viz.conftest import make_gt_run
+
+    infos = Path(__file__).resolve().parents[2].parent / "shared/fixtures/nuscenes-scene-0103/nuscenes_infos_val.pkl"
+    if not infos.is_file():
+        pytest.skip(f"v0.x fixture not found at {infos} (../shared is absent in a fresh clone)")
+    tokens = ("fdc39b23ab4242eda6ec5e1e6574fe33", "3950bd41f74548429c0f7700ff3d8269")
+    run = make_gt_run(infos, "n008-2018-08-01-15-16-36-0400-0", tmp_path / "run", tokens=tokens)
+    result = run_cli("show", run.root, *tokens, "--out", tmp_path / "show")
+    assert result.exit_code == 0, result.output
+    assert [p.rsplit("/", 1)[-1] for p in result.stdout.split()] == [f"{t}.png" for t in tokens]
+    assert "drawn without LiDAR" in result.stderr
+    view = RunView(run.root)
+    for sample in view.select(tokens):
+        index, channel = run.missed[sample.token]
+        assert _all_corners_drawn(view.keyframe(sample), index, channel)
+
+
+def _all_corners_drawn(data, index: int, channel: str) -> bool:
+    """Draw GT box `index` alone (a missed box) and check that all its corners carry its colour where the camera puts them."""
+    import dataclasses
+
+    from ovrecon.evaluate import BoxOutcomes
+
+    alone = dataclasses.replace(data, predictions=(), gt=(data.gt[index],), masks={},
+                                outcomes=BoxOutcomes((), ("missed",)))
+    fig = draw_keyframe(alone)
+    panel = fig.panels[channel]
+    proj = data.sample.camera(channel).scaled(panel.width, panel.height).project(data.gt[index].box.corners())
+    return proj.valid.all() and all(_near(fig.image, xy, GT_COLOURS["missed"]) for xy in panel.pixel_to_canvas(proj.uv))
