@@ -16,12 +16,14 @@ import click
               help="Address to bind; only this machine can connect unless you name another (0.0.0.0: every interface).")
 @click.option("--gt", "gt", type=click.Path(exists=True, path_type=Path), default=None,
               help="Dataset holding the scene (default: the run's dataroot from its manifest).")
+@click.option("--recon", type=click.Path(path_type=Path), default=None,
+              help="A reconstruction of the scene to show (default: RUN/recon when it exists).")
 @click.option("--language", default=None, metavar="TEXT",
               help="Colour the Gaussians of a Lang-BAGS reconstruction by the relevancy of TEXT.")
 @click.option("--text-model", default=None, help="Text encoder folder for --language (default: the labels' CLIP model).")
 @click.option("--max-points", type=click.IntRange(1000), default=400_000, show_default=True,
               help="LiDAR points sent to the browser, all keyframes and sweeps together.")
-def view(path, port, host, gt, language, text_model, max_points):
+def view(path, port, host, gt, recon, language, text_model, max_points):
     """Serve a viewer of RUN (a label/propose/predict run, with RUN/recon when reconstructed) or RECON.
 
     Everything is read before the server starts; it prints its URL and runs until Ctrl-C.
@@ -30,8 +32,8 @@ def view(path, port, host, gt, language, text_model, max_points):
 
     if not host.strip():
         raise click.BadParameter("empty host", param_hint="--host")
-    viewer, timings = serve(path, host=host, port=port, gt=gt, language=language, text_model=text_model,
-                            max_points=max_points)
+    viewer, timings = serve(path, host=host, port=port, gt=gt, recon=recon, language=language,
+                            text_model=text_model, max_points=max_points)
     try:
         if host not in ("127.0.0.1", "localhost", "::1"):
             click.echo(f"warning: bound to {host}: other machines on the network can open this viewer", err=True)

@@ -139,7 +139,8 @@ def _apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def load_scene(path: str | os.PathLike, gt: str | os.PathLike | None = None, language: str | None = None,
-               text_model: str | None = None, max_points: int = MAX_POINTS, max_sweeps: int | None = None) -> ViewerScene:
+               text_model: str | None = None, max_points: int = MAX_POINTS, max_sweeps: int | None = None,
+               recon: str | os.PathLike | None = None) -> ViewerScene:
     """Return the `ViewerScene` of a run directory or a reconstruction inside one (checked; nothing served yet).
 
     Args:
@@ -149,6 +150,7 @@ def load_scene(path: str | os.PathLike, gt: str | os.PathLike | None = None, lan
         language: a text query: colour the Gaussians by its relevancy (a Lang-BAGS reconstruction).
         max_points: LiDAR points kept in all (every sweep subsampled alike).
         max_sweeps: sweeps per keyframe (default: all the sample holds).
+        recon: the reconstruction (default: RUN/recon, or `path` itself when it is one).
     """
     import cv2
 
@@ -156,7 +158,9 @@ def load_scene(path: str | os.PathLike, gt: str | os.PathLike | None = None, lan
     from ovrecon.viz.figures import RunView, _box_colours, _read_rgb
 
     path = Path(path)
-    view = RunView(path, gt=gt)
+    if recon is not None and not Path(recon).is_dir():
+        raise InvalidValueError(f"--recon {recon}: no such folder")
+    view = RunView(path, gt=gt, recon=recon)
     recon = view.recon
     if language and recon is None:
         raise InvalidValueError(f"--language: {path} has no reconstruction (gaussians.ply) to query")

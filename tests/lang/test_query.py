@@ -123,3 +123,24 @@ def test_query_and_reconstruct_errors(lang_recon, data_samples, tmp_path):
                  "--render-width", "24", "--out", tmp_path / "r")
     assert result.exit_code == 1 and "embeddings: no instance embeddings; label the scene with --classifier clip" \
         in result.stderr
+
+
+def test_viewer_colours_the_gaussians_by_a_query(lang_recon):
+    """`ovrecon view --language`: each Gaussian's decoded latent scored against the text (ovrecon.viz.viewer)."""
+    pytest.importorskip("viser")
+    from ovrecon.splat.ply import read_ply
+    from ovrecon.viz.viewer import Viewer, gaussian_relevancy, load_scene
+
+    clip, labels, recon, _ = lang_recon
+    scores = gaussian_relevancy(recon, "a car", text_model=str(clip))
+    assert scores.shape == (len(read_ply(recon / "gaussians.ply")),) and 0 <= scores.min() <= scores.max() <= 1
+    scene = load_scene(labels, recon=recon, language="a car", text_model=str(clip))
+    np.testing.assert_allclose(scene.relevancy, scores)
+    viewer = Viewer(scene, "127.0.0.1", 0)
+    try:
+        assert {"/gaussians", "/relevancy"} <= set(viewer.nodes)
+        viewer.show_relevancy.value = True
+        viewer.show_keyframe(0)
+        assert viewer.nodes["/relevancy"].visible and not viewer.nodes["/gaussians"].visible
+    finally:
+        viewer.stop()
