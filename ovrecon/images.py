@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ovrecon.errors import CorruptFileError, MissingFileError
+from ovrecon.errors import CorruptFileError
 
 # nuScenes cameras are 1600 x 900 (1.4 Mpx); 64 Mpx leaves room for any automotive camera.
 MAX_IMAGE_PIXELS = 64_000_000
@@ -38,8 +38,9 @@ def read_image(path: str | os.PathLike, mode: str | None = None, what: str = "im
 def _open(path: Path, what: str):
     from PIL import Image
 
-    if not path.is_file():
-        raise MissingFileError(path, f"{what} not found")
+    from ovrecon.paths import check_regular_file
+
+    check_regular_file(path, what)  # a FIFO would block Pillow's read, a folder say "not found"
     try:
         im = Image.open(path)
     except Image.DecompressionBombError as exc:

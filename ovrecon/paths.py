@@ -103,6 +103,32 @@ def _inside_dataroot(path: Path, root: Path) -> bool:
     return any(below(resolved, target) for target in linked)
 
 
+def check_regular_file(path: str | os.PathLike, what: str = "file") -> os.stat_result:
+    """Return the stat of `path` (links followed) after checking it is a regular file.
+
+    A missing path raises `MissingFileError` ("<what> not found"); a folder, a FIFO, a device
+    (``/dev/zero`` behind a link) or a socket raises `CorruptFileError` saying what it is, since
+    reading one would block, never end or fail with a confusing message.
+    """
+    import stat
+
+    from ovrecon.errors import CorruptFileError, MissingFileError
+
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise MissingFileError(path, f"{what} not found") from None
+    except OSError as exc:
+        raise CorruptFileError(path, f"cannot read the {what}: {exc.strerror or exc}") from None
+    mode = st.st_mode
+    if not stat.S_ISREG(mode):
+        kind = ("a folder" if stat.S_ISDIR(mode) else "a FIFO (named pipe)" if stat.S_ISFIFO(mode)
+                else "a character device" if stat.S_ISCHR(mode) else "a block device" if stat.S_ISBLK(mode)
+                else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+        raise CorruptFileError(path, f"{what} is {kind}, not a regular file")
+    return st
+
+
 def check_scene_names(scene, samples=None) -> None:
     """Refuse a scene whose name, sample tokens or camera channels would not be plain file names.
 

@@ -46,28 +46,15 @@ def lidar_file_size(path: str | os.PathLike, columns: int = PCD_BIN_COLUMNS) -> 
     A folder, a FIFO or a device (``/dev/zero`` behind a symbolic link) is refused by what it is,
     not as "not found"; a file above `max_points_per_file` points is refused before it is read.
     """
+    from ovrecon.paths import check_regular_file
+
     path = Path(path)
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise MissingFileError(path, "LiDAR file not found") from None
-    except OSError as exc:
-        raise CorruptFileError(path, f"cannot read the LiDAR file: {exc.strerror or exc}") from None
-    _check_regular(path, st.st_mode)
+    st = check_regular_file(path, "LiDAR file")
     budget = max_points_per_file()
     if st.st_size > budget * 4 * columns:
         raise CorruptFileError(path, f"LiDAR file of {st.st_size:,} bytes holds {st.st_size // (4 * columns):,} points, "
                                      f"above the budget of {budget:,} per file (${MAX_POINTS_ENV} raises it)")
     return st.st_size
-
-
-def _check_regular(path: Path, mode: int) -> None:
-    if stat.S_ISREG(mode):
-        return
-    kind = ("a folder" if stat.S_ISDIR(mode) else "a FIFO (named pipe)" if stat.S_ISFIFO(mode)
-            else "a character device" if stat.S_ISCHR(mode) else "a block device" if stat.S_ISBLK(mode)
-            else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
-    raise CorruptFileError(path, f"LiDAR file is {kind}, not a regular file")
 
 
 def _read_bounded(path: Path, size: int) -> bytes:
@@ -77,7 +64,8 @@ def _read_bounded(path: Path, size: int) -> bytes:
     except OSError as exc:
         raise CorruptFileError(path, f"cannot read the LiDAR file: {exc.strerror or exc}") from None
     with os.fdopen(fd, "rb") as f:
-        _check_regular(path, os.fstat(fd).st_mode)
+        if not stat.S_ISREG(os.fstat(fd).st_mode):  # swapped for a FIFO since it was checked
+            raise CorruptFileError(path, "LiDAR file is not a regular file")
         raw = f.read(size + 1)
     if len(raw) != size:
         raise CorruptFileError(path, f"LiDAR file changed size while read ({size} bytes expected)")

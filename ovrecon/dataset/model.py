@@ -177,9 +177,9 @@ class SceneSummary:
 
 def missing_sensor_files(sample: Sample) -> list[str]:
     """Return what a keyframe lacks on disk: ``LIDAR_TOP``, camera channels, ``sweeps 9/9``; empty when complete."""
-    missing = [] if sample.lidar.path.is_file() else ["LIDAR_TOP"]
-    missing += [channel for channel, image in sample.cameras.items() if not image.path.is_file()]
-    absent = sum(not sweep.path.is_file() for sweep in sample.sweeps)
+    missing = [] if sample.lidar.path.exists() else ["LIDAR_TOP"]
+    missing += [channel for channel, image in sample.cameras.items() if not image.path.exists()]
+    absent = sum(not sweep.path.exists() for sweep in sample.sweeps)
     if absent:
         missing.append(f"sweeps {absent}/{len(sample.sweeps)}")
     return missing
@@ -199,13 +199,13 @@ def split_by_files(samples, needs: str) -> tuple[list[Sample], list[tuple[Sample
     usable, skipped = [], []
     for sample in samples:
         if needs == "lidar":
-            if not sample.lidar.path.is_file():
+            if not sample.lidar.path.exists():
                 skipped.append((sample, f"LiDAR file {sample.lidar.path}"))
                 continue
-            sweeps = tuple(sw for sw in sample.sweeps if sw.path.is_file())
+            sweeps = tuple(sw for sw in sample.sweeps if sw.path.exists())
             usable.append(sample if len(sweeps) == len(sample.sweeps) else replace(sample, sweeps=sweeps))
         elif needs == "cameras":
-            cameras = {c: image for c, image in sample.cameras.items() if image.path.is_file()}
+            cameras = {c: image for c, image in sample.cameras.items() if image.path.exists()}
             if not cameras:
                 skipped.append((sample, "every camera image"))
                 continue

@@ -43,7 +43,7 @@ def own_box_points(sample, boxes, config: LabelConfig, points: np.ndarray, insid
     """
     own = [points[inside[i]] for i in range(len(boxes))]
     sparse = [i for i, p in enumerate(own) if len(p) < config.prompt_min_points]
-    if config.prompt_sweeps <= config.nsweeps or not sparse or not sample.lidar.path.is_file():
+    if config.prompt_sweeps <= config.nsweeps or not sparse or not sample.lidar.path.exists():
         return own
     cloud = sample.load_lidar(config.prompt_sweeps).xyz
     if len(cloud) <= len(points):
@@ -139,7 +139,7 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
     channels = list(sample.cameras)
     cameras = [sample.camera(c) for c in channels]
     # a camera-only keyframe (boxes imported, no LiDAR file): no occlusion test, no point prompts
-    points = sample.load_lidar(config.nsweeps).xyz if sample.lidar.path.is_file() else np.zeros((0, 3))
+    points = sample.load_lidar(config.nsweeps).xyz if sample.lidar.path.exists() else np.zeros((0, 3))
     boxes = [p.box for p in proposals]
     candidates = np.ones(len(boxes), bool)
     if config.prune.max_size_sigma is not None and boxes:
@@ -169,7 +169,7 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
 
     # A LiDAR-only keyframe (its images absent, as in v0.x copies without camera files): every plausible
     # box is named from its LiDAR points alone; no masks, visibility from the calibrated cameras.
-    lidar_only = not any(sample.cameras[c].path.is_file() for c in channels)
+    lidar_only = not any(sample.cameras[c].path.exists() for c in channels)
     if lidar_only and wants_crops:
         from ovrecon.errors import InvalidValueError
 

@@ -184,13 +184,13 @@ def _with_sensor_files(scene_name: str, chosen: list, lidar_needed: bool) -> lis
 
     usable, skipped = [], []
     for sample in chosen:
-        has_images = any(image.path.is_file() for image in sample.cameras.values())
-        if not has_images and not sample.lidar.path.is_file():
+        has_images = any(image.path.exists() for image in sample.cameras.values())
+        if not has_images and not sample.lidar.path.exists():
             skipped.append((sample, "its LiDAR file and every camera image"))
-        elif lidar_needed and not sample.lidar.path.is_file():
+        elif lidar_needed and not sample.lidar.path.exists():
             skipped.append((sample, f"LiDAR file {sample.lidar.path} (give --boxes to label from images alone)"))
-        elif sample.lidar.path.is_file() and not all(sw.path.is_file() for sw in sample.sweeps):
-            usable.append(replace(sample, sweeps=tuple(sw for sw in sample.sweeps if sw.path.is_file())))
+        elif sample.lidar.path.exists() and not all(sw.path.exists() for sw in sample.sweeps):
+            usable.append(replace(sample, sweeps=tuple(sw for sw in sample.sweeps if sw.path.exists())))
         else:
             usable.append(sample)
     warn_skipped(log, "label", scene_name, skipped, len(chosen))
@@ -232,8 +232,8 @@ def label_scene(dataset, scene_name: str, run_root, config: LabelConfig = LabelC
     chosen = select_samples(scene, every, samples)
     chosen = _with_sensor_files(scene.name, chosen, lidar_needed=boxes is None)
     check_scene_names(scene, chosen)
-    check_camera_images([s for s in chosen if any(im.path.is_file() for im in s.cameras.values())])
-    check_lidar_files([s for s in chosen if s.lidar.path.is_file()], max(config.nsweeps, 1 if boxes is not None else _cluster_sweeps(cluster_config)))
+    check_camera_images([s for s in chosen if any(im.path.exists() for im in s.cameras.values())])
+    check_lidar_files([s for s in chosen if s.lidar.path.exists()], max(config.nsweeps, 1 if boxes is not None else _cluster_sweeps(cluster_config)))
     run.check_folders()
     subset = replace(scene, samples=tuple(chosen))
     if models is None:
