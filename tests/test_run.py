@@ -42,3 +42,11 @@ def test_corrupt_manifest(tmp_path):
     f.write_text("")
     with pytest.raises(RunDirectoryError, match="exists and is not a folder"):
         RunDirectory(f)
+
+
+def test_the_dataroot_is_recorded_absolute(tmp_path, monkeypatch):
+    """So `distill`, `evaluate` and `reconstruct` find the dataset from another working directory."""
+    monkeypatch.chdir(tmp_path)
+    run = RunDirectory(tmp_path / "run")
+    run.start(command="label", dataroot="data", scene="s")
+    assert run.read_manifest()["dataroot"] == str(tmp_path / "data")

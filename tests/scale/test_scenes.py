@@ -39,3 +39,16 @@ def test_official_split_keeps_its_scenes():
         select_scenes(AVAILABLE, "scene-0061", split="mini_val")
     with pytest.raises(ConfigError, match=r"--split 'trian': unknown split \(known: .*mini_train"):
         select_scenes(AVAILABLE, "all", split="trian")
+
+
+def test_a_scene_list_file_is_not_echoed(tmp_path):
+    """--scenes @/etc/passwd: the error says the file and how many names were unknown, three clipped."""
+    from ovrecon.scale.scenes import select_scenes
+
+    listing = tmp_path / "secrets.txt"
+    listing.write_text("".join(f"line-{i}-SECRET-{'y' * 40}\n" for i in range(40)) + "scene-1\n")
+    with pytest.raises(SceneNotFoundError) as info:
+        select_scenes(["scene-1"], f"@{listing}", dataroot="root")
+    message = str(info.value)
+    assert message.startswith(f"root: 40 of the 41 name(s) in {listing} are no scene of the dataset (first: 'line-0-SE...'")
+    assert "SECRET" not in message and message.count("line-") == 3 and "yyyy" not in message
