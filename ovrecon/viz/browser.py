@@ -163,12 +163,16 @@ class HeadlessPage:
     def wait_for(self, expression: str, timeout: float | None = None, interval: float = 0.1):
         """Poll a JavaScript expression until it is truthy; return its value or raise BrowserError."""
         deadline = time.monotonic() + (self.timeout if timeout is None else timeout)
+        error = ""
         while True:
-            value = self.evaluate(expression)
+            try:
+                value = self.evaluate(expression)
+            except BrowserError as exc:  # between documents (document.body is null while a page loads)
+                value, error = None, f" (last: {exc})"
             if value:
                 return value
             if time.monotonic() > deadline:
-                raise BrowserError(f"page: {expression!r} still false after {timeout or self.timeout:g} s")
+                raise BrowserError(f"page: {expression!r} still false after {timeout or self.timeout:g} s{error}")
             time.sleep(interval)
 
     def screenshot(self) -> bytes:

@@ -243,6 +243,31 @@ def _load_cloud(sample, sweeps: int):
         return None
 
 
+# viser draws an image node as a plane whose pixel columns run along the node's +x and whose rows
+# run down along its +y (the mesh is turned by pi about x, as OpenCV's image axes; client
+# ThreeAssets.tsx ViserImage), centred on the node. The BEV raster's row 0 is the front (+x) and
+# column 0 the left (+y), so the node's +x is ego -y, its +y ego -x and its +z ego -z.
+R_EGO_TEXTURE = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+BEV_TEXTURE_LIFT = 0.02  # metres above the ground, so the texture does not flicker against the grid
+
+
+def bev_texture_pose(T_ref_ego: np.ndarray) -> np.ndarray:
+    """Return the 4x4 pose (scene <- image node) that lays a BEV raster of keyframe ego frame on its ground."""
+    T_ego_node = np.eye(4)
+    T_ego_node[:3, :3] = R_EGO_TEXTURE
+    T_ego_node[2, 3] = BEV_TEXTURE_LIFT
+    return T_ref_ego @ T_ego_node
+
+
+def texture_pixel_to_scene(T_ref_ego: np.ndarray, rows: np.ndarray, cols: np.ndarray, size: int,
+                           side: float) -> np.ndarray:
+    """Return scene points [N, 3] where viser shows pixel centres (rows, cols) of a size x size BEV texture."""
+    px = side / size
+    local = np.stack([(np.asarray(cols, float) + 0.5) * px - side / 2, (np.asarray(rows, float) + 0.5) * px - side / 2,
+                      np.zeros(len(np.atleast_1d(rows)))], -1)
+    return _apply(bev_texture_pose(T_ref_ego), local)
+
+
 def _box_segments(boxes: list) -> tuple[np.ndarray, np.ndarray]:
     """Return line segments [B * 12, 2, 3] and their colours [B * 12, 2, 3] of (corners, rgb, text) boxes."""
     if not boxes:
@@ -270,9 +295,6 @@ class Viewer:
         s.set_up_direction("+z")
         s.add_grid("/ground_grid", width=2 * scene.grid_half_extent, height=2 * scene.grid_half_extent,
                    cell_size=10.0, plane="xy")
-        # The BEV raster's row 0 is the front (+x) and column 0 the left (+y): the image plane's
-        # +x (columns) runs along ego -y and its +y (up the rows) along ego +x, a yaw of -90 degrees.
-        R_tex = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
         for kf in scene.keyframes:
             key = f"kf_{kf.index:03d}"
             for j, (points, colours) in enumerate(kf.sweeps):
@@ -289,11 +311,11 @@ class Viewer:
                     name = f"/labels/{kind}/{key}/box_{k:03d}"
                     self.nodes[name] = s.add_label(name, text, position=corners[[0, 1, 4, 5]].mean(0) + (0, 0, 0.3))
             if kf.bev_rgba is not None:
-                R = kf.T_ref_ego[:3, :3] @ R_tex
                 name = f"/bev/{key}"
                 side = 2 * scene.grid_half_extent
+                T = bev_texture_pose(kf.T_ref_ego)
                 self.nodes[name] = s.add_image(name, kf.bev_rgba, side, side, format="png",
-                                               wxyz=matrix_to_quat(R), position=kf.T_ref_ego[:3, 3] + (0, 0, 0.02))
+                                               wxyz=matrix_to_quat(T[:3, :3]), position=T[:3, 3])
             for channel, fov, aspect, wxyz, position, image in kf.cameras:
                 name = f"/cameras/{key}/{channel}"
                 self.nodes[name] = s.add_camera_frustum(name, fov, aspect, scale=1.5, image=image, format="jpeg",

@@ -41,6 +41,21 @@ def test_load_scene_holds_every_kind_of_node(gt_run):
     assert np.linalg.eigvalsh(g["covariances"].astype(np.float64)).min() > 0
 
 
+def test_bev_texture_lies_under_its_boxes(gt_run):
+    """A BEV cell shown by viser's image plane sits at that cell's centre, moved into the scene frame."""
+    from ovrecon.geometry import BEVGrid
+    from ovrecon.viz.viewer import _apply, texture_pixel_to_scene
+
+    grid = BEVGrid()
+    rows, cols = np.array([0, 10, 199, 57]), np.array([0, 180, 3, 120])
+    x, y = grid.cell_to_xy(rows, cols)
+    for sample in gt_run.scene.samples[:2]:
+        T_ref_ego = gt_run.scene.samples[0].T_global_ego.inverse().matrix @ sample.T_global_ego.matrix
+        shown = texture_pixel_to_scene(T_ref_ego, rows, cols, grid.size, 2 * grid.half_extent)
+        expected = _apply(T_ref_ego, np.stack([x, y, np.full(len(x), 0.02)], -1))
+        np.testing.assert_allclose(shown, expected, atol=1e-9)
+
+
 def test_view_in_headless_chromium(gt_run, tmp_path):
     from PIL import Image
 
