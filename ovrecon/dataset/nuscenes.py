@@ -272,8 +272,9 @@ class NuScenesTables:
         annotations = []
         for ann in self.index.where("sample_annotation", "sample_token", token):
             try:
-                box_global = Box3D(np.asarray(ann["translation"], float), np.asarray(ann["size"], float),
-                                   np.asarray(ann["rotation"], float), "global")
+                center, wlh = schema.check_box(self.version_dir / "sample_annotation.json", _record(ann),
+                                               ann["translation"], ann["size"])
+                box_global = Box3D(center, wlh, np.asarray(ann["rotation"], float), "global")
             except KeyError as exc:
                 raise _bad(self.version_dir, "sample_annotation", ann, f"missing field {exc}") from None
             except (InvalidValueError, TypeError, ValueError) as exc:

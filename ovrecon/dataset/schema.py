@@ -53,7 +53,7 @@ KEYFRAME_TOLERANCE_US = 100_000
 __all__ = [
     "KEYFRAME_TOLERANCE_US", "MAX_FOCAL_PX", "MAX_IMAGE_SIDE", "MAX_MOUNT_OFFSET_M", "MAX_TRANSLATION_M",
     "MIN_FOCAL_PX", "MIN_IMAGE_SIDE", "TIMESTAMP_RANGE_US",
-    "bad_record", "check_image_file", "check_image_size", "check_intrinsics", "check_keyframe_timestamps",
+    "MAX_BOX_SIDE_M", "bad_record", "check_box", "check_image_file", "check_image_size", "check_intrinsics", "check_keyframe_timestamps",
     "check_pose", "check_timestamp_us", "check_transform", "check_unique_channels",
 ]
 
@@ -137,6 +137,22 @@ def check_transform(path: str | os.PathLike, record: str, field: str, matrix,
     _check_rotation(path, record, field, M[:3, :3])
     _check_translation(path, record, field, M[:3, 3], max_translation)
     return M
+
+
+MAX_BOX_SIDE_M = 1e3  # the longest nuScenes boxes (bendy buses, trailers) are about 20 m
+
+
+def check_box(path: str | os.PathLike, record: str, center, size, *, center_field: str = "translation",
+              size_field: str = "size") -> tuple[np.ndarray, np.ndarray]:
+    """Return a box's centre [3] and size [3] (float64) after checking them: finite, the centre within
+    `MAX_TRANSLATION_M`, each side in (0, `MAX_BOX_SIDE_M`] metres. The orientation is checked by the box itself.
+    """
+    c = _floats(path, record, center_field, center, (3,))
+    wlh = _floats(path, record, size_field, size, (3,))
+    _check_translation(path, record, center_field, c, MAX_TRANSLATION_M)
+    if not (wlh > 0).all() or wlh.max() > MAX_BOX_SIDE_M:
+        raise bad_record(path, record, size_field, f"box sides {wlh.tolist()} m must lie in (0, {MAX_BOX_SIDE_M:g}]")
+    return c, wlh
 
 
 def check_intrinsics(path: str | os.PathLike, record: str, field: str, K,
