@@ -296,6 +296,10 @@ CASES = [
          ("calibrated_sensor.json", "field 'camera_intrinsic'", "principal point")),
     Hard("intrinsic-focal-1e6", tiny_info(first("camera_intrinsic", [[1e6, 0, 800], [0, 1e6, 450], [0, 0, 1]], camera_calib),
                                           "calibrated_sensor"), 1, ("focal lengths must lie in [1, 100000] px",)),
+    Hard("annotation-centre-1e308", tiny_info(first("translation", [1e308, 0, 0]), "sample_annotation"), 1,
+         ("sample_annotation.json", "field 'translation'", "beyond the bound")),
+    Hard("annotation-side-1e5", tiny_info(first("size", [2, 4, 1e5]), "sample_annotation"), 1,
+         ("sample_annotation.json", "field 'size'", "must lie in (0, 1000]")),
     # 3. timestamps
     Hard("sample-timestamp-negative", tiny_info(first("timestamp", -5), "sample"), 1,
          ("sample.json", "field 'timestamp'", "not a time between 2000 and 2100")),
