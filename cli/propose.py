@@ -88,6 +88,10 @@ def propose(scene, dataroot, boxes, sweeps, config_path, out, force, as_json):
     check_scene_names(opened)
     run = RunDirectory(run_directory(out, opened.name, dataroot))
     run.check_folders()
+    if boxes is None:  # clustering reads the LiDAR: non-files and files above the budget fail before the first write
+        from ovrecon.dataset.lidar import check_lidar_files
+
+        check_lidar_files([s for s in opened.samples if s.lidar.path.exists()], config.nsweeps)
     with run.lock():
         summary = propose_scene(opened, run, config, boxes=boxes, dataroot=dataroot.resolve(), force=force,
                                 command=" ".join(click.get_os_args()) if hasattr(click, "get_os_args") else None)

@@ -148,12 +148,14 @@ def sparse(size):
     return make
 
 
-def label_with_lidar(make):
-    """`label` of data_samples' first keyframe whose LiDAR file is `make(path)` (in the workspace's own copy)."""
+def label_with_lidar(make, command="label"):
+    """`label` (or `propose`) of data_samples' first keyframe whose LiDAR file is `make(path)` (in the workspace's copy)."""
     def setup(ws, mp):
         root = ws.data_samples()
         make(root / "lidar.pcd.bin")
         edit_table(root, "sample_data", lambda rows: first("filename", "lidar.pcd.bin", first_keyframe(root))(rows))
+        if command == "propose":
+            return ["propose", SCENE, "--dataroot", root, "--out", ws.out]
         return label_ds()(ws, mp)
     return setup
 
@@ -330,6 +332,8 @@ CASES = [
     Hard("lidar-directory", tiny_lidar(lambda p: p.mkdir()), 1, ("LiDAR file is a folder",)),
     Hard("label-lidar-fifo", label_with_lidar(os.mkfifo), 1, ("lidar.pcd.bin", "FIFO"), "none"),
     Hard("label-lidar-sparse-2GB", label_with_lidar(sparse(2_000_000_000)), 1, ("lidar.pcd.bin", "above the budget"), "none"),
+    Hard("propose-lidar-dev-zero", label_with_lidar(lambda p: p.symlink_to("/dev/zero"), "propose"), 1,
+         ("lidar.pcd.bin", "character device"), "none"),
     # 6. PLY teachers: counts against the file size, values checked, naming the vertex
     Hard("teacher-nan-mean", teacher_ply(set_value("means", 3, np.nan)), 1,
          ("gaussians.ply", "vertex 3", "property 'x' is nan"), "labeled"),
