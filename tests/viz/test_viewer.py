@@ -139,3 +139,11 @@ def test_view_bad_run_is_one_line_and_starts_no_server(tmp_path, monkeypatch):
         lines = result.output.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("Error: ") and str(path) in lines[0]
     assert not started
+
+
+def test_label_reconstruct_and_distill_import_no_viz():
+    code = ("import sys; import ovrecon.cli.label, ovrecon.cli.reconstruct, ovrecon.cli.distill, ovrecon.cli.show, "
+            "ovrecon.cli.view, ovrecon.pipeline.label, ovrecon.evaluate; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('viser', 'matplotlib') or m.startswith('ovrecon.viz')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
