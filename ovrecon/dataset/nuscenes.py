@@ -226,8 +226,10 @@ class NuScenesTables:
         keyframes = dict(found)
         if LIDAR_CHANNEL not in keyframes:
             raise CorruptFileError(sd_json, f"sample {token} has no {LIDAR_CHANNEL} keyframe")
+        # The sensors ovrecon reads (LiDAR, cameras) must belong to this keyframe; radars are not read.
         schema.check_keyframe_timestamps(sample_json, _record(row), timestamp, {
-            channel: (f"sample_data.json {_record(sd)}", self._timestamp("sample_data", sd)) for channel, sd in found})
+            channel: (f"sample_data.json {_record(sd)}", self._timestamp("sample_data", sd)) for channel, sd in found
+            if channel == LIDAR_CHANNEL or not channel.startswith("RADAR")})
         lidar_sd = keyframes[LIDAR_CHANNEL]
         lidar = self._sweep(lidar_sd)
         T_global_ego = lidar.T_global_ego
