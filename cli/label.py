@@ -62,6 +62,9 @@ def _parse_classes(ctx, param, value):
 @click.option("--jobs", type=click.IntRange(1), default=1, show_default=True, help="Worker processes.")
 @click.option("--segmenter-option", "segmenter_options", multiple=True, callback=_parse_options,
               help="KEY=VALUE option of the segmenter (repeatable), e.g. iterations=3.")
+@click.option("--min-score", type=click.FloatRange(0.0, 1.0), default=None,
+              help="Label only proposals scoring at least this (default: the calibrated confidence's own threshold "
+                   "for clustered boxes, none for imported ones); proposals/ keep every box.")
 @click.option("--raster-rule", type=click.Choice(["centre", "polygon"]), default="centre", show_default=True,
               help="BEV cells of a box: centre = cell centre in the footprint; polygon = CVT's and GaussianLSS's "
                    "cv2.fillPoly on rounded vertices, boundary included.")
@@ -69,7 +72,7 @@ def _parse_classes(ctx, param, value):
 @scale_options
 @click.option("--dry-run", is_flag=True, help="With --scenes: print the plan (`ovrecon plan`) and stop.")
 def label(scene, dataroot, out, boxes, segmenter, sam_model, classifier, clip_model, vocab, classes, sweeps, every,
-          samples, batch_size, jobs, segmenter_options, raster_rule, force, dry_run, scale):
+          samples, batch_size, jobs, segmenter_options, min_score, raster_rule, force, dry_run, scale):
     """Label SCENE: proposals -> masks -> pruning -> open-vocabulary names -> BEV rasters.
 
     Without SCENE, the dataset's only scene (the bundled data_samples/ scene by default).
@@ -97,7 +100,7 @@ def label(scene, dataroot, out, boxes, segmenter, sam_model, classifier, clip_mo
         seg_options["model"] = sam_model
     config = LabelConfig(segmenter=segmenter, segmenter_options=seg_options, classifier=classifier,
                          classifier_options={"model": clip_model} if clip_model else {}, batch_size=batch_size,
-                         raster_rule=raster_rule)
+                         raster_rule=raster_rule, min_score=min_score)
     if scale["scenes"] is not None:
         from ovrecon.cli.many import label_many
 

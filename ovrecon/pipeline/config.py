@@ -61,6 +61,10 @@ class LabelConfig:
         raster_rule: how boxes become BEV cells: "centre" (default: a cell whose centre lies in
             the footprint) or "polygon" (CVT's and GaussianLSS's cv2.fillPoly on rounded
             vertices, boundary included); see `ovrecon.bev.rasterize`.
+        min_score: proposals scoring below it are not labeled (nor written to ``boxes/`` and the
+            BEV rasters; ``proposals/`` keep them). None (default): the threshold of the
+            confidence model that scored clustered proposals (`ovrecon.proposals.confidence`),
+            and no threshold for imported boxes, whose scores are their detector's.
     """
 
     segmenter: str = "grabcut"
@@ -75,6 +79,7 @@ class LabelConfig:
     prune: PruneConfig = field(default_factory=PruneConfig)
     min_visibility_points: int = 3
     raster_rule: str = "centre"
+    min_score: float | None = None
 
     def __post_init__(self):
         from ovrecon.bev.rasterize import RASTER_RULES
@@ -85,6 +90,8 @@ class LabelConfig:
             raise ConfigError(f"batch_size must be >= 1, got {self.batch_size}")
         if self.nsweeps < 1:
             raise ConfigError(f"nsweeps must be >= 1, got {self.nsweeps}")
+        if self.min_score is not None and not 0.0 <= float(self.min_score) <= 1.0:
+            raise ConfigError(f"min_score must lie in [0, 1], got {self.min_score}")
         if self.prompt_sweeps < 1:
             raise ConfigError(f"prompt_sweeps must be >= 1, got {self.prompt_sweeps}")
         if not 0 <= self.prune.min_area_ratio < self.prune.max_area_ratio:

@@ -20,7 +20,7 @@ log = logging.getLogger(__name__)
 
 _CELL = 1.0  # metres: grid cell of own_box_points' one pass over the cloud
 _MAX_CELLS = 1_000_000  # more (boxes over 1 km apart) and the grid is not allocated
-PRUNE_REASONS = ("implausible-size", "not-visible", "mask-too-small", "mask-too-large", "low-mask-score")
+PRUNE_REASONS = ("implausible-size", "low-confidence", "not-visible", "mask-too-small", "mask-too-large", "low-mask-score")
 
 
 def plausible_sizes(wlh: np.ndarray, mean: np.ndarray, std: np.ndarray, max_sigma: float) -> np.ndarray:
@@ -43,7 +43,8 @@ def own_box_points(sample, boxes, config: LabelConfig, points: np.ndarray, insid
     """
     own = [points[inside[i]] for i in range(len(boxes))]
     sparse = [i for i, p in enumerate(own) if len(p) < config.prompt_min_points]
-    if config.prompt_sweeps <= config.nsweeps or not sparse or not sample.lidar.path.exists():
+    lidar = getattr(sample, "lidar", None)  # None: a stand-in sample that only loads clouds
+    if config.prompt_sweeps <= config.nsweeps or not sparse or (lidar is not None and not lidar.path.exists()):
         return own
     cloud = sample.load_lidar(config.prompt_sweeps).xyz
     if len(cloud) <= len(points):
@@ -146,6 +147,10 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
         mean, std = vocab.size_priors()
         candidates = plausible_sizes(np.stack([b.wlh for b in boxes]), mean, std, config.prune.max_size_sigma)
     counts["implausible-size"] = int((~candidates).sum())
+    confident = np.array([p.score >= (config.min_score if config.min_score is not None
+                                      else (p.features or {}).get("confidence_threshold", 0.0)) for p in proposals], bool)
+    counts["low-confidence"] = int((candidates & ~confident).sum())
+    candidates &= confident
 
     # 1. Views with occlusion; keep each box's largest view (one 2D instance per 3D box).
     views_config = config.views.scaled(cameras[0].width) if cameras else config.views

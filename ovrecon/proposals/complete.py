@@ -31,7 +31,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -118,6 +118,15 @@ def suppress_overlaps(proposals: list[Proposal], max_iou: float, max_cover: floa
             drop = {id(q) for q, _ in conflicts}
             kept = [q for q in kept if id(q) not in drop] + [p]
     return sorted(kept, key=lambda p: (-p.score, -p.num_points))
+
+
+def _confidence_model(config: ClusterConfig):
+    """The confidence model `config.confidence` names (`ovrecon.proposals.confidence`), or None for raw scores."""
+    if config.confidence == "raw":
+        return None
+    from ovrecon.proposals.confidence import load_confidence
+
+    return load_confidence(None if config.confidence == "shipped" else config.confidence)
 
 
 def _static_speed_bound(det: Detection, config: ClusterConfig) -> float:
@@ -260,13 +269,19 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
             if summary.moving:
                 velocity = tuple(float(v) for v in _velocity_in_ego(samples[k], summary.velocity))
             features = {**summary.features.to_dict(), "axis_known": summary.axis_known,
+                        "object_posterior": round(1.0 - p_bg, 6), "raw_score": round(score, 6),
                         "class_posterior": {name: round(float(v), 6)
                                             for name, v in zip(vocab.names, scores.posterior[n, :-1])}}
             out[samples[k].token].append(Proposal(box, score, source, num_points, velocity=velocity,
                                                   track_id=track.id, features=features))
             kept += 1
         counts["kept_tracks"] += bool(kept)
+    calibrated = _confidence_model(config)
     for token in out:
+        if calibrated is not None and out[token]:
+            out[token] = [replace(p, score=round(float(c), 6),
+                                  features={**p.features, "confidence_threshold": calibrated.threshold})
+                          for p, c in zip(out[token], calibrated.score(out[token]))]
         kept_boxes = suppress_overlaps(out[token], completion.nms_iou, completion.nms_cover)
         counts["suppressed"] += len(out[token]) - len(kept_boxes)
         out[token] = kept_boxes

@@ -135,7 +135,10 @@ class ClusterConfig:
             one side otherwise gets a sliver box that the area filter drops (0 disables). 0.5
             (measured): 0.5 x 0.5 m just passes UNION's 0.25 m^2 area filter; pedestrian BEV IoU
             on data_samples 2.2 % at 0.4 -> 10.8 %, real keyframe 3.6 -> 7.3 %.
-        score_points: the score is min(1, num_points / score_points).
+        score_points: the raw score is (1 - background posterior) x min(1, num_points / score_points).
+        confidence: "shipped" (default: each clustered box's score is the calibrated confidence of
+            `ovrecon.proposals.confidence`, fitted on synthetic scenes and the real fixtures), "raw"
+            (the raw score above), or the path of another confidence model file.
         seed: random seed of RANSAC and subsampling (results are deterministic).
         backend: "auto" (Open3D when importable, else scikit-learn), "open3d" or "sklearn".
     """
@@ -209,6 +212,7 @@ class ClusterConfig:
     motion_edge_max_length: float = 20.0
     min_extent: float = 0.5
     score_points: float = 100.0
+    confidence: str = "shipped"
     seed: int = 0
     backend: str = "auto"
 

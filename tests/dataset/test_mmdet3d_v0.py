@@ -178,5 +178,7 @@ def test_propose_and_evaluate_score_the_lidar_keyframe_and_label_runs_on_the_cam
     result = runner.invoke(cli, ["label", SCENE, "--dataroot", str(INFOS), "--boxes", str(INFOS), "--segmenter", "box",
                                  "--out", str(tmp_path / "l")])
     assert result.exit_code == 0, result.output
-    assert [p.stem for p in (tmp_path / "l" / "boxes").glob("*.json")] == [CAMERA_TOKEN]
+    # the camera keyframe from its images, the LiDAR one from its points alone (no masks)
+    assert sorted(p.stem for p in (tmp_path / "l" / "boxes").glob("*.json")) == [CAMERA_TOKEN, LIDAR_TOKEN]
     assert len(list((tmp_path / "l" / "masks" / CAMERA_TOKEN).glob("CAM_*.png"))) == 6
+    assert not (tmp_path / "l" / "masks" / LIDAR_TOKEN).exists()
