@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ovrecon.errors import CorruptFileError, MissingFileError
+from ovrecon.errors import CorruptFileError
 from ovrecon.geometry import PointCloud, RigidTransform
 
 if TYPE_CHECKING:

@@ -53,7 +53,7 @@ KEYFRAME_TOLERANCE_US = 100_000
 __all__ = [
     "KEYFRAME_TOLERANCE_US", "MAX_FOCAL_PX", "MAX_IMAGE_SIDE", "MAX_MOUNT_OFFSET_M", "MAX_TRANSLATION_M",
     "MIN_FOCAL_PX", "MIN_IMAGE_SIDE", "TIMESTAMP_RANGE_US",
-    "MAX_BOX_SIDE_M", "bad_record", "check_box", "check_image_file", "check_image_size", "check_intrinsics", "check_keyframe_timestamps",
+    "MAX_BOX_SIDE_M", "as_corrupt", "bad_record", "check_box", "check_image_file", "check_image_size", "check_intrinsics", "check_keyframe_timestamps",
     "check_pose", "check_timestamp_us", "check_transform", "check_unique_channels",
 ]
 
@@ -273,7 +273,11 @@ def check_image_file(image_path: str | os.PathLike, width: int, height: int, rec
 
 
 def as_corrupt(exc: Exception, path, record: str) -> DatasetError:
-    """Return a `CorruptFileError` for an error a value raised inside a record (OverflowError, RecursionError...)."""
+    """Return a one-line `CorruptFileError` for an error a value raised inside a record (OverflowError, RecursionError...).
+
+    For a reader's ``except (OverflowError, RecursionError, TypeError, ValueError) as exc: raise
+    as_corrupt(exc, path, f"data_list[{i}]") from None``; an ovrecon error passes through unchanged.
+    """
     if isinstance(exc, DatasetError):
         return exc
     if isinstance(exc, RecursionError):

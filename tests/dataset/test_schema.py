@@ -141,3 +141,11 @@ def test_only_the_header_is_read(tmp_path, monkeypatch):
     monkeypatch.setattr(Image.Image, "load", lambda self, *a: calls.append(1) or real(self, *a))
     schema.check_image_file(path, 64, 32)
     assert not calls
+
+
+def test_as_corrupt_names_the_record():
+    assert str(schema.as_corrupt(RecursionError(), P, "data_list[3]")) == "table.json: data_list[3]: values nested too deeply"
+    error = schema.as_corrupt(OverflowError("int too large\nto convert"), P, "row t")
+    assert str(error) == "table.json: row t: malformed value (OverflowError: int too large to convert)"
+    kept = CorruptFileError("other.json", "x")
+    assert schema.as_corrupt(kept, P, "row t") is kept
