@@ -79,8 +79,10 @@ def test_numpy_pickle_is_allowed(tmp_path):
     assert back["b"] == 2.5 and back["c"] == [1, "x", (2, 3)]
 
 
-def test_old_style_infos_are_refused(tmp_path):
+def test_v0_infos_are_read_and_other_layouts_refused(tmp_path):
     path = tmp_path / "v0.pkl"
     path.write_bytes(pickle.dumps({"infos": [], "metadata": {}}))
-    with pytest.raises(CorruptFileError, match="no 'data_list'"):
+    assert open_dataset(path).scenes() == []  # an empty v0.x file: no keyframe, no scene
+    path.write_bytes(pickle.dumps({"frames": []}))
+    with pytest.raises(CorruptFileError, match="expected 'data_list' \\(v1.x\\) or 'infos' \\(v0.x\\)"):
         open_dataset(path)

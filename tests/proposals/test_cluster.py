@@ -220,3 +220,53 @@ def test_kerb_between_finds_a_step_and_not_a_grade():
     assert not kerb_between(kerb, origin, target, 6.0, 0.10, 0.6)  # the step lies past the object's near face
     assert not kerb_between(kerb, origin, np.array([0.0, 30.0]), 28.0, 0.10, 0.6)  # another direction: no ground
     assert not kerb_between(None, origin, target, 28.0, 0.10, 0.6)
+
+
+def _column(rng, x, y, top, n=20, radius=0.18):
+    """Returns of one upright object (a person, a pole) standing at (x, y): heights up to `top`."""
+    h = rng.uniform(0.2, top, n)
+    h[0] = top
+    a = rng.uniform(0, 2 * np.pi, n)
+    return np.c_[x + radius * np.cos(a), y + radius * np.sin(a) * 0.5, h]
+
+
+@pytest.mark.parametrize("case, parts", [
+    ("two people 0.6 m apart", 2),
+    ("one person", 1),
+    ("a van's rear face", 1),
+    ("a cyclist (rider and front wheel)", 1),
+    ("a barrier", 1),
+])
+def test_split_person_pairs_tells_two_people_by_their_shape(case, parts):
+    from ovrecon.proposals.cluster import split_person_pairs
+
+    rng = np.random.default_rng(7)
+    if case == "two people 0.6 m apart":
+        pts = np.r_[_column(rng, 10.0, 0.0, 1.75), _column(rng, 10.0, 0.6, 1.65)]
+    elif case == "one person":
+        pts = _column(rng, 10.0, 0.0, 1.8, n=30)
+    elif case == "a van's rear face":  # returns over 1.9 m at one height, thinned in the middle by the ring spacing
+        y = np.r_[rng.uniform(-0.95, -0.2, 14), [-0.05, 0.05], rng.uniform(0.2, 0.95, 14)]
+        pts = np.c_[np.full(len(y), 10.0), y, rng.uniform(1.5, 1.9, len(y))]
+        pts[[14, 15], 2] = 1.8  # the roof edge's returns run on across the thin stretch
+    elif case == "a cyclist (rider and front wheel)":
+        wheel = _column(rng, 10.0, 0.9, 0.7, n=12)
+        pts = np.r_[_column(rng, 10.0, 0.0, 1.7), wheel]
+    else:
+        y = rng.uniform(-1.2, 1.2, 40)
+        pts = np.c_[np.full(40, 10.0) + rng.normal(0, 0.05, 40), y, rng.uniform(0.1, 1.0, 40)]
+    members = np.arange(len(pts))
+    pieces = split_person_pairs(members, pts[:, :2], pts[:, 2], ClusterConfig())
+    assert len(pieces) == parts, case
+    assert sorted(np.concatenate(pieces).tolist()) == members.tolist()
+    if parts == 2:
+        assert {len(p) for p in pieces} == {20}
+
+
+def test_split_person_pairs_is_disabled_by_a_zero_length():
+    from ovrecon.proposals.cluster import split_person_pairs
+
+    rng = np.random.default_rng(7)
+    pts = np.r_[_column(rng, 10.0, 0.0, 1.75), _column(rng, 10.0, 0.6, 1.65)]
+    config = ClusterConfig().replace(person_pair_length=(0.0, 2.6))
+    assert len(split_person_pairs(np.arange(40), pts[:, :2], pts[:, 2], config)) == 1

@@ -552,7 +552,8 @@ CASES = [
     Case("version-dir-unreadable", version_dir_unreadable, 1, ("Permission denied",)),
     # 4. malformed pickles
     Case("pickle-not-a-pickle", pickle_bytes(b"\x00\x01garbage"), 1, ("not a readable pickle",), "none"),
-    Case("pickle-not-a-dict", pickle_info(content=[1, 2, 3]), 1, ("no 'data_list'",), "none"),
+    Case("pickle-not-a-dict", pickle_info(content=[1, 2, 3]), 1, ("expected 'data_list' (v1.x) or 'infos' (v0.x), got list",),
+         "none"),
     Case("pickle-data-list-not-list", pickle_info(content={"data_list": {"a": 1}}), 1,
          ("data_list: expected a list",), "none"),
     Case("pickle-info-not-dict", pickle_info(content={"data_list": [1]}), 1, ("data_list[0]: expected a dict",), "none"),
