@@ -67,6 +67,23 @@ def relabel_with_gt(run: Path, dataroot: str) -> dict:
     return evaluate_samples(samples)
 
 
+def label_ablated(root: str, run: Path, sweeps: int, ablate: set) -> None:
+    """Label as `ovrecon label --sweeps N` does, in-process, with the `ablate` stages switched off."""
+    from ovrecon.dataset import open_dataset
+    from ovrecon.pipeline.config import LabelConfig
+    from ovrecon.pipeline.scene import label_scene
+    from ovrecon.proposals.config import ClusterConfig
+
+    cluster = ClusterConfig(nsweeps=sweeps)
+    if "confidence" in ablate:
+        cluster = cluster.replace(confidence="raw")
+    if "person-pairs" in ablate:
+        cluster = cluster.replace(person_pair_length=(0.0, cluster.person_pair_length[1]))
+    dataset = open_dataset(root)
+    label_scene(dataset, dataset.default_scene(), run, LabelConfig(min_score=0.0 if "confidence" in ablate else None),
+                cluster_config=cluster, force=True)
+
+
 def summary(report: dict) -> dict:
     v = report["boxes"]["vehicle"]["iou>=0.3"]
     ratio = report["statistics"]["ratio"]
@@ -89,7 +106,13 @@ def main(argv=None) -> int:
     parser.add_argument("--sweeps", type=int, default=10,
                         help="LiDAR reads per keyframe to cluster (label --sweeps): 3 reads the 10-sweep "
                              "datasets as data_samples is recorded (the keyframe and 2 sweeps, 0.1 s).")
+    parser.add_argument("--ablate", default="", help="Comma-separated stages to switch off, labeling in-process: "
+                        "confidence (raw clustering scores, no min_score), person-pairs (no split of two people).")
     args = parser.parse_args(argv)
+    ablate = {a.strip() for a in args.ablate.split(",") if a.strip()}
+    unknown = ablate - {"confidence", "person-pairs"}
+    if unknown:
+        parser.error(f"--ablate: unknown stage(s) {sorted(unknown)}")
     work = Path(args.work or tempfile.mkdtemp(prefix="ovrecon-quality-"))
     work.mkdir(parents=True, exist_ok=True)
     datasets = []
@@ -105,9 +128,13 @@ def main(argv=None) -> int:
         datasets.append(("data_samples", str(ROOT / "data_samples")))
     rows = {}
     for name, root in datasets:
-        run = work / ("run-" + name.replace(" ", "") + ("" if args.sweeps == 10 else f"-sweeps{args.sweeps}"))
+        run = work / ("run-" + name.replace(" ", "") + ("" if args.sweeps == 10 else f"-sweeps{args.sweeps}")
+                      + "".join(f"-no-{a}" for a in sorted(ablate)))
         t0 = time.perf_counter()
-        ovrecon("label", "--dataroot", root, "--out", str(run), "--force", "--sweeps", str(args.sweeps))
+        if ablate:
+            label_ablated(root, run, args.sweeps, ablate)
+        else:
+            ovrecon("label", "--dataroot", root, "--out", str(run), "--force", "--sweeps", str(args.sweeps))
         seconds = time.perf_counter() - t0
         report = json.loads((run / "report.json").read_text())
         rows[name] = {"default": summary(report), "gt_labels": summary(relabel_with_gt(run, root)),

@@ -247,8 +247,12 @@ class MMDet3DInfos(InfoScenes):
 
         annotations = []
         for j, inst in enumerate(info.get("instances") or []):
+            box = np.asarray(inst["bbox_3d"], float)
+            if box.shape[:1] == (7,) or box.shape[:1] == (9,):
+                schema.check_box(self.path, f"{record}.instances[{j}]", box[:3], box[3:6], center_field="bbox_3d",
+                                 size_field="bbox_3d")
             try:
-                box_lidar = Box3D.from_mmdet3d(np.asarray(inst["bbox_3d"], float), "lidar")
+                box_lidar = Box3D.from_mmdet3d(box, "lidar")
             except InvalidValueError as exc:
                 raise CorruptFileError(self.path, f"{record}.instances[{j}]: {exc}") from None
             label = int(inst.get("bbox_label_3d", inst.get("bbox_label", -1)))

@@ -140,6 +140,8 @@ class MMDet3DInfosV0(InfoScenes):
             raise schema.bad_record(self.path, record, "num_lidar_pts", f"expected {n} counts and {n} x 2 velocities")
         out = []
         for j, (box, name) in enumerate(zip(boxes, names)):
+            schema.check_box(self.path, f"{record}.gt_boxes[{j}]", box[:3], box[3:6], center_field="xyz",
+                             size_field="size")
             x, y, z, a, b, h, yaw = box[:7]
             lwh_yaw = [x, y, z, b, a, h, -yaw - np.pi / 2] if self.legacy_boxes else [x, y, z, a, b, h, yaw]
             try:

@@ -182,3 +182,9 @@ def test_propose_and_evaluate_score_the_lidar_keyframe_and_label_runs_on_the_cam
     assert sorted(p.stem for p in (tmp_path / "l" / "boxes").glob("*.json")) == [CAMERA_TOKEN, LIDAR_TOKEN]
     assert len(list((tmp_path / "l" / "masks" / CAMERA_TOKEN).glob("CAM_*.png"))) == 6
     assert not (tmp_path / "l" / "masks" / LIDAR_TOKEN).exists()
+
+
+def test_absurd_gt_boxes_are_refused_naming_the_box(tmp_path):
+    path = _write_v0(tmp_path, boxes=np.array([[1e9, 0.0, 0.0, 2.0, 4.0, 1.5, 0.0]]))
+    with pytest.raises(CorruptFileError, match=r"infos\[0\]\.gt_boxes\[0\]: field 'xyz'"):
+        open_dataset(path).scene("log-a-0")
