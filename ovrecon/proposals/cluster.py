@@ -483,6 +483,57 @@ def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: f
     return [members]
 
 
+def split_person_pairs(members: np.ndarray, xy: np.ndarray, height: np.ndarray,
+                       config: ClusterConfig) -> list[np.ndarray]:
+    """Return `members` split in two where they are two people standing close together, else ``[members]``.
+
+    Two people side by side closer than DBSCAN's eps, with no empty 0.3 m between them
+    (`split_at_gaps`), make one cluster of one person's width and two people's length. Such a
+    cluster is told by its shape alone: along its principal axis it is `person_pair_length`
+    long (0.7-2.6 m) and at most `person_pair_width` across, and its returns, binned at 0.1 m
+    along that axis, rise to a person's height (`person_pair_top`) on both sides of a thin stretch
+    where the bins hold at most `person_pair_valley` of the lower side's peak and the skyline dips by
+    `person_pair_dip` below the lower head (a car's or van's face runs on at one height). A single walker's
+    legs and torso leave no such stretch that rises to full height on both sides; a cyclist's
+    front wheel does not reach a person's height; a barrier or bench is too low throughout.
+    """
+    lo_len, hi_len = config.person_pair_length
+    if lo_len <= 0 or len(members) < 8:
+        return [members]
+    t, across = principal_frame(xy)
+    length, width = float(np.ptp(t)), float(np.ptp(across))
+    top = float(height.max())
+    if not (lo_len <= length <= hi_len) or width > config.person_pair_width or not (
+            config.person_pair_top <= top <= config.max_person_top):
+        return [members]
+    step = 0.1
+    bins = np.floor((t - t.min()) / step).astype(np.int64)
+    counts = np.bincount(bins)
+    tops = np.full(len(counts), -np.inf)
+    np.maximum.at(tops, bins, height)
+    best, cut = None, None
+    for k in range(3, len(counts) - 3):  # each side at least 0.3 m long
+        left, right = counts[:k], counts[k:]
+        valley = counts[max(k - 1, 0):k + 1].min()
+        peak = min(left.max(), right.max())
+        if valley > config.person_pair_valley * peak:
+            continue
+        side_top = min(tops[:k].max(), tops[k:].max())
+        if side_top < config.person_pair_top:
+            continue
+        if tops[max(k - 1, 0):k + 1].max() > side_top - config.person_pair_dip:
+            continue  # the skyline runs on across the stretch: one object's face (a van's rear), not two heads
+        if left.sum() < 6 or right.sum() < 6:
+            continue
+        ratio = valley / max(peak, 1)
+        if best is None or ratio < best:
+            best, cut = ratio, k
+    if cut is None:
+        return [members]
+    side = bins < cut
+    return [members[side], members[~side]]
+
+
 def _gaps(empty: np.ndarray, need: int) -> list[tuple[int, int]]:
     """Return (first, past-last) bins of each run of at least `need` True values in `empty`."""
     edges = np.diff(np.r_[0, empty.astype(np.int8), 0])
@@ -871,8 +922,10 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
             for part in split_at_steps(piece, moved[piece, :2], height[piece], config.split_step,
                                        config.split_step_length):
                 parts, under = split_overhangs(part, moved[part], height[part], config)
-                groups += parts
-                overhung += under
+                for piece2, u in zip(parts, under):
+                    people = split_person_pairs(piece2, moved[piece2, :2], height[piece2], config)
+                    groups += people
+                    overhung += [u] * len(people)
     if sensor_xyz is not None:
         under_groups = [g for g, u in zip(groups, overhung) if u]
         plain = join_across_hoods([g for g, u in zip(groups, overhung) if not u], moved, height,

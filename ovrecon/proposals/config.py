@@ -62,6 +62,12 @@ class ClusterConfig:
         split_gap: a cluster is split where its points leave an empty stretch this long (m) along
             its long axis (DBSCAN chains parked cars and pedestrians side by side; 0 disables).
         split_min_length: only clusters at least this long (m) are split.
+        person_pair_length, person_pair_width, person_pair_top, max_person_top, person_pair_valley, person_pair_dip:
+            two people side by side in one cluster are split (`split_person_pairs`): a cluster
+            person_pair_length (min, max) long and at most person_pair_width across, rising to at
+            least person_pair_top (and at most max_person_top) m on both sides of a stretch whose
+            0.1 m bins hold at most person_pair_valley of the lower side's peak and whose skyline dips
+            person_pair_dip m below the lower head (length 0 disables).
         split_link_step, split_link_range: a gap that two consecutive object returns of one ring
             of the keyframe's sweep span (at most `split_link_step` degrees apart, ranges within
             `split_link_range` m) is the scan's spacing, not a gap, unless a beam between them saw
@@ -176,6 +182,12 @@ class ClusterConfig:
     max_aspect: float = 8.0
     min_area: float = 0.25
     split_gap: float = 0.3
+    person_pair_length: tuple[float, float] = (0.7, 2.6)
+    person_pair_width: float = 0.9
+    person_pair_top: float = 1.3
+    max_person_top: float = 2.2
+    person_pair_valley: float = 0.35
+    person_pair_dip: float = 0.25
     split_min_length: float = 1.0
     split_link_step: float = 1.0
     split_link_range: float = 1.0
