@@ -52,6 +52,16 @@ class InfoScenes:
         self.max_sweeps = max_sweeps
         self.entries: list[dict] = []
 
+    def _content(self, content: dict | None, header: str) -> tuple[dict, dict]:
+        """Return the pickle's top-level dict (read here unless given) and its `header` dict (metainfo, metadata)."""
+        content = load_info_pickle(self.path) if content is None else content
+        if not isinstance(content, dict) or self.entries_key not in content:
+            raise CorruptFileError(self.path, f"not an {self.layout} info file (no '{self.entries_key}')")
+        meta = content.get(header, {})
+        if not isinstance(meta, dict):
+            raise CorruptFileError(self.path, f"{header}: expected a dict, got {type(meta).__name__}")
+        return content, meta
+
     def _check_entries(self, entries) -> list[dict]:
         key = self.entries_key
         if not isinstance(entries, list):
@@ -184,12 +194,7 @@ class MMDet3DInfos(InfoScenes):
 
     def __init__(self, path: str | Path, max_sweeps: int = 10, content: dict | None = None):
         super().__init__(path, max_sweeps)
-        content = load_info_pickle(self.path) if content is None else content
-        if not isinstance(content, dict) or "data_list" not in content:
-            raise CorruptFileError(self.path, "not an mmdet3d v1.x info file (no 'data_list')")
-        self.metainfo = content.get("metainfo", {})
-        if not isinstance(self.metainfo, dict):
-            raise CorruptFileError(self.path, f"metainfo: expected a dict, got {type(self.metainfo).__name__}")
+        content, self.metainfo = self._content(content, "metainfo")
         categories = self.metainfo.get("categories", {})
         try:
             self.class_names = {int(v): str(k) for k, v in dict(categories).items()}

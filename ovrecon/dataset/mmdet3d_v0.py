@@ -46,12 +46,7 @@ class MMDet3DInfosV0(InfoScenes):
 
     def __init__(self, path: str | Path, max_sweeps: int = 10, content: dict | None = None):
         super().__init__(path, max_sweeps)
-        content = load_info_pickle(self.path) if content is None else content
-        if not isinstance(content, dict) or "infos" not in content:
-            raise CorruptFileError(self.path, "not an mmdet3d v0.x info file (no 'infos')")
-        metadata = content.get("metadata", {})
-        if not isinstance(metadata, dict):
-            raise CorruptFileError(self.path, f"metadata: expected a dict, got {type(metadata).__name__}")
+        content, metadata = self._content(content, "metadata")
         self.version = str(metadata.get("version", ""))
         self.entries = self._check_entries(content["infos"])
         self.legacy_boxes = self._legacy_boxes()

@@ -15,7 +15,6 @@ from ovrecon.dataset import open_dataset
 from ovrecon.dataset.mmdet3d_v0 import MMDet3DInfosV0, open_info_pickle
 from ovrecon.dataset.model import missing_sensor_files
 from ovrecon.errors import CorruptFileError
-from ovrecon.geometry import RigidTransform
 
 FIXTURE = Path(__file__).resolve().parents[2].parent / "shared" / "fixtures" / "nuscenes-scene-0103"
 INFOS = FIXTURE / "nuscenes_infos_val.pkl"

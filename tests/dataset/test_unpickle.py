@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pickle
-import resource
 import struct
 import subprocess
 import sys
