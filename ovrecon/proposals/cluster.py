@@ -446,7 +446,7 @@ def edge_velocity(points: np.ndarray, sweep_of: np.ndarray, sweeps: np.ndarray, 
 
 
 def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: float,
-                  links: np.ndarray | None = None) -> list[np.ndarray]:
+                  links: np.ndarray | None = None, rectangle_sides: bool = False) -> list[np.ndarray]:
     """Return `members` split where their points leave an empty stretch of at least `gap` along or across their long axis.
 
     DBSCAN chains objects whose points come closer than its eps: cars parked bumper to bumper,
@@ -459,13 +459,25 @@ def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: f
     `links` [L, 2] are index pairs into `members` of consecutive returns of one laser ring
     (`ring_links`): a run that a link spans is the scan's own spacing, not empty space (a car's
     side at 20 m seen at a grazing angle shows 0.3-0.4 m between the returns of one sweep).
+
+    With `rectangle_sides`, the sides of the cluster's best-fitting rectangle (closeness fit at 2
+    deg on at most 400 points) are scanned too: cars parked nose-in 0.5 m apart merge into one
+    squarish cluster whose principal axes run diagonally across the gaps, while the rectangle's
+    sides run along the row and meet each gap square on.
     """
     if gap <= 0 or len(members) < 4:
         return [members]
     step = 0.1
     need = int(np.ceil(gap / step))
     links = np.zeros((0, 2), np.int64) if links is None else np.asarray(links, np.int64).reshape(-1, 2)
-    for t in principal_frame(xy):
+    directions = list(principal_frame(xy))
+    if rectangle_sides and len(xy) >= 8:
+        # the sides of the best-fitting rectangle: a merged row of cars fits one whose sides run along the row
+        search = xy if len(xy) <= 400 else xy[np.linspace(0, len(xy) - 1, 400).astype(np.int64)]
+        yaw = fit_box_closeness(search, 2.0).yaw
+        c, s_ = np.cos(yaw), np.sin(yaw)
+        directions += [xy @ np.array([c, s_]), xy @ np.array([-s_, c])]
+    for t in directions:
         if np.ptp(t) < min_length:
             continue
         bins = np.floor((t - t.min()) / step).astype(np.int64)
@@ -478,8 +490,8 @@ def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: f
             left = bins < (start + end) / 2
             local = np.cumsum(left) - 1, np.cumsum(~left) - 1
             side = left[links[:, 0]]
-            return (split_at_gaps(members[left], xy[left], gap, min_length, local[0][links[side]])
-                    + split_at_gaps(members[~left], xy[~left], gap, min_length, local[1][links[~side]]))
+            return (split_at_gaps(members[left], xy[left], gap, min_length, local[0][links[side]], rectangle_sides)
+                    + split_at_gaps(members[~left], xy[~left], gap, min_length, local[1][links[~side]], rectangle_sides))
     return [members]
 
 
@@ -904,7 +916,10 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
             if velocity.any():
                 moved[members, :2] += velocity[None] * pre.time_lag[members, None]
                 velocity_of[members] = velocity
-        pieces = split_at_gaps(members, moved[members, :2], config.split_gap, config.split_min_length, member_links)
+        # a row of parked cars is no taller than its tallest van: only such clusters search the rectangle's sides
+        row_like = float(height[members].max()) <= config.row_max_top
+        pieces = split_at_gaps(members, moved[members, :2], config.split_gap, config.split_min_length, member_links,
+                               row_like)
         if moving_sweeps and not velocity_of[members[0]].any() and len(pieces) > 1:
             # A car passing a parked one smears into it; apart, its ends may show its motion.
             again = []

@@ -62,6 +62,9 @@ class ClusterConfig:
         split_gap: a cluster is split where its points leave an empty stretch this long (m) along
             its long axis (DBSCAN chains parked cars and pedestrians side by side; 0 disables).
         split_min_length: only clusters at least this long (m) are split.
+        row_max_top: clusters no taller than this (m; a row of parked cars, vans included) are also
+            split at gaps along the sides of their best-fitting rectangle (`split_at_gaps`): cars parked
+            nose-in 0.5 m apart merge into one squarish cluster whose principal axes cross the gaps.
         person_pair_length, person_pair_width, person_pair_top, max_person_top, person_pair_valley, person_pair_dip:
             two people side by side in one cluster are split (`split_person_pairs`): a cluster
             person_pair_length (min, max) long and at most person_pair_width across, rising to at
@@ -182,6 +185,7 @@ class ClusterConfig:
     max_aspect: float = 8.0
     min_area: float = 0.25
     split_gap: float = 0.3
+    row_max_top: float = 2.6
     person_pair_length: tuple[float, float] = (0.7, 2.6)
     person_pair_width: float = 0.9
     person_pair_top: float = 1.3

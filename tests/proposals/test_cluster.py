@@ -270,3 +270,13 @@ def test_split_person_pairs_is_disabled_by_a_zero_length():
     pts = np.r_[_column(rng, 10.0, 0.0, 1.75), _column(rng, 10.0, 0.6, 1.65)]
     config = ClusterConfig().replace(person_pair_length=(0.0, 2.6))
     assert len(split_person_pairs(np.arange(40), pts[:, :2], pts[:, 2], config)) == 1
+
+
+@pytest.mark.parametrize("row_max_top, found", [(2.6, 6), (0.0, 2)])
+def test_a_row_of_cars_parked_nose_in_is_split_along_its_rectangle(row_max_top, found):
+    """Six cars nose-in 0.5 m apart at 14 m: their merged clusters are squarish, their principal axes diagonal."""
+    from ovrecon.evaluate import bev_box_iou
+
+    boxes = [Box3D.from_yaw([14.0, -6 + k * 2.4, 0.85], [1.9, 4.6, 1.7], 0.0, "ego") for k in range(6)]
+    proposals = propose_from_points(scene_points(boxes, seed=1), ClusterConfig(nsweeps=1, row_max_top=row_max_top))
+    assert sum(any(bev_box_iou(p.box, b) >= 0.3 for p in proposals) for b in boxes) == found
