@@ -133,3 +133,41 @@ def test_the_unchanged_tables_open(tiny_tables):
     """The fuzzed copies start from a dataset that opens (so a mutation, not the copy, makes any error)."""
     template, tables = tiny_tables
     assert _with_tables(template, tables, lambda vdir: None) == 3
+
+
+def _valid_v0_pickle() -> bytes:
+    """A one-keyframe v0.x info pickle with numpy arrays, as BEVDet-style converters write it (protocol 2)."""
+    import numpy as np
+
+    q = [1.0, 0.0, 0.0, 0.0]
+    cam = {"data_path": "samples/CAM_FRONT/a.jpg", "type": "CAM_FRONT", "sensor2ego_translation": [1.7, 0.0, 1.5],
+           "sensor2ego_rotation": [0.5, -0.5, 0.5, -0.5], "ego2global_translation": [600.0, 1600.0, 0.0],
+           "ego2global_rotation": q, "timestamp": 1_533_151_612_362_404,
+           "cam_intrinsic": np.array([[1266.0, 0.0, 816.0], [0.0, 1266.0, 491.0], [0.0, 0.0, 1.0]])}
+    info = {"token": "t0", "timestamp": 1_533_151_612_397_179, "lidar_path": "samples/LIDAR_TOP/log__LIDAR_TOP__1.pcd.bin",
+            "lidar2ego_translation": [1.0, 0.0, 1.8], "lidar2ego_rotation": q, "ego2global_translation": [600.0, 1600.0, 0.0],
+            "ego2global_rotation": q, "sweeps": [], "cams": {"CAM_FRONT": cam},
+            "gt_boxes": np.array([[10.0, 0.0, 0.0, 2.0, 4.0, 1.5, 0.0], [5.0, 3.0, 0.0, 0.6, 0.7, 1.8, 1.0]]),
+            "gt_names": np.array(["car", "pedestrian"]), "gt_velocity": np.zeros((2, 2)),
+            "num_lidar_pts": np.array([50, 12]), "valid_flag": np.array([True, True])}
+    return pickle.dumps({"infos": [info], "metadata": {"version": "v1.0-mini"}}, protocol=2)
+
+
+VALID_V0 = _valid_v0_pickle()
+
+
+@FUZZ
+@given(flips=st.lists(st.tuples(st.integers(0, len(VALID_V0) - 1), st.integers(0, 255)), min_size=1, max_size=8),
+       cut=st.none() | st.integers(1, len(VALID_V0)))
+def test_mutated_v0_info_pickles_load_or_raise_an_ovrecon_error(flips, cut):
+    """Bytes of a valid v0.x pickle flipped or cut: a scene, or one OvreconError; never a crash or another error."""
+    data = bytearray(VALID_V0)
+    for position, value in flips:
+        data[position] = value
+    with tempfile.TemporaryDirectory(prefix="ovrecon-fuzz-") as tmp:
+        path = Path(tmp) / "infos.pkl"
+        path.write_bytes(bytes(data[:cut]))
+        try:
+            open_everything(path)
+        except OvreconError:
+            pass
