@@ -111,7 +111,8 @@ def check_pose(path: str | os.PathLike, record: str, rotation, translation, *, r
     """
     q = _floats(path, record, rotation_field, rotation, (4,))
     t = _floats(path, record, translation_field, translation, (3,))
-    norm = float(np.linalg.norm(q))
+    with np.errstate(over="ignore"):  # a quaternion of 1e200s has norm inf: refused below, without a warning
+        norm = float(np.linalg.norm(q))
     if not 0.9 < norm < 1.1:
         raise bad_record(path, record, rotation_field, f"quaternion norm {norm:.4g} is not ~1 (wxyz expected)")
     _check_translation(path, record, translation_field, t, max_translation)
