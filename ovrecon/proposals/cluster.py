@@ -445,6 +445,9 @@ def edge_velocity(points: np.ndarray, sweep_of: np.ndarray, sweeps: np.ndarray, 
     return mean * axis
 
 
+ROW_MIN_SPAN = 3.0  # m: two cars side by side span 4.3 m or more both ways; one car 1.9 m across
+
+
 def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: float,
                   links: np.ndarray | None = None, rectangle_sides: bool = False) -> list[np.ndarray]:
     """Return `members` split where their points leave an empty stretch of at least `gap` along or across their long axis.
@@ -460,10 +463,10 @@ def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: f
     (`ring_links`): a run that a link spans is the scan's own spacing, not empty space (a car's
     side at 20 m seen at a grazing angle shows 0.3-0.4 m between the returns of one sweep).
 
-    With `rectangle_sides`, the sides of the cluster's best-fitting rectangle (closeness fit at 2
-    deg on at most 400 points) are scanned too: cars parked nose-in 0.5 m apart merge into one
-    squarish cluster whose principal axes run diagonally across the gaps, while the rectangle's
-    sides run along the row and meet each gap square on.
+    With `rectangle_sides`, a cluster that spans at least `ROW_MIN_SPAN` along both principal axes
+    (squarish, as two or more cars parked nose-in 0.5 m apart make it; never one car) also has the
+    sides of its best-fitting rectangle scanned (closeness fit at 2 deg on at most 400 points):
+    its principal axes run diagonally across the gaps, the rectangle's sides meet each gap square on.
     """
     if gap <= 0 or len(members) < 4:
         return [members]
@@ -471,7 +474,7 @@ def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: f
     need = int(np.ceil(gap / step))
     links = np.zeros((0, 2), np.int64) if links is None else np.asarray(links, np.int64).reshape(-1, 2)
     directions = list(principal_frame(xy))
-    if rectangle_sides and len(xy) >= 8:
+    if rectangle_sides and len(xy) >= 8 and min(np.ptp(t) for t in directions) >= ROW_MIN_SPAN:
         # the sides of the best-fitting rectangle: a merged row of cars fits one whose sides run along the row
         search = xy if len(xy) <= 400 else xy[np.linspace(0, len(xy) - 1, 400).astype(np.int64)]
         yaw = fit_box_closeness(search, 2.0).yaw
