@@ -445,6 +445,7 @@ def edge_velocity(points: np.ndarray, sweep_of: np.ndarray, sweeps: np.ndarray, 
     return mean * axis
 
 
+PERSON_SCAN_STEP_DEG = 0.33  # horizontal step of nuScenes' HDL-32E at 20 Hz
 ROW_MIN_SPAN = 3.0  # m: two cars side by side span 4.3 m or more both ways; one car 1.9 m across
 
 
@@ -521,13 +522,17 @@ def split_person_pairs(members: np.ndarray, xy: np.ndarray, height: np.ndarray,
     if not (lo_len <= length <= hi_len) or width > config.person_pair_width or not (
             config.person_pair_top <= top <= config.max_person_top):
         return [members]
-    step = 0.1
+    # Bins no finer than twice the scan's horizontal spacing at this range (HDL-32E: 0.33 deg at 20 Hz), so
+    # the gaps between its azimuth columns (0.12 m at 20 m) are not taken for the space between two people.
+    spacing = 2.0 * float(np.hypot(*xy.mean(axis=0))) * math.tan(math.radians(PERSON_SCAN_STEP_DEG))
+    step = max(0.1, spacing)
     bins = np.floor((t - t.min()) / step).astype(np.int64)
     counts = np.bincount(bins)
     tops = np.full(len(counts), -np.inf)
     np.maximum.at(tops, bins, height)
     best, cut = None, None
-    for k in range(3, len(counts) - 3):  # each side at least 0.3 m long
+    side_bins = max(2, int(round(0.3 / step)))
+    for k in range(side_bins, len(counts) - side_bins + 1):  # each side at least about 0.3 m long
         left, right = counts[:k], counts[k:]
         valley = counts[max(k - 1, 0):k + 1].min()
         peak = min(left.max(), right.max())
