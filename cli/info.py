@@ -25,12 +25,12 @@ def info(scene, dataroot, as_json):
 
     dataset = open_dataset(dataroot)
     if scene is None:
-        summaries = dataset.scenes()
-        rows = [
-            {"scene": s.name, "token": s.token, "keyframes": s.num_samples, "duration_s": round(s.duration, 3),
-             "description": s.description, **({"complete": s.complete} if s.complete >= 0 else {})}
-            for s in summaries
-        ]
+        rows = []
+        for s in dataset.scenes():
+            complete = dataset.complete_keyframes(s.name)
+            rows.append({"scene": s.name, "token": s.token, "keyframes": s.num_samples,
+                         "duration_s": round(s.duration, 3), "description": s.description,
+                         **({"complete": complete} if complete is not None else {})})
         columns = ("scene", "keyframes", "duration_s") + (("complete",) if all("complete" in r for r in rows) and rows
                                                           else ())
         _emit(rows, as_json, columns, f"{dataroot}: {len(rows)} scene(s)")

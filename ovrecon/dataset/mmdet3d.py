@@ -91,14 +91,14 @@ class InfoScenes:
         entries = self.entries
         order = sorted(range(len(entries)), key=lambda i: _seconds(entries[i]["timestamp"]))
         groups: dict[tuple, list[int]] = {}
+        open_group: dict = {}  # key -> (key, k): its scene being filled
         last: dict = {}
         for i in order:
             key, t = self._scene_key(entries[i]), _seconds(entries[i]["timestamp"])
-            run = [g for g in groups if g[0] == key]
-            if not run or t - last[key] > SCENE_GAP_S:
-                run.append((key, len(run)))
-                groups[run[-1]] = []
-            groups[run[-1]].append(i)
+            if key not in open_group or t - last[key] > SCENE_GAP_S:
+                open_group[key] = (key, open_group[key][1] + 1 if key in open_group else 0)
+                groups[open_group[key]] = []
+            groups[open_group[key]].append(i)
             last[key] = t
         keys = sorted(groups, key=lambda g: _seconds(entries[groups[g][0]]["timestamp"]))
         return dict(zip(self._scene_names(keys), (groups[k] for k in keys)))
@@ -107,17 +107,21 @@ class InfoScenes:
         out = []
         for name, idx in self._groups.items():
             times = [_seconds(self.entries[i]["timestamp"]) for i in idx]
-            out.append(SceneSummary(name, name, len(idx), max(times) - min(times), complete=self._complete(name)))
+            out.append(SceneSummary(name, name, len(idx), max(times) - min(times)))
         return out
 
-    def _complete(self, name: str) -> int:
-        """How many keyframes of scene `name` have every sensor file they name (LiDAR, sweeps, cameras)."""
+    def complete_keyframes(self, name: str) -> int | None:
+        """How many keyframes of scene `name` have every sensor file they name (LiDAR, sweeps, cameras).
+
+        Opens the scene (and stats its files), so only `ovrecon info` asks; None where a record of
+        the scene is malformed (opening the scene says which).
+        """
         from ovrecon.dataset.model import missing_sensor_files
 
         try:
             return sum(not missing_sensor_files(s) for s in self.scene(name).samples)
         except CorruptFileError:
-            return -1
+            return None
 
     def has_scene(self, name: str) -> bool:
         return name in self._groups
@@ -253,7 +257,7 @@ class MMDet3DInfos(InfoScenes):
         annotations = []
         for j, inst in enumerate(info.get("instances") or []):
             box = np.asarray(inst["bbox_3d"], float)
-            if box.shape[:1] == (7,) or box.shape[:1] == (9,):
+            if box.shape in ((7,), (9,)):
                 schema.check_box(self.path, f"{record}.instances[{j}]", box[:3], box[3:6], center_field="bbox_3d",
                                  size_field="bbox_3d")
             try:

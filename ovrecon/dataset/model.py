@@ -172,7 +172,6 @@ class SceneSummary:
     num_samples: int
     duration: float
     description: str = ""
-    complete: int = -1  # keyframes with every sensor file they name; -1 where the reader does not check
 
 
 def missing_sensor_files(sample: Sample) -> list[str]:
@@ -185,33 +184,22 @@ def missing_sensor_files(sample: Sample) -> list[str]:
     return missing
 
 
-def split_by_files(samples, needs: str) -> tuple[list[Sample], list[tuple[Sample, str]]]:
-    """Return the samples whose files allow a stage to run, and (sample, what it lacks) for the others.
-
-    Args:
-        samples: keyframes of a scene.
-        needs: ``"lidar"`` (the LiDAR keyframe file; sweeps whose files are missing are dropped from the
-            returned samples, so aggregation uses those present) or ``"cameras"`` (at least one camera
-            image; cameras whose image is missing are dropped).
-    """
+def with_present_sweeps(sample: Sample) -> Sample:
+    """Return `sample` without the sweeps whose files are missing, so aggregation uses those present."""
     from dataclasses import replace
 
+    sweeps = tuple(sw for sw in sample.sweeps if sw.path.exists())
+    return sample if len(sweeps) == len(sample.sweeps) else replace(sample, sweeps=sweeps)
+
+
+def split_by_lidar(samples) -> tuple[list[Sample], list[tuple[Sample, str]]]:
+    """Return the samples with their LiDAR keyframe file (`with_present_sweeps`), and (sample, what it lacks) for the others."""
     usable, skipped = [], []
     for sample in samples:
-        if needs == "lidar":
-            if not sample.lidar.path.exists():
-                skipped.append((sample, f"LiDAR file {sample.lidar.path}"))
-                continue
-            sweeps = tuple(sw for sw in sample.sweeps if sw.path.exists())
-            usable.append(sample if len(sweeps) == len(sample.sweeps) else replace(sample, sweeps=sweeps))
-        elif needs == "cameras":
-            cameras = {c: image for c, image in sample.cameras.items() if image.path.exists()}
-            if not cameras:
-                skipped.append((sample, "every camera image"))
-                continue
-            usable.append(sample if len(cameras) == len(sample.cameras) else replace(sample, cameras=cameras))
+        if sample.lidar.path.exists():
+            usable.append(with_present_sweeps(sample))
         else:
-            raise ValueError(f"needs must be 'lidar' or 'cameras', got {needs!r}")
+            skipped.append((sample, f"LiDAR file {sample.lidar.path}"))
     return usable, skipped
 
 

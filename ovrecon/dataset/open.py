@@ -21,6 +21,14 @@ class Dataset:
         """Return a summary of every scene, without opening any."""
         return [s for source in self.sources for s in source.scenes()]
 
+    def complete_keyframes(self, name: str) -> int | None:
+        """Return how many keyframes of scene `name` have all their sensor files (info pickles; None elsewhere)."""
+        for source in self.sources:
+            if source.has_scene(name):
+                count = getattr(source, "complete_keyframes", None)
+                return count(name) if count is not None else None
+        return None
+
     def scene_names(self) -> list[str]:
         return [s.name for s in self.scenes()]
 

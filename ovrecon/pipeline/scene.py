@@ -180,7 +180,7 @@ def _with_sensor_files(scene_name: str, chosen: list, lidar_needed: bool) -> lis
     a copy lacks); a keyframe with some of its images is kept, and the missing image is then an
     error, as before.
     """
-    from ovrecon.dataset.model import warn_skipped
+    from ovrecon.dataset.model import warn_skipped, with_present_sweeps
 
     usable, skipped = [], []
     for sample in chosen:
@@ -189,10 +189,8 @@ def _with_sensor_files(scene_name: str, chosen: list, lidar_needed: bool) -> lis
             skipped.append((sample, "its LiDAR file and every camera image"))
         elif lidar_needed and not sample.lidar.path.exists():
             skipped.append((sample, f"LiDAR file {sample.lidar.path} (give --boxes to label from images alone)"))
-        elif sample.lidar.path.exists() and not all(sw.path.exists() for sw in sample.sweeps):
-            usable.append(replace(sample, sweeps=tuple(sw for sw in sample.sweeps if sw.path.exists())))
         else:
-            usable.append(sample)
+            usable.append(with_present_sweeps(sample) if sample.lidar.path.exists() else sample)
     warn_skipped(log, "label", scene_name, skipped, len(chosen))
     if chosen and not usable:
         raise MissingFileError(chosen[0].lidar.path.parent, f"no keyframe of scene {scene_name} has the sensor files "

@@ -64,13 +64,12 @@ def propose_scene(scene: "Scene", run: RunDirectory, config: ClusterConfig | Non
         from ovrecon.proposals.importers import load_imported_proposals
 
         imported = load_imported_proposals(boxes, scene.samples)
-    from ovrecon.dataset.model import split_by_files, warn_skipped
+    samples = list(scene.samples)  # imported boxes are written for every keyframe
+    if imported is None:  # clustering needs the LiDAR
+        from ovrecon.dataset.model import split_by_lidar, warn_skipped
 
-    samples, skipped_files = split_by_files(scene.samples, "lidar")
-    if imported is None:  # clustering needs the LiDAR; imported boxes are written for every keyframe
+        samples, skipped_files = split_by_lidar(scene.samples)
         warn_skipped(log, "propose", scene.name, skipped_files, len(scene.samples))
-    else:
-        samples = list(scene.samples)
     run.start(command=command, dataroot=os.fspath(dataroot) if dataroot is not None else None, scene=scene.name)
     run.update_manifest(stage="proposals", config=stage_config,
                         stage_info={"status": "running", "total": len(samples)})

@@ -40,7 +40,7 @@ def test_scenes_are_grouped_by_log_and_named_for_info():
     summaries = {s.name: s for s in dataset.scenes()}
     assert sorted(summaries) == [SCENE, "n015-2018-10-08-15-36-50+0800-0"]
     assert [summaries[n].num_samples for n in sorted(summaries)] == [40, 41]
-    assert all(s.complete == 0 for s in summaries.values())  # no keyframe of the fixture has all its files
+    assert all(dataset.complete_keyframes(n) == 0 for n in summaries)  # no keyframe of the fixture has all its files
     assert isinstance(dataset.sources[0], MMDet3DInfosV0) and dataset.sources[0].legacy_boxes
 
 
