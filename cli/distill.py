@@ -7,6 +7,14 @@ from pathlib import Path
 
 import click
 
+from ovrecon.distill.losses import LossWeights
+from ovrecon.distill.train import DistillConfig as DistillConfigDefaults
+
+# CPU-sized defaults: 8 scenes x 10 keyframes train within 30 min on 2 cores (docs/distill.md)
+DEFAULT_ITERS = 3000
+DEFAULT_IMAGE_SIZE = "128x352"
+DEFAULT_BEV_RESOLUTION = "1.0"
+
 
 def _paths(ctx, param, value):
     """Comma-separated and/or repeated paths -> list of Paths (empty items refused)."""
@@ -29,41 +37,70 @@ def parse_image_size(ctx, param, value):
 
 @click.command("distill")
 @click.option("--train", "train", multiple=True, required=True, callback=_paths,
-              help="`ovrecon label` run(s) of the training scenes (comma-separated or repeated): GT base classes, "
-                   "PBL pseudo-labels for the novel ones.")
+              help="`ovrecon label` run(s) or multi-scene label root(s) (`label --scenes ... --out ROOT`) of the "
+                   "training scenes (comma-separated or repeated): GT base classes, PBL pseudo-labels for the novel ones.")
+@click.option("--val", "val", multiple=True, callback=_paths,
+              help="Validation scenes (label runs, label roots or dataset roots; their GT is used): scored every --val-every "
+                   "steps with the `ovrecon evaluate` rules; the best checkpoint is kept as MODEL/best.pt.")
 @click.option("--teacher", "teachers", multiple=True, callback=_paths,
-              help="`ovrecon reconstruct` output per --train run, in the same order (default: RUN/recon where it exists).")
-@click.option("--no-bagd", is_flag=True, help="Segmentation loss only (no teacher term).")
+              help="`ovrecon reconstruct` output per training scene, in the order of the expanded --train runs "
+                   "(default: RUN/recon where it exists).")
+@click.option("--no-bagd", is_flag=True, help="No teacher term.")
 @click.option("--base-only", is_flag=True, help="Base classes from GT only: no PBL pseudo-labels for the novel classes.")
-@click.option("--iters", type=click.IntRange(1, 10_000_000), default=300, show_default=True, help="Optimisation steps.")
-@click.option("--image-size", callback=parse_image_size, default="224x480", show_default=True,
-              help="Camera input size HEIGHTxWIDTH.")
-@click.option("--bev-resolution", type=click.Choice(["0.5", "1.0"]), default="0.5", show_default=True,
-              help="Student BEV cell size in metres over +-50 m (0.5: 200x200, the paper's; 1.0: 100x100, cheaper).")
+@click.option("--iters", type=click.IntRange(1, 10_000_000), default=DEFAULT_ITERS, show_default=True,
+              help="Optimiser steps.")
+@click.option("--batch-size", type=click.IntRange(1, 64), default=1, show_default=True, help="Samples per forward pass.")
+@click.option("--accumulate", type=click.IntRange(1, 1024), default=1, show_default=True,
+              help="Forward passes (gradient accumulation) per optimiser step.")
+@click.option("--image-size", callback=parse_image_size, default=DEFAULT_IMAGE_SIZE, show_default=True,
+              help="Camera input size HEIGHTxWIDTH (the paper's is 224x480).")
+@click.option("--bev-resolution", type=click.Choice(["0.5", "1.0"]), default=DEFAULT_BEV_RESOLUTION, show_default=True,
+              help="Student BEV cell size in metres over +-50 m (0.5: 200x200, the paper's; 1.0: 100x100, CPU-sized; "
+                   "predictions are resampled to 200x200 either way).")
+@click.option("--depth-weight", type=click.FloatRange(0), default=None,
+              help=f"Weight of the LiDAR depth loss (0 = off)  [default: {LossWeights().depth:g}]")
+@click.option("--bagd-weight", type=click.FloatRange(0), default=None,
+              help=f"Weight of the BAGD term  [default: {LossWeights().bagd:g}]")
+@click.option("--bagd-norm", type=click.Choice(["log1p", "none"]), default="log1p", show_default=True,
+              help="BAGD per Gaussian pair: log(1 + KL) (default) or the raw KL (the paper's).")
+@click.option("--no-augment", is_flag=True, help="No image (resize/crop/flip) or BEV (rotation/flip) augmentation.")
+@click.option("--val-every", type=click.IntRange(1), default=250, show_default=True)
 @click.option("--top-k", type=click.IntRange(1, 16), default=1, show_default=True, help="Teacher Gaussians per BEV cell.")
 @click.option("--every", type=click.IntRange(1), default=1, show_default=True, help="Use every N-th labeled keyframe.")
 @click.option("--seg-loss", type=click.Choice(["focal", "bce"]), default="focal", show_default=True)
-@click.option("--backbone", default="tiny", show_default=True,
-              help="'tiny' (random-init CNN) or a local transformers backbone folder (e.g. a ResNet).")
+@click.option("--focal-alpha", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=DistillConfigDefaults.focal_alpha,
+              show_default=True, help="Weight of positive cells in the focal loss.")
+@click.option("--lr", type=click.FloatRange(0, min_open=True), default=DistillConfigDefaults.lr, show_default=True,
+              help="AdamW peak learning rate (linear warm-up, then cosine to 0).")
+@click.option("--backbone", default="residual", show_default=True,
+              help="'residual' (small ResNet-style CNN), 'tiny' (plain CNN), or a local transformers backbone folder.")
 @click.option("--text-model", default=None, help="CLIP (or sentence-encoder) folder; default all-MiniLM-L6-v2 from its wheel.")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--amp", is_flag=True, help="Mixed precision (float16 with loss scaling on CUDA, bfloat16 on CPU).")
+@click.option("--cache", type=click.Path(path_type=Path), default=None,
+              help="Input cache folder (decoded, resized images and projected LiDAR)  [default: MODEL/cache]")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--checkpoint-every", type=click.IntRange(1), default=50, show_default=True)
-@click.option("--out", type=click.Path(path_type=Path), required=True, help="Model folder (checkpoint.pt, config.json, log.json, loss.png).")
-def distill(train, teachers, no_bagd, base_only, iters, image_size, bev_resolution, top_k, every, seg_loss, backbone,
-            text_model, device, seed, checkpoint_every, out):
+@click.option("--out", type=click.Path(path_type=Path), required=True,
+              help="Model folder (checkpoint.pt, best.pt, config.json, log.json, loss.png, metrics.json).")
+def distill(train, val, teachers, no_bagd, base_only, iters, batch_size, accumulate, image_size, bev_resolution,
+            depth_weight, bagd_weight, bagd_norm, no_augment, val_every, top_k, every, seg_loss, focal_alpha, lr, backbone, text_model,
+            device, amp, cache, seed, checkpoint_every, out):
     """Train the camera-only student on label runs, distilling BAGS teachers (BAGD); resumable."""
     from ovrecon.distill.student import StudentConfig
-    from ovrecon.distill.train import DistillConfig, TrainingRun
+    from ovrecon.distill.train import DistillConfig, TrainingRun, expand_runs, validation_scenes
     from ovrecon.distill.train import distill as run
-    from ovrecon.errors import ConfigError
+    from ovrecon.errors import ConfigError, OvreconError
     from ovrecon.paths import check_output_root
 
-    for path in train:
-        if not (path / "manifest.json").is_file():
-            raise click.BadParameter(f"{path}: not an `ovrecon label` run (no manifest.json)", param_hint="--train")
+    try:
+        train = [r for path in train for r in expand_runs(path)]
+        for path in val:
+            validation_scenes(path)
+    except OvreconError as exc:
+        raise click.BadParameter(str(exc), param_hint="--train/--val") from None
     if teachers and len(teachers) != len(train):
-        raise click.BadParameter(f"{len(teachers)} teacher(s) for {len(train)} --train run(s); give one per run",
+        raise click.BadParameter(f"{len(teachers)} teacher(s) for {len(train)} training run(s); give one per run",
                                  param_hint="--teacher")
     for path in teachers:
         if not (path / "gaussians.ply").is_file():
@@ -71,14 +108,19 @@ def distill(train, teachers, no_bagd, base_only, iters, image_size, bev_resoluti
     if not teachers:
         teachers = [p / "recon" if (p / "recon" / "gaussians.ply").is_file() else None for p in train]
     out = check_output_root(out)
+    defaults = LossWeights()
+    weights = LossWeights(seg=defaults.seg, bagd=defaults.bagd if bagd_weight is None else bagd_weight,
+                          depth=defaults.depth if depth_weight is None else depth_weight)
     try:
         student = StudentConfig(image_height=image_size[0], image_width=image_size[1], backbone=backbone,
                                 bev_resolution=float(bev_resolution))
-        config = DistillConfig(iters=iters, seg_loss=seg_loss, use_bagd=not no_bagd, top_k=top_k, base_only=base_only,
-                               every=every, text_model=text_model, device=device, seed=seed,
-                               checkpoint_every=checkpoint_every, student=student)
+        config = DistillConfig(iters=iters, lr=lr, focal_alpha=focal_alpha, batch_size=batch_size, accumulate=accumulate, seg_loss=seg_loss,
+                               weights=weights, use_bagd=not no_bagd, bagd_norm=bagd_norm, augment=not no_augment,
+                               val_every=val_every, amp=amp, top_k=top_k, base_only=base_only, every=every,
+                               text_model=text_model, device=device, seed=seed, checkpoint_every=checkpoint_every,
+                               student=student)
     except ConfigError as exc:
         raise click.UsageError(str(exc)) from None
     runs = [TrainingRun(r, t) for r, t in zip(train, teachers)]
-    metrics = run(runs, out, config)
+    metrics = run(runs, out, config, val=list(val) or None, cache="default" if cache is None else cache)
     click.echo(json.dumps(metrics))

@@ -47,6 +47,42 @@ def load_student_input(sample, width: int, height: int) -> StudentInput:
     return StudentInput(sample.token, torch.as_tensor(np.stack(images)), cameras)
 
 
+def depth_targets(lidar: np.ndarray, views: int, width: int, height: int, feat_height: int, feat_width: int,
+                  bins, affines=None) -> np.ndarray:
+    """Return the depth-bin target [V, h, w] int64 of each feature pixel (-1 = no LiDAR return), BEVDepth's recipe.
+
+    Args:
+        lidar: [N, 4] (view, u, v, depth) of the returns in the (cached) images of width x height.
+        views, width, height: the V images' count and size; feat_height, feat_width: the feature map.
+        bins: [B] depth-bin centres (evenly spaced, as `ovrecon.distill.lifting.depth_bins`).
+        affines: optional [V, 3, 3] image-augmentation affines applied to (u, v) first.
+
+    A return at pixel (u, v) falls into feature pixel (floor(v h / H), floor(u w / W)); a feature
+    pixel takes its nearest return, binned to the nearest centre; depths beyond half a bin outside
+    [bins[0], bins[-1]] are ignored.
+    """
+    bins = np.asarray(bins, np.float64)
+    step = (bins[-1] - bins[0]) / (len(bins) - 1)
+    out = np.full(views * feat_height * feat_width, np.inf)
+    if len(lidar):
+        view = lidar[:, 0].astype(np.int64)
+        uv = lidar[:, 1:3].astype(np.float64)
+        depth = lidar[:, 3].astype(np.float64)
+        if affines is not None:
+            A = np.asarray(affines, np.float64)[view]  # [N, 3, 3]
+            uv = np.einsum("nij,nj->ni", A[:, :2, :2], uv) + A[:, :2, 2]
+        keep = ((uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
+                & (depth >= bins[0] - step / 2) & (depth < bins[-1] + step / 2) & (view >= 0) & (view < views))
+        i = np.floor(uv[keep, 1] * feat_height / height).astype(np.int64)
+        j = np.floor(uv[keep, 0] * feat_width / width).astype(np.int64)
+        flat = (view[keep] * feat_height + i) * feat_width + j
+        np.minimum.at(out, flat, depth[keep])
+    target = np.full(out.shape, -1, np.int64)
+    hit = np.isfinite(out)
+    target[hit] = np.clip(np.floor((out[hit] - bins[0]) / step + 0.5), 0, len(bins) - 1).astype(np.int64)
+    return target.reshape(views, feat_height, feat_width)
+
+
 def training_targets(sample, classes, base, grid, pseudo=None, min_visibility: int = 2):
     """Return (targets [K, S, S] float32, supervised [K, S, S] bool) of one sample (see the module's Convention).
 

@@ -12,7 +12,7 @@ Convention:
 
 from __future__ import annotations
 
-from ovrecon.errors import ShapeError
+from ovrecon.errors import InvalidValueError, ShapeError
 
 COV_FLOOR = 0.01  # m^2: (10 cm)^2 added to both covariances before the KL
 
@@ -53,7 +53,11 @@ def symmetric_kl(mu0, S0, mu1, S1):
     return 0.5 * (gaussian_kl(mu0, S0, mu1, S1) + gaussian_kl(mu1, S1, mu0, S0))
 
 
-def bagd_term(student_means, student_covs, teacher_means, teacher_covs, mask, floor: float = COV_FLOOR):
+BAGD_NORMS = ("log1p", "none")
+
+
+def bagd_term(student_means, student_covs, teacher_means, teacher_covs, mask, floor: float = COV_FLOOR,
+              normalise: str = "none"):
     """Return the BAGD loss (a scalar): the symmetric KL averaged over the cells where `mask` is set.
 
     Args:
@@ -61,6 +65,10 @@ def bagd_term(student_means, student_covs, teacher_means, teacher_covs, mask, fl
         teacher_means: [..., 3]; teacher_covs: [..., 3, 3] (the teacher's top-1 Gaussian per cell).
         mask: [...] bool, the supervised cells V. No cell gives 0 (with a graph, so backward works).
         floor: added to both covariances' diagonals (m^2), see the module's Convention.
+        normalise: "none" (the paper's mean of the symmetric KL) or "log1p" (the mean of
+            log(1 + KL) per Gaussian pair: the same minimum, but a pair whose KL is in the
+            thousands, a student pixel Gaussian stretched along its ray, weighs ~7 instead of
+            ~1e3, so one weight suits the term from the first step to the last).
     """
     import torch
 
@@ -71,4 +79,7 @@ def bagd_term(student_means, student_covs, teacher_means, teacher_covs, mask, fl
     eye = torch.eye(3, dtype=student_covs.dtype, device=student_covs.device) * floor
     s_mu, s_S = student_means[mask], student_covs[mask] + eye
     t_mu, t_S = teacher_means[mask].to(s_mu.dtype), teacher_covs[mask].to(s_S.dtype) + eye
-    return symmetric_kl(s_mu, s_S, t_mu, t_S).mean()
+    if normalise not in BAGD_NORMS:
+        raise InvalidValueError(f"normalise: expected one of {BAGD_NORMS}, got {normalise!r}")
+    kl = symmetric_kl(s_mu, s_S, t_mu, t_S)
+    return (torch.log1p(kl) if normalise == "log1p" else kl).mean()

@@ -23,8 +23,26 @@ FOCAL_ALPHA = 0.25
 
 @dataclass(frozen=True)
 class LossWeights:
+    """Weights of the student's loss terms (see `ovrecon.distill.train` for how the defaults were chosen)."""
+
     seg: float = 1.0
-    bagd: float = 0.01
+    bagd: float = 0.1
+    depth: float = 1.0
+
+
+def depth_loss(depth_logits, target):
+    """Return the cross-entropy (a scalar) of depth logits [V, B, h, w] against bin targets [V, h, w] (-1 = no return).
+
+    Averaged over the feature pixels with a LiDAR return; 0 (with a graph) where there is none.
+    """
+    import torch.nn.functional as F
+
+    if tuple(target.shape) != (depth_logits.shape[0],) + tuple(depth_logits.shape[2:]):
+        raise ShapeError(f"depth target: expected shape {(depth_logits.shape[0],) + tuple(depth_logits.shape[2:])}, "
+                         f"got {tuple(target.shape)}")
+    if not bool((target >= 0).any()):
+        return depth_logits.sum() * 0.0
+    return F.cross_entropy(depth_logits.float(), target, ignore_index=-1)
 
 
 def focal_loss(logits, targets, supervised, gamma: float = FOCAL_GAMMA, alpha: float = FOCAL_ALPHA,

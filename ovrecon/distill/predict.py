@@ -26,7 +26,7 @@ log = logging.getLogger(__name__)
 
 def class_embeddings_for(state: dict, classes, text_model=None) -> np.ndarray:
     """Return unit embeddings [K, D] of `classes`: cached in the checkpoint where possible, else encoded."""
-    from ovrecon.distill.train import embed_classes
+    from ovrecon.distill.train import center_embeddings, embed_classes
 
     cached = {name: state["embeddings"][i].numpy() for i, name in enumerate(state["classes"])}
     missing = [c for c in classes if c not in cached]
@@ -45,9 +45,34 @@ def class_embeddings_for(state: dict, classes, text_model=None) -> np.ndarray:
         if int(encoder.dim) != int(text.get("dim", encoder.dim)):
             raise ConfigError(f"text encoder {encoder.source}: dimension {encoder.dim}, the student was trained "
                               f"with {text.get('dim')} ({text.get('name')}, {text.get('source')})")
-        for name, row in zip(missing, embed_classes(encoder, missing)):
+        mean = state.get("text_mean")
+        rows = center_embeddings(embed_classes(encoder, missing), None if mean is None else mean.numpy())
+        for name, row in zip(missing, rows):
             cached[name] = row
     return np.stack([cached[c] for c in classes]).astype(np.float32)
+
+
+def predict_raster(student, images, cameras, embeddings, classes, grid=None):
+    """Return (`BEVRaster` of sigmoid >= 0.5 on `grid`, probabilities [K, S, S]) of one sample (no gradient).
+
+    `grid` defaults to DESIGN.md's 200 x 200; a student on another grid has its logits resampled
+    bilinearly to it first. Instance and visibility are zero (a segmentation has neither).
+    """
+    import torch
+    import torch.nn.functional as F
+
+    from ovrecon.bev.rasterize import BEVRaster
+    from ovrecon.geometry import BEVGrid
+
+    grid = grid or BEVGrid()
+    with torch.no_grad():
+        logits = student(images, cameras, embeddings).logits.float()
+        if logits.shape[-1] != grid.size:
+            logits = F.interpolate(logits[None], size=grid.shape, mode="bilinear", align_corners=False)[0]
+        probs = torch.sigmoid(logits).cpu().numpy()
+    labels = (probs >= 0.5).astype(np.uint8)
+    raster = BEVRaster(labels, np.zeros(grid.shape, np.int32), np.zeros(grid.shape, np.uint8), tuple(classes), grid)
+    return raster, probs
 
 
 def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, device: str = "cpu",
@@ -62,11 +87,9 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
         samples: keyframe tokens to predict (default: all).
     """
     import torch
-    import torch.nn.functional as F
 
     from ovrecon.atomic import write_npz
     from ovrecon.bev.export import write_bev_preview
-    from ovrecon.bev.rasterize import BEVRaster
     from ovrecon.distill.data import load_student_input
     from ovrecon.distill.train import build_student, load_checkpoint
     from ovrecon.geometry import BEVGrid
@@ -97,13 +120,8 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
         for sample in progress(todo, desc=f"predict {scene.name}"):
             inp = load_student_input(sample, cfg.image_width, cfg.image_height)
             t0 = time.perf_counter()
-            logits = student(inp.images.to(device), inp.cameras, emb).logits
-            if logits.shape[-1] != grid.size:
-                logits = F.interpolate(logits[None], size=grid.shape, mode="bilinear", align_corners=False)[0]
+            raster, probs = predict_raster(student, inp.images.to(device), inp.cameras, emb, classes, grid)
             seconds.append(time.perf_counter() - t0)
-            probs = torch.sigmoid(logits).cpu().numpy()
-            labels = (probs >= 0.5).astype(np.uint8)
-            raster = BEVRaster(labels, np.zeros(grid.shape, np.int32), np.zeros(grid.shape, np.uint8), tuple(classes), grid)
             write_npz(run.bev_path(sample.token), labels=raster.labels, instance=raster.instance,
                       visibility=raster.visibility, classes=np.array(raster.classes, dtype=str),
                       grid=np.array(json.dumps(grid.to_dict())), raster_rule=np.array(raster.rule),

@@ -2,9 +2,14 @@
 
 Pipeline of `Student.forward` (one sample, V cameras):
 
-1. image backbone (a tiny CNN, random init, stride 8; or a local transformers backbone folder) -> [V, F, h, w];
-2. heads per feature pixel: depth logits over the bins (1-61 m), BEV features [C], opacity;
-3. `ovrecon.distill.lifting.lift`: one ego-frame Gaussian per pixel (mean = expected point on the
+1. image backbone -> [V, F, h, w] at stride 8: "residual" (default: a small ResNet-style CNN with
+   batch normalisation and a stride-16 context stage added back, random init), "tiny" (four plain
+   conv blocks), or a local transformers backbone folder (its stride-8 stage);
+2. heads per feature pixel: depth logits over the bins (1-61 m; initialised to a bump around
+   `DEPTH_INIT_M` so the first splats are compact instead of covering the whole grid), BEV
+   features [C], opacity;
+3. `ovrecon.distill.lifting.lift`: one ego-frame Gaussian per pixel (rays first moved by the
+   optional BEV augmentation ``bev_transform``, BEVDet's BDA) (mean = expected point on the
    ray, covariance = depth-weighted covariance + floor; opacity <= 0.01 dropped);
 4. `ovrecon.splat.rasterize.rasterize_bev`: the project's orthographic rasterizer, z marginalised,
    features as channels -> [C, S, S] (S = 200 by default) plus the top-1 Gaussian per cell;
@@ -22,6 +27,9 @@ from ovrecon.errors import ConfigError, ShapeError
 from ovrecon.distill.lifting import DEPTH_BINS, DEPTH_MAX, DEPTH_MIN, LIFT_FLOOR, MIN_OPACITY
 
 MAX_IMAGE_SIDE = 2048
+BACKBONES = ("residual", "tiny")  # built in; anything else is a transformers folder
+DEPTH_INIT_M = 15.0  # centre (m) and width (bins) of the depth head's initial bump
+DEPTH_INIT_WIDTH_BINS = 3.0
 # Bounds checked before any module is built: a checkpoint's config comes from a file, and
 # depth_bins=1e7 used to allocate 2.8 GB before the weight shapes were compared.
 MAX_DEPTH_BINS = 256
@@ -40,9 +48,10 @@ class StudentConfig:
 
     Attributes:
         image_width, image_height: input size of every camera image (224 x 480 in the paper).
-        backbone: "tiny" (random-init CNN, stride 8) or a local transformers backbone folder
-            (e.g. a ResNet written by save_pretrained; its stride-8 stage is used).
-        backbone_channels: width of the tiny backbone's last stage.
+        backbone: "residual" (small residual CNN with batch norm, stride 8 plus a stride-16
+            context stage), "tiny" (four plain conv blocks, stride 8), or a local transformers
+            backbone folder (e.g. a ResNet written by save_pretrained; its stride-8 stage is used).
+        backbone_channels: width of the backbone's stride-8 stage.
         feature_channels: C, the features splatted into BEV.
         depth_bins, depth_min, depth_max: the depth discretisation (metres).
         lift_floor: isotropic variance (m^2) added to each pixel Gaussian.
@@ -55,7 +64,7 @@ class StudentConfig:
 
     image_width: int = 480
     image_height: int = 224
-    backbone: str = "tiny"
+    backbone: str = "residual"
     backbone_channels: int = 64
     feature_channels: int = 32
     depth_bins: int = DEPTH_BINS
@@ -82,7 +91,7 @@ class StudentConfig:
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise ConfigError(f"{name}: expected a finite number, got {v!r:.60}")
         if not isinstance(self.backbone, str) or not self.backbone:
-            raise ConfigError(f"backbone: expected 'tiny' or a model folder, got {self.backbone!r:.60}")
+            raise ConfigError(f"backbone: expected 'residual', 'tiny' or a model folder, got {self.backbone!r:.60}")
         for name in ("image_width", "image_height"):
             v = getattr(self, name)
             if not 16 <= v <= MAX_IMAGE_SIDE:
@@ -132,6 +141,7 @@ class StudentOutput:
 
     Attributes:
         logits: [K, S, S] per-class logits (K = classes of the given embeddings).
+        depth_logits: [V, B, h, w] the depth head's logits per feature pixel.
         bev_features: [C, S, S] the splatted features before the decoder.
         alpha: [S, S] BEV occupancy of the student's Gaussians.
         top1_index: [S, S] long, the student's top-alpha Gaussian per cell (index into `gaussians`), -1 = none.
@@ -139,6 +149,7 @@ class StudentOutput:
     """
 
     logits: "object"
+    depth_logits: "object"
     bev_features: "object"
     alpha: "object"
     top1_index: "object"
@@ -166,18 +177,22 @@ def _build_modules(config: StudentConfig):
     def block(cin, cout, stride):
         return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
 
+    c = config.backbone_channels
     if config.backbone == "tiny":
-        c = config.backbone_channels
         backbone = nn.Sequential(block(3, c // 4 or 1, 2), block(c // 4 or 1, c // 2 or 1, 2), block(c // 2 or 1, c, 2),
                                  block(c, c, 1))
+        backbone_out = c
+    elif config.backbone == "residual":
+        backbone = ResidualBackbone(c)
         backbone_out = c
     else:
         backbone = _hf_backbone(config.backbone)
         backbone_out = backbone.channels
     F, C, D = backbone_out, config.feature_channels, config.decoder_channels
     heads = nn.Conv2d(F, config.depth_bins + C + 1, 1)
-    with torch.no_grad():  # start with opaque pixels: sigmoid(2) = 0.88
+    with torch.no_grad():  # start with opaque pixels (sigmoid(2) = 0.88) and a compact depth bump
         heads.bias[-1].fill_(2.0)
+        heads.bias[:config.depth_bins].copy_(torch.as_tensor(initial_depth_logits(config), dtype=heads.bias.dtype))
     decoder = nn.ModuleDict({
         "stem": block(C, D, 1),              # S
         "down1": block(D, D, 2),             # S / 2
@@ -188,6 +203,75 @@ def _build_modules(config: StudentConfig):
     })
     head = nn.Conv2d(D, config.embed_dim, 1)
     return nn.ModuleDict({"backbone": backbone, "heads": heads, "decoder": decoder, "head": head})
+
+
+def initial_depth_logits(config: StudentConfig):
+    """Return the depth head's initial bias [B]: -1/2 ((bin - centre) / width)^2 around `DEPTH_INIT_M`, floored at -8.
+
+    A uniform softmax over 1-61 m gives every pixel Gaussian a ~17 m deviation along its ray, so
+    each one covers most of the BEV grid and a first step costs seconds; the bump keeps the
+    deviation near one bin width until the depth loss takes over.
+    """
+    import numpy as np
+
+    from ovrecon.distill.lifting import depth_bins
+
+    bins = depth_bins(config.depth_bins, config.depth_min, config.depth_max)
+    step = (bins[-1] - bins[0]) / (len(bins) - 1)
+    centre = float(np.clip(DEPTH_INIT_M, bins[0], bins[-1]))
+    return np.maximum(-0.5 * ((bins - centre) / (DEPTH_INIT_WIDTH_BINS * step)) ** 2, -8.0)
+
+
+def _residual_block_cls():
+    from torch import nn
+
+    class ResidualBlock(nn.Module):
+        """Two 3x3 conv + batch norm with an identity (or 1x1 strided) shortcut, as in ResNet's basic block."""
+
+        def __init__(self, cin: int, cout: int, stride: int):
+            super().__init__()
+            self.conv1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+            self.bn1 = nn.BatchNorm2d(cout)
+            self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+            self.bn2 = nn.BatchNorm2d(cout)
+            self.short = None if (cin == cout and stride == 1) else nn.Sequential(
+                nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+            nn.init.zeros_(self.bn2.weight)  # each block starts as its shortcut (Goyal et al. 2017)
+
+        def forward(self, x):
+            y = self.bn2(self.conv2(nn.functional.relu(self.bn1(self.conv1(x)), inplace=True)))
+            return nn.functional.relu(y + (x if self.short is None else self.short(x)), inplace=True)
+
+    return ResidualBlock
+
+
+def ResidualBackbone(channels: int):
+    """Return the "residual" backbone: stride-8 features [V, channels, H/8, W/8] with stride-16 context added.
+
+    stem 3x3/2 (c/4) -> block/2 (c/2) -> block/2 (c) -> block (c) = stride 8; -> block/2 (c) ->
+    block (c) = stride 16, upsampled bilinearly and added through a 1x1 conv (a one-level FPN).
+    """
+    import torch.nn.functional as F
+    from torch import nn
+
+    Block = _residual_block_cls()
+    c4, c2, c = max(1, channels // 4), max(1, channels // 2), channels
+
+    class _Residual(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.stem = nn.Sequential(nn.Conv2d(3, c4, 3, 2, 1, bias=False), nn.BatchNorm2d(c4), nn.ReLU(inplace=True))
+            self.s4 = Block(c4, c2, 2)
+            self.s8 = nn.Sequential(Block(c2, c, 2), Block(c, c, 1))
+            self.s16 = nn.Sequential(Block(c, c, 2), Block(c, c, 1))
+            self.lateral = nn.Conv2d(c, c, 1)
+
+        def forward(self, x):
+            x8 = self.s8(self.s4(self.stem(x)))
+            x16 = self.s16(x8)
+            return x8 + self.lateral(F.interpolate(x16, size=x8.shape[-2:], mode="bilinear", align_corners=False))
+
+    return _Residual()
 
 
 def _hf_backbone(path: str):
@@ -263,51 +347,89 @@ class Student:
         u0 = d["up0"](torch_cat(F.interpolate(u1, size=s0.shape[-2:], mode="bilinear", align_corners=False), s0))
         return u0
 
-    def forward(self, images, cameras, text_embeddings, raster_config=None) -> StudentOutput:
+    def forward(self, images, cameras, text_embeddings, raster_config=None, bev_transform=None) -> StudentOutput:
         """Return the `StudentOutput` of one sample.
 
         Args:
             images: [V, 3, H, W] float in [0, 1] at the configured size.
-            cameras: V `ovrecon.geometry.Camera` of that size (ego frame of the sample).
+            cameras: V cameras of that size (ego frame of the sample): `ovrecon.geometry.Camera`
+                or `ovrecon.distill.augment.ViewCamera` (an augmented view, its K possibly mirrored).
             text_embeddings: [K, E] unit class embeddings (E = config.embed_dim).
             raster_config: `RasterConfig` of the BEV splat (default: backend "auto", the compiled
                 kernel on CPU where it builds).
+            bev_transform: optional [3, 3] orthogonal matrix (rotation about z and/or mirror, the
+                BEV augmentation) applied to the rays, so the splat lands in the augmented frame.
+        """
+        cfg, V = self.config, len(cameras)
+        if images.ndim != 4 or tuple(images.shape[1:]) != (3, cfg.image_height, cfg.image_width) or images.shape[0] != V:
+            raise ShapeError(f"images: expected shape ({V}, 3, {cfg.image_height}, {cfg.image_width}), "
+                             f"got {tuple(images.shape)}")
+        return self.forward_batch(images[None], [cameras], text_embeddings, raster_config,
+                                  None if bev_transform is None else [bev_transform])[0]
+
+    def forward_batch(self, images, cameras, text_embeddings, raster_config=None, bev_transforms=None) -> list:
+        """Return one `StudentOutput` per sample of a batch: images [N, V, 3, H, W], cameras N lists of V.
+
+        The backbone and the BEV decoder run on the whole batch (batch norm sees N x V images and
+        N BEV maps); lifting and the splat run per sample.
         """
         import torch
         import torch.nn.functional as F
 
-        from ovrecon.distill.lifting import lift, pixel_rays
         from ovrecon.splat.projection import BEVCamera
-        from ovrecon.splat.rasterize import RasterConfig, rasterize_bev
 
         cfg = self.config
-        V = len(cameras)
-        if images.ndim != 4 or tuple(images.shape[1:]) != (3, cfg.image_height, cfg.image_width) or images.shape[0] != V:
-            raise ShapeError(f"images: expected shape ({V}, 3, {cfg.image_height}, {cfg.image_width}), "
+        if images.ndim != 5 or images.shape[0] != len(cameras):
+            raise ShapeError(f"images: expected shape ({len(cameras)}, V, 3, {cfg.image_height}, {cfg.image_width}), "
                              f"got {tuple(images.shape)}")
+        N, V = images.shape[:2]
+        if tuple(images.shape[2:]) != (3, cfg.image_height, cfg.image_width) or any(len(c) != V for c in cameras):
+            raise ShapeError(f"images: expected shape ({N}, {V}, 3, {cfg.image_height}, {cfg.image_width}) with "
+                             f"{V} cameras per sample, got {tuple(images.shape)}")
         if text_embeddings.ndim != 2 or text_embeddings.shape[1] != cfg.embed_dim:
             raise ShapeError(f"text_embeddings: expected shape (K, {cfg.embed_dim}), got {tuple(text_embeddings.shape)}")
-        for cam in cameras:
+        for cam in (c for views in cameras for c in views):
             if (cam.width, cam.height) != (cfg.image_width, cfg.image_height):
                 raise ShapeError(f"camera {cam.name}: expected {cfg.image_width}x{cfg.image_height}, "
                                  f"got {cam.width}x{cam.height}")
         mean = images.new_tensor([0.485, 0.456, 0.406])[None, :, None, None]
         std = images.new_tensor([0.229, 0.224, 0.225])[None, :, None, None]
-        feats = self.module["backbone"]((images - mean) / std)
-        out = self.module["heads"](feats)  # [V, B + C + 1, h, w]
+        flat = images.reshape(N * V, *images.shape[2:])
+        feats = self.module["backbone"]((flat - mean) / std)
+        out = self.module["heads"](feats).float()  # [N V, B + C + 1, h, w]; lifting and splat in float32
+        B = cfg.depth_bins
+        out = out.reshape(N, V, *out.shape[1:])
+        bev = BEVCamera(cfg.bev_half_extent, cfg.bev_resolution)
+        splats, lifted = [], []
+        with torch.autocast(out.device.type, enabled=False):  # lifting and the splat stay float32 under --amp
+            self._lift_and_splat(out, cameras, bev_transforms, bev, raster_config, splats, lifted)
+        x = torch.stack([r.features.permute(2, 0, 1) for r in splats])  # [N, C, S, S]
+        y = F.normalize(self.module["head"](self._decode(x)).float(), dim=1)  # [N, E, S, S]
+        t = F.normalize(text_embeddings.to(y.dtype), dim=1)
+        logits = torch.einsum("ke,neij->nkij", t, y) * self.module.logit_scale.exp() + self.module.logit_bias
+        return [StudentOutput(logits[n], out[n, :, :B], x[n], splats[n].alpha, splats[n].top1_index, lifted[n])
+                for n in range(N)]
+
+    def _lift_and_splat(self, out, cameras, bev_transforms, bev, raster_config, splats, lifted):
+        """Lift each sample's pixels to Gaussians and splat them into BEV (appends to `splats` and `lifted`)."""
+        import torch
+
+        from ovrecon.distill.lifting import PixelRays, lift, pixel_rays
+        from ovrecon.splat.rasterize import RasterConfig, rasterize_bev
+
+        cfg = self.config
         B, C = cfg.depth_bins, cfg.feature_channels
         h, w = out.shape[-2:]
-        rays = pixel_rays(cameras, h, w, dtype=out.dtype, device=out.device)
-        g = lift(out[:, :B], out[:, B:B + C], out[:, B + C], rays, self.bins, cfg.lift_floor, cfg.min_opacity)
-        bev = BEVCamera(cfg.bev_half_extent, cfg.bev_resolution)
-        r = rasterize_bev(g.means, g.quats, g.log_scales, g.opacity_logits, g.features, bev,
-                          raster_config or RasterConfig(backend="auto"))
-        x = r.features.permute(2, 0, 1)[None]  # [1, C, S, S]
-        y = self.module["head"](self._decode(x))[0]  # [E, S, S]
-        y = F.normalize(y, dim=0)
-        t = F.normalize(text_embeddings.to(y.dtype), dim=1)
-        logits = torch.einsum("ke,eij->kij", t, y) * self.module.logit_scale.exp() + self.module.logit_bias
-        return StudentOutput(logits, x[0], r.alpha, r.top1_index, g)
+        for n in range(out.shape[0]):
+            rays = pixel_rays(cameras[n], h, w, dtype=out.dtype, device=out.device)
+            if bev_transforms is not None and bev_transforms[n] is not None:
+                R = torch.as_tensor(bev_transforms[n], dtype=out.dtype, device=out.device)
+                rays = PixelRays(rays.origins @ R.T, rays.directions @ R.T)
+            g = lift(out[n, :, :B], out[n, :, B:B + C], out[n, :, B + C], rays, self.bins, cfg.lift_floor,
+                     cfg.min_opacity)
+            splats.append(rasterize_bev(g.means, g.quats, g.log_scales, g.opacity_logits, g.features, bev,
+                                        raster_config or RasterConfig(backend="auto")))
+            lifted.append(g)
 
     __call__ = forward
 

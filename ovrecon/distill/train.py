@@ -1,21 +1,32 @@
 """BAGD training of the student: the library function behind ``ovrecon distill``.
 
 Convention:
-    Training data are `ovrecon label` runs (their manifest names the scene and dataroot); the
-    samples are the run's labeled keyframes (``bev/<sample>.npz``), every ``every``-th of them.
+    Training data are `ovrecon label` runs (their manifest names the scene and dataroot) or
+    multi-scene label roots (``ovrecon label --scenes ... --out ROOT``: every ``ROOT/<scene>/``
+    run); the samples are the runs' labeled keyframes (``bev/<sample>.npz``), every ``every``-th.
     Targets follow `ovrecon.distill.data` (base classes from GT, novel only from the run's PBL
-    rasters). A teacher (`ovrecon reconstruct` output; default ``RUN/recon`` when it exists)
-    adds the BAGD term (`ovrecon.distill.gaussians.bagd_term`) between the student's top-1
-    Gaussian and the teacher's top-K Gaussians of each cell where both exist, averaged over K.
-    One sample per step (the six cameras of a keyframe), epochs shuffled with the seed; AdamW
-    (lr 3e-4, weight decay 1e-7), cosine schedule to 0 over ``iters``, no augmentation.
-    Outputs in OUT: checkpoint.pt (weights_only-loadable: tensors, numbers, strings), config.json,
-    log.json (one record per step), loss.png, metrics.json; a re-run with the same config resumes
-    from checkpoint.pt.
+    rasters). Each keyframe's images are decoded and resized once into the input cache
+    (`ovrecon.distill.cache`, default ``OUT/cache``) with its LiDAR projected into them.
+    The loss of a sample is ``seg * focal + depth * CE(depth bins of the LiDAR returns) +
+    bagd * BAGD``: the depth term is BEVDepth's (camera-only at prediction time), the BAGD term
+    (`ovrecon.distill.gaussians.bagd_term`, normalised per Gaussian pair by log1p) compares the
+    student's top-1 Gaussian with the teacher's top-K of each cell where both exist (teacher:
+    `ovrecon reconstruct` output, default ``RUN/recon``). A step is ``accumulate`` micro-batches
+    of ``batch_size`` samples (the items of the step: epochs of a seeded permutation), each
+    augmented (`ovrecon.distill.augment`: image resize / crop / flip, BEV rotation / flip)
+    from a generator seeded by (seed, item position), so a resumed run repeats an uninterrupted
+    one. AdamW (lr 3e-4, weight decay 1e-7), linear warm-up over the first ``warmup`` steps, then
+    a cosine to 0 at ``iters``. Validation scenes (``val``) are scored every ``val_every`` steps
+    with `ovrecon.evaluate.evaluate_samples` (threshold 0.5, min_visibility 2, the DESIGN.md grid).
+    Outputs in OUT: checkpoint.pt (the last; weights_only-loadable: tensors, numbers, strings),
+    best.pt (highest validation vehicle IoU), config.json, log.json (one record per step, plus the
+    validation records), loss.png, metrics.json; a re-run with the same config resumes from
+    checkpoint.pt.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -42,11 +53,18 @@ class DistillConfig:
     """Settings of one `distill` run (defaults: the paper's optimiser and loss weights).
 
     Attributes:
-        iters: optimisation steps (one sample each).
-        lr, weight_decay: AdamW (3e-4, 1e-7); the learning rate follows a cosine to 0.
+        iters: optimisation steps (each of accumulate x batch_size samples).
+        lr, weight_decay: AdamW (3e-4, 1e-7); the learning rate warms up linearly over
+            `warmup` steps, then follows a cosine to 0.
+        batch_size: samples per forward pass; accumulate: passes per optimiser step.
         seg_loss: "focal" (default) or "bce", per class (`ovrecon.distill.losses`).
-        weights: segmentation 1.0, BAGD 0.01.
+        focal_alpha: the focal loss's weight of positives (0.25 in RetinaNet and CVT).
+        weights: segmentation 1.0, BAGD 0.1 (log1p-normalised), depth 1.0 (see `LossWeights`).
         use_bagd: add the BAGD term where a teacher is given.
+        bagd_norm: "log1p" (default, per Gaussian pair) or "none" (the paper's raw mean KL).
+        augment: image and BEV augmentation during training (`ovrecon.distill.augment`).
+        center_text: subtract the training classes' mean text embedding (`center_embeddings`).
+        val_every: steps between validation passes (when validation scenes are given).
         top_k: teacher Gaussians per cell (1 = the rasterizer's top-1).
         base_only: train on GT base classes only (no PBL pseudo-labels for novel classes).
         every: use every N-th labeled keyframe of each run.
@@ -56,12 +74,21 @@ class DistillConfig:
         student: the `StudentConfig` (its embed_dim is set from the text encoder).
     """
 
-    iters: int = 300
+    iters: int = 1500
     lr: float = 3e-4
     weight_decay: float = 1e-7
+    warmup: int = 50
+    batch_size: int = 1
+    accumulate: int = 1
     seg_loss: str = "focal"
+    focal_alpha: float = 0.25
     weights: LossWeights = field(default_factory=LossWeights)
     use_bagd: bool = True
+    bagd_norm: str = "log1p"
+    augment: bool = True
+    center_text: bool = True
+    val_every: int = 250
+    amp: bool = False
     top_k: int = 1
     base_only: bool = False
     every: int = 1
@@ -76,7 +103,10 @@ class DistillConfig:
         import math
 
         kinds = {"iters": int, "top_k": int, "every": int, "min_visibility": int, "seed": int, "checkpoint_every": int,
-                 "lr": float, "weight_decay": float, "use_bagd": bool, "base_only": bool, "seg_loss": str, "device": str}
+                 "warmup": int, "batch_size": int, "accumulate": int, "val_every": int,
+                 "lr": float, "weight_decay": float, "focal_alpha": float, "use_bagd": bool, "base_only": bool, "augment": bool, "amp": bool,
+                 "center_text": bool,
+                 "seg_loss": str, "bagd_norm": str, "device": str}
         for name, kind in kinds.items():  # types first: a checkpoint's config is data from a file
             v = getattr(self, name)
             ok = isinstance(v, bool) if kind is bool else isinstance(v, str) if kind is str else \
@@ -88,14 +118,16 @@ class DistillConfig:
             raise ConfigError(f"text_model: expected a folder name or null, got {self.text_model!r:.60}")
         if not isinstance(self.weights, LossWeights) or not all(
                 isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and w >= 0
-                for w in (self.weights.seg, self.weights.bagd)):
-            raise ConfigError(f"weights: expected finite non-negative seg and bagd, got {self.weights!r:.80}")
+                for w in (self.weights.seg, self.weights.bagd, self.weights.depth)):
+            raise ConfigError(f"weights: expected finite non-negative seg, bagd and depth, got {self.weights!r:.80}")
         if not isinstance(self.student, StudentConfig):
             raise ConfigError(f"student: expected a student config, got {type(self.student).__name__}")
         if not 1 <= self.iters <= MAX_ITERS:
             raise ConfigError(f"iters: expected 1..{MAX_ITERS}, got {self.iters}")
         if not (self.lr > 0 and self.weight_decay >= 0):
             raise ConfigError(f"lr must be > 0 and weight_decay >= 0, got {self.lr}, {self.weight_decay}")
+        if not 0 < self.focal_alpha < 1:
+            raise ConfigError(f"focal_alpha: expected a value in (0, 1), got {self.focal_alpha}")
         if self.seg_loss not in SEG_LOSSES:
             raise ConfigError(f"seg_loss: expected one of {tuple(SEG_LOSSES)}, got {self.seg_loss!r}")
         if not 1 <= self.top_k <= 16:
@@ -104,6 +136,14 @@ class DistillConfig:
             raise ConfigError("every and checkpoint_every must be >= 1, min_visibility 1..4")
         if self.device not in ("cpu", "cuda"):
             raise ConfigError(f"device: expected 'cpu' or 'cuda', got {self.device!r}")
+        if not (1 <= self.batch_size <= 64 and 1 <= self.accumulate <= 1024 and self.val_every >= 1
+                and 0 <= self.warmup <= MAX_ITERS):
+            raise ConfigError(f"batch_size 1..64, accumulate 1..1024, val_every >= 1 and warmup >= 0 expected, got "
+                              f"{self.batch_size}, {self.accumulate}, {self.val_every}, {self.warmup}")
+        from ovrecon.distill.gaussians import BAGD_NORMS
+
+        if self.bagd_norm not in BAGD_NORMS:
+            raise ConfigError(f"bagd_norm: expected one of {BAGD_NORMS}, got {self.bagd_norm!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -118,8 +158,8 @@ class DistillConfig:
         if unknown:
             raise ConfigError(f"distill config: unknown key(s) {', '.join(unknown)}")
         weights = data.get("weights", {})
-        if not isinstance(weights, dict) or set(weights) - {"seg", "bagd"}:
-            raise ConfigError(f"weights: expected a mapping of seg and bagd, got {weights!r:.80}")
+        if not isinstance(weights, dict) or set(weights) - {"seg", "bagd", "depth"}:
+            raise ConfigError(f"weights: expected a mapping of seg, bagd and depth, got {weights!r:.80}")
         data["weights"] = LossWeights(**weights)
         data["student"] = StudentConfig.from_dict(data.get("student", {}))
         return cls(**data)
@@ -139,6 +179,22 @@ def _grid(student: StudentConfig):
     return BEVGrid(student.bev_half_extent, student.bev_resolution)
 
 
+def expand_runs(path: str | Path) -> list[Path]:
+    """Return the label runs of `path`: itself when it holds a manifest.json, else the scene runs of a multi-scene root."""
+    from ovrecon.errors import RunDirectoryError
+    from ovrecon.scale.driver import MANIFEST_NAME
+
+    path = Path(path)
+    if (path / "manifest.json").is_file():
+        return [path]
+    if (path / MANIFEST_NAME).is_file():
+        runs = sorted(p for p in path.iterdir() if p.is_dir() and (p / "manifest.json").is_file())
+        if not runs:
+            raise RunDirectoryError(f"{path}: a multi-scene root ({MANIFEST_NAME}) without any scene run")
+        return runs
+    raise RunDirectoryError(f"{path}: not an `ovrecon label` run or multi-scene root (no manifest.json or {MANIFEST_NAME})")
+
+
 def _open_run(path: Path):
     """Return (RunDirectory, scene) of a label run, from its manifest."""
     from ovrecon.dataset import open_dataset
@@ -155,6 +211,20 @@ def _open_run(path: Path):
     return run, open_dataset(root).scene(scene)
 
 
+def center_embeddings(rows: np.ndarray, mean: np.ndarray | None) -> np.ndarray:
+    """Return unit rows of ``rows - mean`` (mean None: the rows unchanged).
+
+    Sentence-encoder class embeddings are anisotropic: the eight nuScenes class names have pairwise
+    cosines of 0.50-0.79 under all-MiniLM-L6-v2, so a cosine head with a logit scale of ~10 cannot
+    tell car from truck by more than ~2 logits. Subtracting the training classes' mean embedding
+    (stored in the checkpoint and applied to any class named later) removes the shared direction.
+    """
+    if mean is None:
+        return np.asarray(rows, np.float32)
+    out = np.asarray(rows, np.float64) - np.asarray(mean, np.float64)[None]
+    return (out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)).astype(np.float32)
+
+
 def embed_classes(encoder, names, vocab=None) -> np.ndarray:
     """Return unit class embeddings [K, D] of `names` (`ovrecon.lang.text.class_embeddings` over the default vocabulary)."""
     from ovrecon.lang.text import class_embeddings
@@ -166,10 +236,17 @@ def embed_classes(encoder, names, vocab=None) -> np.ndarray:
 @dataclass
 class _Item:
     token: str
-    input: object  # StudentInput
+    cached: object  # CachedSample
     targets: object  # [K, S, S] tensor
     supervised: object  # [K, S, S] bool tensor
     teacher: object = None  # TeacherTargets or None
+
+
+@dataclass
+class _ValItem:
+    token: str
+    cached: object  # CachedSample
+    gt: list  # EvalBox
 
 
 def _open_inputs(runs: list[TrainingRun], config: DistillConfig) -> list:
@@ -192,36 +269,123 @@ def _open_inputs(runs: list[TrainingRun], config: DistillConfig) -> list:
     return todo
 
 
-def _load_items(todo: list, classes, base, config: DistillConfig):
-    """Return the training `_Item`s of `_open_inputs`' keyframes (images, targets, teacher targets)."""
+def validation_scenes(path: str | Path) -> list:
+    """Return the scenes of a validation path: a label run, a multi-scene label root, or a dataset root (all its scenes)."""
+    from ovrecon.dataset import open_dataset
+    from ovrecon.errors import RunDirectoryError
+
+    path = Path(path)
+    try:
+        runs = expand_runs(path)
+    except RunDirectoryError:
+        try:
+            dataset = open_dataset(path)
+        except OvreconError:
+            raise RunDirectoryError(f"{path}: not a label run, a multi-scene label root or a dataset root") from None
+        return [dataset.scene(name) for name in dataset.scene_names()]
+    return [_open_run(r)[1] for r in runs]
+
+
+def _open_val(paths: list[Path]) -> list:
+    """Return the validation keyframes: every keyframe with GT of each validation scene."""
+    samples = []
+    for path in paths:
+        for scene in validation_scenes(path):
+            got = [s for s in scene.samples if s.has_annotations]
+            if not got:
+                raise InvalidValueError(f"{path}: scene {scene.name} has no keyframe with GT annotations to validate on")
+            samples += got
+    return samples
+
+
+def _load_items(todo: list, classes, base, config: DistillConfig, cache):
+    """Return the training `_Item`s of `_open_inputs`' keyframes (cached images, targets, teacher targets)."""
     import torch
 
     from ovrecon.bev.export import read_bev_npz
-    from ovrecon.distill.data import load_student_input, training_targets
+    from ovrecon.distill.cache import cached_sample
+    from ovrecon.distill.data import training_targets
     from ovrecon.distill.targets import sample_targets
     from ovrecon.progress import progress
     from ovrecon.splat.projection import BEVCamera
 
     grid = _grid(config.student)
     bev_cam = BEVCamera(grid.half_extent, grid.resolution)
+    W, H = config.student.image_width, config.student.image_height
     items = []
     for run, sample, teacher in progress(todo, desc="distill: inputs"):
         pseudo = None if config.base_only else read_bev_npz(run.bev_path(sample.token))
         tgt, sup = training_targets(sample, classes, base, grid, pseudo, config.min_visibility)
-        inp = load_student_input(sample, config.student.image_width, config.student.image_height)
         tt = sample_targets(teacher, sample, bev_cam, config.top_k) if teacher is not None else None
-        items.append(_Item(sample.token, inp, torch.as_tensor(tgt), torch.as_tensor(sup), tt))
+        items.append(_Item(sample.token, cached_sample(sample, W, H, cache), torch.as_tensor(tgt),
+                           torch.as_tensor(sup), tt))
     return items
 
 
+def _load_val(samples: list, config: DistillConfig, cache) -> list:
+    from ovrecon.distill.cache import cached_sample
+    from ovrecon.evaluate import EvalBox, gt_visibility
+    from ovrecon.progress import progress
+
+    W, H = config.student.image_width, config.student.image_height
+    return [_ValItem(s.token, cached_sample(s, W, H, cache),
+                     [EvalBox(a.box, a.detection_class, 1.0, v, a.num_lidar_pts)
+                      for a, v in zip(s.annotations, gt_visibility(s))])
+            for s in progress(samples, desc="distill: validation inputs")]
+
+
+def validate(student, items: list, embeddings, classes, base) -> dict:
+    """Return the validation record of `items`: `evaluate_samples` of the student's rasters (eval mode, no augmentation)."""
+    from ovrecon.distill.predict import predict_raster
+    from ovrecon.evaluate import SampleEval, evaluate_samples
+
+    was_training = student.module.training
+    student.eval()
+    samples = []
+    for it in items:
+        raster, _ = predict_raster(student, it.cached.float_images().to(student.device), it.cached.cameras,
+                                   embeddings, classes)
+        samples.append(SampleEval(it.token, it.gt, [], raster))
+    student.train(was_training)
+    split = {"base": tuple(c for c in classes if c in base), "novel": tuple(c for c in classes if c not in base)}
+    report = evaluate_samples(samples, split)
+    return {"vehicle_iou": report["vehicle_iou"], "object_iou": report["object_iou"], "base": report["iou"]["base"],
+            "novel": report["iou"]["novel"], "per_class": report["iou"]["per_class"], "samples": len(samples)}
+
+
 def _lr_at(step: int, config: DistillConfig) -> float:
-    return 0.5 * config.lr * (1.0 + math.cos(math.pi * step / config.iters))
+    if step < config.warmup:
+        return config.lr * (step + 1) / config.warmup
+    span = max(1, config.iters - config.warmup)
+    return 0.5 * config.lr * (1.0 + math.cos(math.pi * (step - config.warmup) / span))
 
 
-def _order(step: int, n: int, seed: int) -> int:
-    """Return the item of `step`: epochs of a seeded permutation of the n items."""
-    epoch, pos = divmod(step, n)
+def _order(position: int, n: int, seed: int) -> int:
+    """Return the item at a global sample position: epochs of a seeded permutation of the n items."""
+    epoch, pos = divmod(position, n)
     return int(np.random.default_rng([seed, epoch]).permutation(n)[pos])
+
+
+def _prepare(item: _Item, position: int, config: DistillConfig, grid, device):
+    """Return (images, cameras, targets, supervised, teacher, affines, R) of an item, augmented when configured.
+
+    The generator is seeded by (seed, position): the same step draws the same augmentation
+    whether or not the run was resumed in between.
+    """
+    from ovrecon.distill.augment import (augmented_cameras, bev_matrix, image_affine, transform_targets,
+                                         transform_teacher, warp_images)
+
+    images, cameras = item.cached.float_images(), item.cached.cameras
+    targets, supervised, teacher, affines, R = item.targets, item.supervised, item.teacher, None, None
+    if config.augment:
+        rng = np.random.default_rng([config.seed, 1, position])
+        W, H = config.student.image_width, config.student.image_height
+        affines = np.stack([image_affine(rng, W, H) for _ in cameras])
+        images, cameras = warp_images(images, affines), augmented_cameras(cameras, affines)
+        R = bev_matrix(rng)
+        targets, supervised = transform_targets(targets, supervised, grid, R)
+        teacher = transform_teacher(teacher, grid, R) if teacher is not None else None
+    return images.to(device), cameras, targets.to(device), supervised.to(device), teacher, affines, R
 
 
 def load_checkpoint(path: str | Path, device: str = "cpu") -> dict:
@@ -272,7 +436,7 @@ def build_student(state: dict, device: str = "cpu", path: str | Path = "checkpoi
     return student
 
 
-def _save(out: Path, state: dict) -> None:
+def _save(out: Path, state: dict, name: str = "checkpoint.pt") -> None:
     import io
 
     import torch
@@ -281,11 +445,12 @@ def _save(out: Path, state: dict) -> None:
 
     buffer = io.BytesIO()
     torch.save(state, buffer)
-    write_bytes(out / "checkpoint.pt", buffer.getvalue())
+    write_bytes(out / name, buffer.getvalue())
 
 
 def loss_curve_png(path: Path, records: list[dict]) -> None:
-    """Write a loss-curve PNG (total, segmentation, weighted BAGD against the step; log scale) with OpenCV."""
+    """Write a loss-curve PNG with OpenCV: total, segmentation, weighted depth and BAGD against the step (log
+    scale), and the validation vehicle IoU (linear, 0..1, dots) where validation records exist."""
     import cv2
 
     from ovrecon.atomic import write_png
@@ -293,26 +458,36 @@ def loss_curve_png(path: Path, records: list[dict]) -> None:
     W, H, pad = 640, 360, 40
     img = np.full((H, W, 3), 255, np.uint8)
     cv2.rectangle(img, (pad, pad // 2), (W - pad // 2, H - pad), (0, 0, 0), 1)
-    series = [("loss", (200, 40, 40)), ("seg", (40, 140, 40)), ("bagd_weighted", (40, 40, 200))]
+    series = [("loss", (200, 40, 40)), ("seg", (40, 140, 40)), ("depth_weighted", (160, 100, 0)),
+              ("bagd_weighted", (40, 40, 200))]
     values = [max(r[k], 1e-8) for r in records for k, _ in series if k in r and r[k] > 0]
+    n = max(1, records[-1]["step"]) if records else 1
+    x_of = lambda step: pad + int(step / n * (W - 1.5 * pad))  # noqa: E731
     if records and values:
         lo, hi = math.log10(min(values)), math.log10(max(values))
         hi = hi if hi > lo else lo + 1.0
-        n = max(1, records[-1]["step"])
         for y, (key, colour) in enumerate(series):
-            pts = [(pad + int((r["step"]) / n * (W - 1.5 * pad)),
-                    int(H - pad - (math.log10(max(r[key], 1e-8)) - lo) / (hi - lo) * (H - 1.5 * pad)))
+            pts = [(x_of(r["step"]), int(H - pad - (math.log10(max(r[key], 1e-8)) - lo) / (hi - lo) * (H - 1.5 * pad)))
                    for r in records if r.get(key, 0) > 0]
             if len(pts) > 1:
                 cv2.polylines(img, [np.array(pts, np.int32)], False, colour, 1, cv2.LINE_AA)
             cv2.putText(img, key, (W - 170, 20 + 16 * y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA)
         cv2.putText(img, f"log10 loss {lo:.2f}..{hi:.2f}, steps 1..{n}", (pad, H - 12), cv2.FONT_HERSHEY_SIMPLEX,
                     0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    val = [(r["step"], r["val"]["vehicle_iou"]) for r in records if r.get("val") and r["val"].get("vehicle_iou") is not None]
+    if val:
+        pts = [(x_of(st), int(H - pad - v * (H - 1.5 * pad))) for st, v in val]
+        for p in pts:
+            cv2.circle(img, p, 3, (150, 0, 150), -1, cv2.LINE_AA)
+        if len(pts) > 1:
+            cv2.polylines(img, [np.array(pts, np.int32)], False, (150, 0, 150), 1, cv2.LINE_AA)
+        cv2.putText(img, f"val vehicle IoU (0..1), last {val[-1][1]:.3f}", (W - 290, 20 + 16 * len(series)),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.45, (150, 0, 150), 1, cv2.LINE_AA)
     write_png(path, img[:, :, ::-1].copy())
 
 
 def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = DistillConfig(),
-            classes=None) -> dict:
+            classes=None, val=None, cache: str | Path | None = "default") -> dict:
     """Train the student on `runs`, write OUT/checkpoint.pt etc. (see the module's Convention); return the metrics.
 
     Args:
@@ -321,13 +496,18 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
         config: `DistillConfig`.
         classes: training class names (default: the vocabulary's base + novel classes); the
             base ones come from GT, the others from pseudo-labels.
+        val: validation label runs (paths; a multi-scene root is expanded), scored every
+            ``config.val_every`` steps; None = no validation.
+        cache: input-cache folder ("default" = OUT/cache; None = decode in memory, nothing stored).
     """
     import dataclasses
 
     import torch
 
     from ovrecon.atomic import write_json
+    from ovrecon.distill.data import depth_targets
     from ovrecon.distill.gaussians import bagd_term
+    from ovrecon.distill.losses import depth_loss
     from ovrecon.distill.student import Student
     from ovrecon.lang.text import load_text_encoder
     from ovrecon.lock import locked
@@ -338,14 +518,17 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
         raise InvalidValueError("distill: no training runs given")
     out = Path(out)
     todo = _open_inputs(runs, config)  # bad runs and teachers fail before the output folder exists
+    val_paths = [Path(v) for v in (val or ())]
+    val_samples = _open_val(val_paths)
+    if config.device == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("--device cuda: no CUDA device is available to torch")
     out.mkdir(parents=True, exist_ok=True)
+    cache = out / "cache" if cache == "default" else cache
     vocab = Vocabulary.load()
     classes = list(classes) if classes else vocab.base + vocab.novel
     base = [c for c in classes if c in vocab.base]
     if not base:
         raise InvalidValueError(f"distill: none of the classes {classes} is a base class of the vocabulary")
-    if config.device == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("--device cuda: no CUDA device is available to torch")
     with locked(out):
         ckpt_path = out / "checkpoint.pt"
         train_list = [{"run": str(r.run), "teacher": None if r.teacher is None else str(r.teacher)} for r in runs]
@@ -353,6 +536,8 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
         if state is None:
             encoder = load_text_encoder(config.text_model)
             embeddings = embed_classes(encoder, classes, vocab)
+            text_mean = embeddings.mean(axis=0) if config.center_text and len(classes) >= 3 else None
+            embeddings = center_embeddings(embeddings, text_mean)
             config = dataclasses.replace(config, student=dataclasses.replace(config.student, embed_dim=int(encoder.dim)))
             text = encoder.config()
             del encoder
@@ -364,60 +549,108 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                 raise ConfigError(f"{ckpt_path}: was trained with another config, data or classes; "
                                   "use another --out or delete the folder to start over")
             config, embeddings, text = saved, state["embeddings"].numpy(), dict(state["text"])
+            text_mean = state["text_mean"].numpy() if isinstance(state.get("text_mean"), torch.Tensor) else None
         write_json(out / "config.json", {"distill": config.to_dict(), "train": train_list, "classes": classes,
-                                         "base": base, "text": text})
+                                         "base": base, "text": text, "val": [str(p) for p in val_paths],
+                                         "cache": None if cache is None else str(cache)})
         torch.manual_seed(config.seed)
         student = Student(config.student, config.device)
         optimizer = torch.optim.AdamW(student.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-        records, step = [], 0
+        scaler = torch.amp.GradScaler("cuda", enabled=config.amp and config.device == "cuda")
+        records, step, best = [], 0, {"step": None, "vehicle_iou": None}
         if state is not None:
             student.module.load_state_dict(state["student"])
             optimizer.load_state_dict(state["optimizer"])
             records, step = list(state.get("log", [])), int(state["step"])
+            best = dict(state.get("best") or best)
             if isinstance(state.get("rng"), torch.Tensor):
                 torch.set_rng_state(state["rng"])
         finished = state is not None and step >= config.iters
-        items = [] if finished else _load_items(todo, classes, base, config)
+        items = [] if finished else _load_items(todo, classes, base, config, cache)
+        val_items = [] if finished else _load_val(val_samples, config, cache)
         emb = torch.as_tensor(embeddings, device=config.device)
         seg_fn = SEG_LOSSES[config.seg_loss]
+        if config.seg_loss == "focal":
+            seg_fn = functools.partial(seg_fn, alpha=config.focal_alpha)
         w = config.weights
+        grid = _grid(config.student)
+        per_step = config.batch_size * config.accumulate
+        amp_dtype = torch.float16 if config.device == "cuda" else torch.bfloat16
 
         def snapshot(at: int) -> dict:
             return {"format": CHECKPOINT_FORMAT, "step": at, "config": config.to_dict(), "train": train_list,
                     "student": student.module.state_dict(), "optimizer": optimizer.state_dict(), "classes": classes,
                     "base": base, "embeddings": emb.cpu(), "text": text, "log": records, "rng": torch.get_rng_state(),
-                    "samples": len(items), "bagd": any(i.teacher is not None for i in items)}
+                    **({} if text_mean is None else {"text_mean": torch.as_tensor(text_mean, dtype=torch.float32)}),
+                    "samples": len(items), "bagd": any(i.teacher is not None for i in items), "best": dict(best)}
+
+        def sample_loss(item, result, targets, supervised, teacher, affines):
+            seg = seg_fn(result.logits, targets, supervised)
+            V, _, h, wd = result.depth_logits.shape
+            zero = result.logits.new_zeros(())
+            depth = zero
+            if w.depth > 0:
+                target = depth_targets(item.cached.lidar, V, config.student.image_width, config.student.image_height,
+                                       h, wd, student.bins.cpu().numpy(), affines)
+                depth = depth_loss(result.depth_logits, torch.as_tensor(target, device=result.logits.device))
+            bagd = zero
+            if teacher is not None:
+                s_mu, s_cov, s_mask = result.cell_gaussians()
+                dev = s_mu.device
+                bagd = sum(bagd_term(s_mu, s_cov, teacher.means[k].to(dev), teacher.covariances[k].to(dev),
+                                     s_mask & teacher.mask[k].to(dev), normalise=config.bagd_norm)
+                           for k in range(teacher.top_k)) / teacher.top_k
+            return seg, depth, bagd
 
         student.train()
         bar = progress(range(step, config.iters), desc="distill", total=config.iters, initial=step)
         started = time.perf_counter()
         for step in bar:
-            item = items[_order(step, len(items), config.seed)]
             for group in optimizer.param_groups:
                 group["lr"] = _lr_at(step, config)
             t0 = time.perf_counter()
-            images = item.input.images.to(config.device)
-            result = student(images, item.input.cameras, emb)
-            seg = seg_fn(result.logits, item.targets.to(config.device), item.supervised.to(config.device))
-            bagd = result.logits.new_zeros(())
-            if item.teacher is not None:
-                s_mu, s_cov, s_mask = result.cell_gaussians()
-                tt = item.teacher
-                bagd = sum(bagd_term(s_mu, s_cov, tt.means[k].to(s_mu.device), tt.covariances[k].to(s_mu.device),
-                                     s_mask & tt.mask[k].to(s_mu.device)) for k in range(tt.top_k)) / tt.top_k
-            loss = w.seg * seg + w.bagd * bagd
-            if not torch.isfinite(loss):
-                raise NonFiniteLossError(f"distill: non-finite loss at step {step} (sample {item.token}); "
-                                         f"the checkpoint at step {(step // config.checkpoint_every) * config.checkpoint_every} is kept")
             optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            records.append({"step": step + 1, "loss": float(loss.detach()), "seg": float(seg.detach()), "bagd": float(bagd.detach()),
-                            "bagd_weighted": float(w.bagd * bagd.detach()), "lr": _lr_at(step, config),
-                            "gaussians": int(result.gaussians.means.shape[0]), "sample": item.token,
-                            "seconds": time.perf_counter() - t0})
+            sums = {"loss": 0.0, "seg": 0.0, "depth": 0.0, "bagd": 0.0}
+            tokens, gaussians = [], 0
+            for micro in range(config.accumulate):
+                positions = [(step * config.accumulate + micro) * config.batch_size + b for b in range(config.batch_size)]
+                batch = [(items[_order(p, len(items), config.seed)], p) for p in positions]
+                prepared = [_prepare(it, p, config, grid, config.device) for it, p in batch]
+                with torch.autocast(config.device, dtype=amp_dtype, enabled=config.amp):
+                    results = student.forward_batch(torch.stack([p[0] for p in prepared]), [p[1] for p in prepared], emb,
+                                                    bev_transforms=[p[6] for p in prepared])
+                total = 0.0
+                for (it, _), prep, result in zip(batch, prepared, results):
+                    seg, depth, bagd = sample_loss(it, result, prep[2], prep[3], prep[4], prep[5])
+                    loss = w.seg * seg + w.depth * depth + w.bagd * bagd
+                    if not torch.isfinite(loss):
+                        kept = (step // config.checkpoint_every) * config.checkpoint_every
+                        raise NonFiniteLossError(f"distill: non-finite loss at step {step} (sample {it.token}); "
+                                                 f"the checkpoint at step {kept} is kept")
+                    total = total + loss
+                    for key, v in (("loss", loss), ("seg", seg), ("depth", depth), ("bagd", bagd)):
+                        sums[key] += float(v.detach()) / per_step
+                    tokens.append(it.token)
+                    gaussians += int(result.gaussians.means.shape[0])
+                scaler.scale(total / per_step).backward()
+            scaler.step(optimizer)
+            scaler.update()
+            record = {"step": step + 1, **sums, "depth_weighted": w.depth * sums["depth"],
+                      "bagd_weighted": w.bagd * sums["bagd"], "lr": _lr_at(step, config),
+                      "gaussians": gaussians // per_step, "sample": tokens[0] if per_step == 1 else tokens,
+                      "seconds": time.perf_counter() - t0}
+            if val_items and ((step + 1) % config.val_every == 0 or step + 1 == config.iters):
+                record["val"] = validate(student, val_items, emb, classes, base)
+                v = record["val"]["vehicle_iou"]
+                if v is not None and (best["vehicle_iou"] is None or v > best["vehicle_iou"]):
+                    best = {"step": step + 1, "vehicle_iou": v}
+                    _save(out, snapshot(step + 1), "best.pt")
+                log.info("distill step %d: validation vehicle IoU %s (best %s at step %s)", step + 1,
+                         "-" if v is None else f"{v:.3f}", best["vehicle_iou"], best["step"])
+            records.append(record)
             if hasattr(bar, "set_postfix"):
-                bar.set_postfix(loss=f"{records[-1]['loss']:.4f}", seg=f"{records[-1]['seg']:.4f}", bagd=f"{records[-1]['bagd']:.2f}")
+                bar.set_postfix(loss=f"{record['loss']:.4f}", seg=f"{record['seg']:.4f}", depth=f"{record['depth']:.3f}",
+                                bagd=f"{record['bagd']:.2f}")
             if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.iters:
                 _save(out, snapshot(step + 1))
                 write_json(out / "log.json", records)
@@ -427,10 +660,12 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
             log.info("%s: already trained for %d steps", out, config.iters)
         n_items = int(state.get("samples", 0)) if finished else len(items)
         used_bagd = bool(state.get("bagd", False)) if finished else any(i.teacher is not None for i in items)
+        vals = [r for r in records if r.get("val")]
         metrics = {"iters": config.iters, "samples": n_items, "classes": classes, "base": base,
                    "bagd": used_bagd, "final_loss": records[-1]["loss"] if records else None,
                    "seconds_per_iter_median": float(np.median(seconds)) if seconds else None,
                    "wall_seconds_this_call": time.perf_counter() - started,
-                   "parameters": int(sum(p.numel() for p in student.parameters()))}
+                   "parameters": int(sum(p.numel() for p in student.parameters())),
+                   "val_last": vals[-1]["val"] if vals else None, "best": best}
         write_json(out / "metrics.json", metrics)
     return metrics

@@ -60,7 +60,7 @@ def test_distill_writes_checkpoint_log_and_curve(trained):
     assert metrics["bagd"] is True and metrics["samples"] == 2
     config = json.loads((model / "config.json").read_text())
     assert config["distill"]["lr"] == 3e-4 and config["distill"]["weight_decay"] == 1e-7
-    assert config["distill"]["weights"] == {"seg": 1.0, "bagd": 0.01}
+    assert config["distill"]["weights"] == {"seg": 1.0, "bagd": 0.1, "depth": 1.0}
     assert config["base"] == ["car", "trailer", "construction_vehicle", "bicycle", "pedestrian"]
     assert config["text"]["name"] == "clip" and config["text"]["dim"] == 16  # the tiny CLIP's projection
 
@@ -105,10 +105,10 @@ def test_predict_on_the_real_keyframe(trained, real_pkl, tmp_path):
 
 def test_bad_input_gives_one_line_errors(trained, tmp_path):
     result = run("distill", "--train", tmp_path, "--out", tmp_path / "m")
-    assert result.exit_code != 0 and "not an `ovrecon label` run (no manifest.json)" in result.output
+    assert result.exit_code != 0 and "not an `ovrecon label` run or multi-scene root (no manifest.json or dataset.json)" in result.output
     result = run("distill", "--train", trained["labels"], "--teacher", f"{trained['teacher']},{trained['teacher']}",
                  "--out", tmp_path / "m")
-    assert result.exit_code != 0 and "2 teacher(s) for 1 --train run(s)" in result.output
+    assert result.exit_code != 0 and "2 teacher(s) for 1 training run(s); give one per run" in result.output
     result = run("distill", "--train", trained["labels"], "--image-size", "32by64", "--out", tmp_path / "m")
     assert result.exit_code != 0 and "expected HEIGHTxWIDTH such as 224x480" in result.output
     bad = tmp_path / "checkpoint.pt"

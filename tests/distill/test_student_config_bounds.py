@@ -17,7 +17,7 @@ from ovrecon.errors import ConfigError, CorruptFileError
     ("depth_max", float("inf"), "depth_max: expected a finite number"),
     ("logit_scale", 0.0, "logit_scale must lie in (0, 1e4]"),
     ("bev_resolution", 0.0, "BEV grid"),
-    ("backbone", 3, "backbone: expected 'tiny' or a model folder"),
+    ("backbone", 3, "backbone: expected 'residual', 'tiny' or a model folder"),
 ])
 def test_student_config_bounds(field, value, words):
     with pytest.raises(ConfigError) as info:

@@ -1,0 +1,120 @@
+"""Training at dataset scale: multi-scene label roots, validation and best.pt, batches, and exact resumption."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("transformers")
+
+
+def run(*args):
+    from ovrecon.cli.main import cli
+
+    return CliRunner().invoke(cli, ["-q", *map(str, args)])
+
+
+@pytest.fixture(scope="module")
+def setup(data_samples, tmp_path_factory):
+    """A multi-scene label root of two GT-supervised runs (two keyframes each) and a tiny CLIP text tower."""
+    from support.tiny_models import build_tiny_clip
+
+    from ovrecon.dataset import open_dataset
+    from ovrecon.splat.supervision import build_gt_supervision
+
+    root = tmp_path_factory.mktemp("distill-scale")
+    clip = build_tiny_clip(root / "clip")
+    scene = open_dataset(data_samples).scene("synth-0001")
+    labels = root / "labels"
+    labels.mkdir()
+    (labels / "dataset.json").write_text(json.dumps({"stages": {}}))
+    build_gt_supervision(scene, labels / "a", data_samples, samples=scene.samples[:2])
+    build_gt_supervision(scene, labels / "b", data_samples, samples=scene.samples[2:4])
+    return {"root": root, "clip": clip, "labels": labels, "data": data_samples}
+
+
+def small(setup, out, *extra):
+    return ("distill", "--train", setup["labels"], "--image-size", "32x64", "--bev-resolution", "1.0",
+            "--text-model", setup["clip"], "--out", out, *extra)
+
+
+def test_a_label_root_trains_on_every_scene_run_and_validation_keeps_the_best(setup):
+    out = setup["root"] / "model"
+    result = run(*small(setup, out, "--iters", 4, "--val", setup["data"], "--val-every", 2, "--batch-size", 2,
+                        "--accumulate", 2))
+    assert result.exit_code == 0, result.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["samples"] == 4  # two runs of the root, two keyframes each
+    records = json.loads((out / "log.json").read_text())
+    assert [r["step"] for r in records] == [1, 2, 3, 4]
+    assert all(len(r["sample"]) == 4 for r in records)  # batch 2 x accumulate 2 per step
+    assert all(r["depth"] > 0 for r in records)  # LiDAR depth supervision is on by default
+    vals = [r for r in records if "val" in r]
+    assert [r["step"] for r in vals] == [2, 4]
+    from ovrecon.dataset import open_dataset
+
+    dataset = open_dataset(setup["data"])
+    keyframes = sum(s.has_annotations for name in dataset.scene_names() for s in dataset.scene(name).samples)
+    assert vals[0]["val"]["samples"] == keyframes  # a dataset root validates on every scene
+    assert set(vals[0]["val"]["per_class"]) == set(metrics["classes"])
+    best = torch.load(out / "best.pt", weights_only=True)
+    assert best["step"] == metrics["best"]["step"] and metrics["best"]["vehicle_iou"] is not None
+    assert (out / "cache").is_dir() and len(list((out / "cache").glob("*.npz"))) >= 4
+    config = json.loads((out / "config.json").read_text())
+    assert config["distill"]["augment"] is True and config["distill"]["weights"]["depth"] > 0
+    assert config["distill"]["student"]["backbone"] == "residual"
+
+
+def test_a_resumed_training_gives_the_same_checkpoint_as_an_uninterrupted_one(setup, monkeypatch):
+    import ovrecon.distill.train as train
+
+    whole, parts = setup["root"] / "whole", setup["root"] / "parts"
+    args = ("--iters", 4, "--checkpoint-every", 2, "--no-bagd")
+    assert run(*small(setup, whole, *args)).exit_code == 0
+    real = train._prepare
+
+    def interrupted(item, position, *rest):
+        if position >= 2:  # step 3: after the checkpoint of step 2 was written
+            raise KeyboardInterrupt
+        return real(item, position, *rest)
+
+    monkeypatch.setattr(train, "_prepare", interrupted)
+    result = run(*small(setup, parts, *args))
+    assert result.exit_code != 0
+    assert torch.load(parts / "checkpoint.pt", weights_only=True)["step"] == 2
+    monkeypatch.setattr(train, "_prepare", real)
+    assert run(*small(setup, parts, *args)).exit_code == 0
+    a = torch.load(whole / "checkpoint.pt", weights_only=True)
+    b = torch.load(parts / "checkpoint.pt", weights_only=True)
+    assert a["step"] == b["step"] == 4
+    for name, tensor in a["student"].items():
+        assert torch.equal(tensor, b["student"][name]), name
+    assert [r["loss"] for r in a["log"]] == [r["loss"] for r in b["log"]]
+
+
+def test_bad_training_and_validation_paths_are_one_line_errors(setup, tmp_path):
+    result = run("distill", "--train", tmp_path, "--out", tmp_path / "m")
+    assert result.exit_code == 2
+    assert "not an `ovrecon label` run or multi-scene root (no manifest.json or dataset.json)" in result.output
+    result = run(*small(setup, tmp_path / "m", "--val", tmp_path / "nothing"))
+    assert result.exit_code == 2
+    assert "not a label run, a multi-scene label root or a dataset root" in result.output
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "dataset.json").write_text("{}")
+    result = run("distill", "--train", tmp_path / "empty", "--out", tmp_path / "m")
+    assert result.exit_code == 2 and "a multi-scene root (dataset.json) without any scene run" in result.output
+    assert not (tmp_path / "m").exists()
+
+
+def test_augmentation_and_depth_can_be_switched_off(setup):
+    out = setup["root"] / "plain"
+    result = run(*small(setup, out, "--iters", 1, "--no-augment", "--depth-weight", 0, "--bagd-norm", "none"))
+    assert result.exit_code == 0, result.output
+    config = json.loads((out / "config.json").read_text())["distill"]
+    assert config["augment"] is False and config["weights"]["depth"] == 0 and config["bagd_norm"] == "none"
+    record = json.loads((out / "log.json").read_text())[0]
+    assert record["depth"] == 0.0 and np.isfinite(record["loss"])
