@@ -11,7 +11,7 @@ from ovrecon.distill.losses import LossWeights
 from ovrecon.distill.train import DistillConfig as DistillConfigDefaults
 
 # CPU-sized defaults: 8 scenes x 10 keyframes train within 30 min on 2 cores (docs/distill.md)
-DEFAULT_ITERS = 3000
+DEFAULT_ITERS = DistillConfigDefaults.iters
 DEFAULT_IMAGE_SIZE = "128x352"
 DEFAULT_BEV_RESOLUTION = "1.0"
 

@@ -60,6 +60,8 @@ class StudentConfig:
         decoder_channels: width of the BEV decoder.
         embed_dim: text-embedding dimension of the open-vocabulary head.
         logit_scale: initial exp(scale) of the cosine logits; logit_bias: initial shared bias.
+        geometry_inputs: camera-aware heads (`ray_geometry` of each feature pixel concatenated to
+            the backbone features, then a 3x3 conv block); checkpoints written before it have none.
     """
 
     image_width: int = 480
@@ -78,6 +80,7 @@ class StudentConfig:
     embed_dim: int = 384
     logit_scale: float = 10.0
     logit_bias: float = -5.0
+    geometry_inputs: bool = True
 
     def __post_init__(self):
         import math
@@ -90,6 +93,8 @@ class StudentConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise ConfigError(f"{name}: expected a finite number, got {v!r:.60}")
+        if not isinstance(self.geometry_inputs, bool):
+            raise ConfigError(f"geometry_inputs: expected true or false, got {self.geometry_inputs!r:.60}")
         if not isinstance(self.backbone, str) or not self.backbone:
             raise ConfigError(f"backbone: expected 'residual', 'tiny' or a model folder, got {self.backbone!r:.60}")
         for name in ("image_width", "image_height"):
@@ -132,7 +137,7 @@ class StudentConfig:
         unknown = sorted(str(k)[:40] for k in set(data) - known)
         if unknown:
             raise ConfigError(f"student config: unknown key(s) {', '.join(unknown)}")
-        return cls(**data)
+        return cls(**{"geometry_inputs": False, **data})  # a checkpoint from before the field has plain heads
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,6 +195,9 @@ def _build_modules(config: StudentConfig):
         backbone_out = backbone.channels
     F, C, D = backbone_out, config.feature_channels, config.decoder_channels
     heads = nn.Conv2d(F, config.depth_bins + C + 1, 1)
+    neck = None
+    if config.geometry_inputs:  # camera-aware heads: backbone features + each pixel's ray geometry, 3x3 context
+        neck = block(F + GEOMETRY_CHANNELS, F, 1)
     with torch.no_grad():  # start with opaque pixels (sigmoid(2) = 0.88) and a compact depth bump
         heads.bias[-1].fill_(2.0)
         heads.bias[:config.depth_bins].copy_(torch.as_tensor(initial_depth_logits(config), dtype=heads.bias.dtype))
@@ -202,7 +210,35 @@ def _build_modules(config: StudentConfig):
         "up0": block(2 * D, D, 1),           # S
     })
     head = nn.Conv2d(D, config.embed_dim, 1)
-    return nn.ModuleDict({"backbone": backbone, "heads": heads, "decoder": decoder, "head": head})
+    modules = {"backbone": backbone, "heads": heads, "decoder": decoder, "head": head}
+    if neck is not None:
+        modules["neck"] = neck
+    return nn.ModuleDict(modules)
+
+
+GEOMETRY_CHANNELS = 5
+
+
+def ray_geometry(rays, h: int, w: int, depth_max: float):
+    """Return the camera-aware inputs [V, 5, h, w] of feature pixels: the unit ray direction in the ego frame (3),
+    the depth at which the ray meets the ground plane z = 0 over `depth_max` (clipped to 1), and whether it does.
+
+    The ground depth is what a pixel on the road sees and what an object standing there has at its
+    foot: the cue a from-scratch backbone otherwise has to learn from image position alone.
+    """
+    import torch
+
+    d = rays.directions  # [V, P, 3], camera z = 1
+    o = rays.origins[:, None, :]
+    unit = d / d.norm(dim=-1, keepdim=True)
+    down = d[..., 2] < -1e-6
+    t = torch.where(down, -o[..., 2] / torch.where(down, d[..., 2], -torch.ones_like(d[..., 2])),
+                    torch.full_like(d[..., 2], depth_max))
+    ground = (t / depth_max).clamp(0.0, 1.0)
+    hit = (down & (t <= depth_max)).to(d.dtype)
+    V = d.shape[0]
+    geom = torch.cat([unit, ground[..., None], hit[..., None]], dim=-1)  # [V, P, 5]
+    return geom.transpose(1, 2).reshape(V, GEOMETRY_CHANNELS, h, w)
 
 
 def initial_depth_logits(config: StudentConfig):
@@ -376,6 +412,7 @@ class Student:
         import torch
         import torch.nn.functional as F
 
+        from ovrecon.distill.lifting import pixel_rays
         from ovrecon.splat.projection import BEVCamera
 
         cfg = self.config
@@ -396,6 +433,11 @@ class Student:
         std = images.new_tensor([0.229, 0.224, 0.225])[None, :, None, None]
         flat = images.reshape(N * V, *images.shape[2:])
         feats = self.module["backbone"]((flat - mean) / std)
+        if cfg.geometry_inputs:
+            h, w = feats.shape[-2:]
+            geom = torch.cat([ray_geometry(pixel_rays(views, h, w, dtype=feats.dtype, device=feats.device), h, w,
+                                           cfg.depth_max) for views in cameras])
+            feats = self.module["neck"](torch.cat([feats, geom.to(feats.dtype)], dim=1))
         out = self.module["heads"](feats).float()  # [N V, B + C + 1, h, w]; lifting and splat in float32
         B = cfg.depth_bins
         out = out.reshape(N, V, *out.shape[1:])

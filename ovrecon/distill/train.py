@@ -15,7 +15,7 @@ Convention:
     of ``batch_size`` samples (the items of the step: epochs of a seeded permutation), each
     augmented (`ovrecon.distill.augment`: image resize / crop / flip, BEV rotation / flip)
     from a generator seeded by (seed, item position), so a resumed run repeats an uninterrupted
-    one. AdamW (lr 3e-4, weight decay 1e-7), linear warm-up over the first ``warmup`` steps, then
+    one. AdamW (lr 1e-3, weight decay 1e-7), linear warm-up over the first ``warmup`` steps, then
     a cosine to 0 at ``iters``. Validation scenes (``val``) are scored every ``val_every`` steps
     with `ovrecon.evaluate.evaluate_samples` (threshold 0.5, min_visibility 2, the DESIGN.md grid).
     Outputs in OUT: checkpoint.pt (the last; weights_only-loadable: tensors, numbers, strings),
@@ -54,11 +54,12 @@ class DistillConfig:
 
     Attributes:
         iters: optimisation steps (each of accumulate x batch_size samples).
-        lr, weight_decay: AdamW (3e-4, 1e-7); the learning rate warms up linearly over
+        lr, weight_decay: AdamW (1e-3, 1e-7); the learning rate warms up linearly over
             `warmup` steps, then follows a cosine to 0.
         batch_size: samples per forward pass; accumulate: passes per optimiser step.
         seg_loss: "focal" (default) or "bce", per class (`ovrecon.distill.losses`).
-        focal_alpha: the focal loss's weight of positives (0.25 in RetinaNet and CVT).
+        focal_alpha: the focal loss's weight of positives (0.5, neutral; RetinaNet's 0.25 left every
+            validation cell below 0.5 after 750 steps, see docs/distill.md).
         weights: segmentation 1.0, BAGD 0.1 (log1p-normalised), depth 1.0 (see `LossWeights`).
         use_bagd: add the BAGD term where a teacher is given.
         bagd_norm: "log1p" (default, per Gaussian pair) or "none" (the paper's raw mean KL).
@@ -74,14 +75,14 @@ class DistillConfig:
         student: the `StudentConfig` (its embed_dim is set from the text encoder).
     """
 
-    iters: int = 1500
-    lr: float = 3e-4
+    iters: int = 5000
+    lr: float = 1e-3
     weight_decay: float = 1e-7
     warmup: int = 50
     batch_size: int = 1
     accumulate: int = 1
     seg_loss: str = "focal"
-    focal_alpha: float = 0.25
+    focal_alpha: float = 0.5
     weights: LossWeights = field(default_factory=LossWeights)
     use_bagd: bool = True
     bagd_norm: str = "log1p"

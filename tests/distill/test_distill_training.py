@@ -118,3 +118,15 @@ def test_augmentation_and_depth_can_be_switched_off(setup):
     assert config["augment"] is False and config["weights"]["depth"] == 0 and config["bagd_norm"] == "none"
     record = json.loads((out / "log.json").read_text())[0]
     assert record["depth"] == 0.0 and np.isfinite(record["loss"])
+
+
+def test_mixed_precision_trains_with_finite_losses(setup):
+    """--amp (bfloat16 autocast on CPU): the backbone and decoder in low precision, lifting and splat in float32."""
+    out = setup["root"] / "amp"
+    result = run(*small(setup, out, "--iters", 2, "--amp", "--no-augment"))
+    assert result.exit_code == 0, result.output
+    records = json.loads((out / "log.json").read_text())
+    assert all(np.isfinite(r["loss"]) and r["seg"] > 0 and r["depth"] > 0 for r in records)
+    result = run(*small(setup, setup["root"] / "gpu", "--iters", 1, "--device", "cuda"))
+    if not torch.cuda.is_available():
+        assert result.exit_code != 0 and "no CUDA device is available to torch" in result.output

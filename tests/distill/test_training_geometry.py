@@ -197,3 +197,24 @@ def test_bev_augmentation_lands_a_box_on_its_augmented_cells(sample, seed):
                                (Rt @ torch.diag(torch.tensor([4.0, 1.0, 0.25])) @ Rt.T).numpy(), atol=1e-5)
     x, y = grid.cell_to_xy(i, j)
     assert np.hypot(x - moved[0], y - moved[1]) <= grid.resolution
+
+
+def test_ray_geometry_gives_the_depth_where_each_ray_meets_the_ground(sample):
+    from ovrecon.distill.lifting import pixel_rays
+    from ovrecon.distill.student import StudentConfig, ray_geometry
+
+    cams = [sample.cameras[c].camera.scaled(W, H) for c in sample.cameras]
+    rays = pixel_rays(cams, FH, FW)
+    geom = ray_geometry(rays, FH, FW, 61.0).reshape(len(cams), 5, -1)
+    d, o = rays.directions.numpy(), rays.origins.numpy()
+    hit = geom[:, 4].numpy() > 0
+    assert hit.any() and (~hit).any()  # the lower rows see the road, the upper ones the sky
+    t = geom[:, 3].numpy() * 61.0
+    ground = o[:, None, :] + t[..., None] * d  # the point at camera depth t along each ray
+    np.testing.assert_allclose(ground[hit][:, 2], 0.0, atol=1e-4)
+    assert (d[hit][:, 2] < 0).all()
+    np.testing.assert_allclose(geom[:, 3].numpy()[~hit], 1.0)  # sky, or ground beyond depth_max
+    np.testing.assert_allclose(np.linalg.norm(geom[:, :3].numpy(), axis=1), 1.0, atol=1e-5)
+    # a checkpoint's config from before the field builds the plain heads it was trained with
+    old = {k: v for k, v in StudentConfig().to_dict().items() if k != "geometry_inputs"}
+    assert StudentConfig.from_dict(old).geometry_inputs is False and StudentConfig().geometry_inputs is True
