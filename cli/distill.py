@@ -72,6 +72,8 @@ def parse_image_size(ctx, param, value):
               show_default=True, help="Weight of positive cells in the focal loss.")
 @click.option("--lr", type=click.FloatRange(0, min_open=True), default=DistillConfigDefaults.lr, show_default=True,
               help="AdamW peak learning rate (linear warm-up, then cosine to 0).")
+@click.option("--weight-decay", type=click.FloatRange(0), default=DistillConfigDefaults.weight_decay, show_default=True,
+              help="AdamW weight decay.")
 @click.option("--backbone", default="residual", show_default=True,
               help="'residual' (small ResNet-style CNN), 'tiny' (plain CNN), or a local transformers backbone folder.")
 @click.option("--text-model", default=None, help="CLIP (or sentence-encoder) folder; default all-MiniLM-L6-v2 from its wheel.")
@@ -84,7 +86,7 @@ def parse_image_size(ctx, param, value):
 @click.option("--out", type=click.Path(path_type=Path), required=True,
               help="Model folder (checkpoint.pt, best.pt, config.json, log.json, loss.png, metrics.json).")
 def distill(train, val, teachers, no_bagd, base_only, iters, batch_size, accumulate, image_size, bev_resolution,
-            depth_weight, bagd_weight, bagd_norm, no_augment, val_every, top_k, every, seg_loss, focal_alpha, lr, backbone, text_model,
+            depth_weight, bagd_weight, bagd_norm, no_augment, val_every, top_k, every, seg_loss, focal_alpha, lr, weight_decay, backbone, text_model,
             device, amp, cache, seed, checkpoint_every, out):
     """Train the camera-only student on label runs, distilling BAGS teachers (BAGD); resumable."""
     from ovrecon.distill.student import StudentConfig
@@ -114,7 +116,7 @@ def distill(train, val, teachers, no_bagd, base_only, iters, batch_size, accumul
     try:
         student = StudentConfig(image_height=image_size[0], image_width=image_size[1], backbone=backbone,
                                 bev_resolution=float(bev_resolution))
-        config = DistillConfig(iters=iters, lr=lr, focal_alpha=focal_alpha, batch_size=batch_size, accumulate=accumulate, seg_loss=seg_loss,
+        config = DistillConfig(iters=iters, lr=lr, weight_decay=weight_decay, focal_alpha=focal_alpha, batch_size=batch_size, accumulate=accumulate, seg_loss=seg_loss,
                                weights=weights, use_bagd=not no_bagd, bagd_norm=bagd_norm, augment=not no_augment,
                                val_every=val_every, amp=amp, top_k=top_k, base_only=base_only, every=every,
                                text_model=text_model, device=device, seed=seed, checkpoint_every=checkpoint_every,

@@ -77,12 +77,12 @@ class DistillConfig:
 
     iters: int = 5000
     lr: float = 1e-3
-    weight_decay: float = 1e-7
+    weight_decay: float = 1e-2
     warmup: int = 50
     batch_size: int = 1
     accumulate: int = 1
     seg_loss: str = "focal"
-    focal_alpha: float = 0.5
+    focal_alpha: float = 0.75
     weights: LossWeights = field(default_factory=LossWeights)
     use_bagd: bool = True
     bagd_norm: str = "log1p"

@@ -59,7 +59,8 @@ def test_distill_writes_checkpoint_log_and_curve(trained):
     metrics = json.loads((model / "metrics.json").read_text())
     assert metrics["bagd"] is True and metrics["samples"] == 2
     config = json.loads((model / "config.json").read_text())
-    assert config["distill"]["lr"] == 3e-4 and config["distill"]["weight_decay"] == 1e-7
+    assert config["distill"]["lr"] == 1e-3 and config["distill"]["weight_decay"] == 1e-2
+    assert config["distill"]["focal_alpha"] == 0.75 and config["distill"]["bagd_norm"] == "log1p"
     assert config["distill"]["weights"] == {"seg": 1.0, "bagd": 0.1, "depth": 1.0}
     assert config["base"] == ["car", "trailer", "construction_vehicle", "bicycle", "pedestrian"]
     assert config["text"]["name"] == "clip" and config["text"]["dim"] == 16  # the tiny CLIP's projection
@@ -117,3 +118,26 @@ def test_bad_input_gives_one_line_errors(trained, tmp_path):
     assert result.exit_code == 1
     assert result.output.strip().startswith("Error:") and "unreadable checkpoint" in result.output
     assert len(result.output.strip().splitlines()) == 1
+
+
+def test_class_embeddings_are_centred_and_new_classes_centred_alike(trained):
+    """The checkpoint's embeddings are the training classes' minus their mean (renormalised); a class named
+    only at predict time is encoded with the same text tower and moved by the same stored mean."""
+    import torch
+
+    from ovrecon.distill.predict import class_embeddings_for
+    from ovrecon.distill.train import center_embeddings, embed_classes, load_checkpoint
+    from ovrecon.lang.text import load_text_encoder
+
+    state = load_checkpoint(trained["model"])
+    encoder = load_text_encoder(str(trained["root"] / "clip"))
+    raw = embed_classes(encoder, list(state["classes"]))
+    mean = raw.mean(axis=0)
+    np.testing.assert_allclose(state["text_mean"].numpy(), mean, atol=1e-6)
+    np.testing.assert_allclose(state["embeddings"].numpy(), center_embeddings(raw, mean), atol=1e-6)
+    got = class_embeddings_for(state, ["car", "stroller"])
+    np.testing.assert_allclose(got[0], state["embeddings"][0].numpy(), atol=1e-6)
+    np.testing.assert_allclose(got[1], center_embeddings(embed_classes(encoder, ["stroller"]), mean)[0], atol=1e-5)
+    centred = torch.as_tensor(center_embeddings(raw, mean))
+    off = (centred @ centred.T).numpy()[~np.eye(len(raw), dtype=bool)]
+    assert off.max() < (raw @ raw.T)[~np.eye(len(raw), dtype=bool)].max()  # the shared direction is gone
