@@ -23,8 +23,9 @@ Stages, each timed and each skipping what WORK already holds (an interrupted run
    scenes; per-class IoU with intersections and unions summed over all evaluation keyframes, the
    paper's base / novel split, vehicle IoU (`ovrecon evaluate`'s union of vehicle classes).
 
-The table gives each group's mean +- std over the training seeds, and whether II > I on novel,
-III > II and IV > III hold (on the mean of the paper's mIoU over all classes).
+The table gives each group's mean +- std over the training seeds (IoU at 0.5 and the threshold-free
+AP of the stored cell scores over the evaluated cells), and whether II > I on novel, III > II and
+IV > III hold (on the mean over all classes). ``--report-only`` re-scores the predictions WORK holds.
 """
 
 from __future__ import annotations
@@ -74,27 +75,45 @@ def finished(root: Path, names: list[str], marker: str) -> bool:
     return all((root / n / marker).is_file() for n in names)
 
 
+def average_precision(pos, neg) -> float | None:
+    """Return the AP of score histograms (256 levels) of positive and negative cells: sum (R_i - R_i-1) P_i."""
+    import numpy as np
+
+    pos, neg = np.asarray(pos, float), np.asarray(neg, float)
+    if pos.sum() == 0:
+        return None
+    tp, fp = np.cumsum(pos[::-1]), np.cumsum(neg[::-1])  # cells with score >= level, highest level first
+    precision = np.where(tp + fp > 0, tp / np.maximum(tp + fp, 1), 1.0)
+    return float(np.sum(np.diff(np.concatenate([[0.0], tp / pos.sum()])) * precision))
+
+
 def merged(reports: list[dict]) -> dict:
-    """Return per-class IoU with intersections and unions summed over reports' counts, and the split means."""
-    inter, union = {}, {}
+    """Return per-class IoU (threshold 0.5) and threshold-free AP with counts summed over reports, and the split means."""
+    inter, union, pos, neg = {}, {}, {}, {}
     for r in reports:
         for c, (i, u) in r["counts"].items():
             inter[c] = inter.get(c, 0) + i
             union[c] = union.get(c, 0) + u
+            pos[c] = [a + b for a, b in zip(pos.get(c, [0] * 256), r["pos"][c])]
+            neg[c] = [a + b for a, b in zip(neg.get(c, [0] * 256), r["neg"][c])]
     per = {c: (inter[c] / union[c] if union[c] else None) for c in inter}
+    ap = {c: average_precision(pos[c], neg[c]) for c in pos}
 
-    def mean(names):
-        got = [per[c] for c in names if per.get(c) is not None]
+    def mean(values, names):
+        got = [values[c] for c in names if values.get(c) is not None]
         return sum(got) / len(got) if got else None
 
     vi = sum(r["vehicle"][0] for r in reports)
     vu = sum(r["vehicle"][1] for r in reports)
-    return {"per_class": per, "base": mean(SPLIT["base"]), "novel": mean(SPLIT["novel"]),
-            "all": mean(SPLIT["base"] + SPLIT["novel"]), "vehicle": vi / vu if vu else None}
+    names = SPLIT["base"] + SPLIT["novel"]
+    return {"per_class": per, "base": mean(per, SPLIT["base"]), "novel": mean(per, SPLIT["novel"]),
+            "all": mean(per, names), "vehicle": vi / vu if vu else None, "ap_per_class": ap,
+            "ap_base": mean(ap, SPLIT["base"]), "ap_novel": mean(ap, SPLIT["novel"]), "ap_all": mean(ap, names)}
 
 
 def scene_counts(run: Path, root: Path) -> dict:
-    """Return {"counts": {class: [intersection, union]}, "vehicle": [i, u]} of a predicted run (evaluate's rules)."""
+    """Return {"counts": {class: [intersection, union]}, "vehicle": [i, u], "pos"/"neg": {class: score histogram
+    [256]}} of a predicted run (evaluate's rules; histograms of the stored scores over the evaluated cells)."""
     import numpy as np
 
     from ovrecon.bev.export import read_bev_npz
@@ -108,8 +127,12 @@ def scene_counts(run: Path, root: Path) -> dict:
     classes = SPLIT["base"] + SPLIT["novel"]
     eval_classes = tuple(dict.fromkeys(classes + list(DETECTION_CLASSES)))
     counts, vehicle = {c: [0, 0] for c in classes}, [0, 0]
+    pos = {c: np.zeros(256, np.int64) for c in classes}
+    neg = {c: np.zeros(256, np.int64) for c in classes}
     for s in scene.samples:
         pred = read_bev_npz(rd.bev_path(s.token))
+        with np.load(rd.bev_path(s.token)) as data:
+            scores = data["scores"]
         gt = rasterize_boxes([a.box for a in s.annotations], [a.detection_class or "" for a in s.annotations],
                              eval_classes, pred.grid, gt_visibility(s))
         valid = evaluation_mask(gt.visibility, 2)
@@ -117,10 +140,14 @@ def scene_counts(run: Path, root: Path) -> dict:
             p, g = pred.channel(c) > 0, gt.channel(c) > 0
             counts[c][0] += int(np.sum(p & g & valid))
             counts[c][1] += int(np.sum((p | g) & valid))
+            sc = scores[pred.classes.index(c)]
+            pos[c] += np.bincount(sc[g & valid], minlength=256)
+            neg[c] += np.bincount(sc[~g & valid], minlength=256)
         pv, gv = pred.union(VEHICLE_CLASSES) > 0, gt.union(VEHICLE_CLASSES) > 0
         vehicle[0] += int(np.sum(pv & gv & valid))
         vehicle[1] += int(np.sum((pv | gv) & valid))
-    return {"counts": counts, "vehicle": vehicle}
+    return {"counts": counts, "vehicle": vehicle, "pos": {c: v.tolist() for c, v in pos.items()},
+            "neg": {c: v.tolist() for c, v in neg.items()}}
 
 
 def mean_std(values):
@@ -146,6 +173,7 @@ def main() -> None:
     ap.add_argument("--render-width", type=int, default=96)
     ap.add_argument("--jobs", type=int, default=2, help="Students trained at once (one thread each).")
     ap.add_argument("--prepare-only", action="store_true", help="Stop after data, labels and teachers.")
+    ap.add_argument("--report-only", action="store_true", help="Score the predictions already in WORK (no training).")
     ap.add_argument("--name", default="", help="Suffix of WORK/models, WORK/pred and WORK/results.json.")
     args, extra = ap.parse_known_args()
     extra = [e for e in extra if e != "--"]
@@ -184,9 +212,14 @@ def main() -> None:
           f"{sum(len(scene_names(r)) for r in eval_roots)} evaluation scenes; {json.dumps(timings)}", flush=True)
     if args.prepare_only:
         return
+    if args.report_only:
+        timings = json.loads((work / f"results{args.name}.json").read_text()).get("timings_s", timings) \
+            if (work / f"results{args.name}.json").is_file() else timings
 
     def train_and_score(group: str, seed: int) -> dict:
         model = work / f"models{args.name}" / f"{group}-s{seed}"
+        if args.report_only:
+            return score(group, seed, model, None)
         flags = []
         for f in GROUPS[group]:
             if f.startswith("teacher:"):
@@ -196,15 +229,20 @@ def main() -> None:
         t0 = time.perf_counter()
         ovrecon("distill", "--train", ",".join(map(str, label_roots)), *flags, "--iters", args.iters, "--seed", seed,
                 *extra, "--out", model, threads=1)
-        t_train = time.perf_counter() - t0
+        return score(group, seed, model, time.perf_counter() - t0)
+
+    def score(group: str, seed: int, model: Path, t_train: float | None) -> dict:
         t0 = time.perf_counter()
         reports = []
         for root in eval_roots:
             for name in scene_names(root):
                 pred = work / f"pred{args.name}" / f"{group}-s{seed}" / root.name / name
-                ovrecon("predict", model, name, "--dataroot", root, "--out", pred, threads=1)
+                if not args.report_only:
+                    ovrecon("predict", model, name, "--dataroot", root, "--out", pred, threads=1)
                 reports.append(scene_counts(pred, root))
         metrics = json.loads((model / "metrics.json").read_text())
+        if t_train is None:  # report-only: the training wall time of the earlier run, from its log
+            t_train = metrics.get("wall_seconds_this_call")
         result = {"group": group, "seed": seed, "iou": merged(reports), "train_s": t_train,
                   "eval_s": time.perf_counter() - t0, "s_per_iter": metrics["seconds_per_iter_median"]}
         print(f"{group} seed {seed}: vehicle {result['iou']['vehicle']}, base {result['iou']['base']}, "
@@ -217,18 +255,20 @@ def main() -> None:
     table = {}
     for g in groups:
         rows = [r for r in runs if r["group"] == g]
-        table[g] = {k: mean_std([r["iou"][k] for r in rows]) for k in ("vehicle", "base", "novel", "all")}
+        table[g] = {k: mean_std([r["iou"][k] for r in rows])
+                    for k in ("vehicle", "base", "novel", "all", "ap_base", "ap_novel", "ap_all")}
         table[g]["per_class"] = {c: mean_std([r["iou"]["per_class"][c] for r in rows]) for c in SPLIT["base"] + SPLIT["novel"]}
         table[g]["train_s"] = mean_std([r["train_s"] for r in rows])
     summary = {"settings": vars(args) | {"work": str(work), "data": str(data), "extra": extra}, "runs": runs,
                "table": table, "timings_s": timings}
     (work / f"results{args.name}.json").write_text(json.dumps(summary, indent=2, default=str))
     pct = lambda ms: "-" if ms[0] is None else f"{100 * ms[0]:.1f} +- {100 * ms[1]:.1f}"  # noqa: E731
-    print("\n| group | vehicle IoU | base mIoU | novel mIoU | mIoU | training s / run |\n|---|---|---|---|---|---|")
+    print("\n| group | vehicle IoU | base mIoU | novel mIoU | mIoU | AP base | AP novel | AP mean | training s / run |\n"
+          "|---|---|---|---|---|---|---|---|---|")
     for g in groups:
         t = table[g]
         print(f"| {g} | {pct(t['vehicle'])} | {pct(t['base'])} | {pct(t['novel'])} | {pct(t['all'])} | "
-              f"{t['train_s'][0]:.0f} |")
+              f"{pct(t['ap_base'])} | {pct(t['ap_novel'])} | {pct(t['ap_all'])} | {t['train_s'][0]:.0f} |")
     print("\nper class (IoU %, mean +- std):")
     for g in groups:
         print(g, ", ".join(f"{c} {pct(v)}" for c, v in table[g]["per_class"].items()))
@@ -239,7 +279,8 @@ def main() -> None:
                    f"({100 * table[a][key][0]:.1f} vs {100 * table[b][key][0]:.1f})"
         return f"{a} > {b}: not run"
 
-    print("\n" + "\n".join([holds("II", "I", "novel"), holds("III", "II", "all"), holds("IV", "III", "all")]))
+    print("\n" + "\n".join([holds("II", "I", "novel"), holds("III", "II", "all"), holds("IV", "III", "all"),
+                             holds("II", "I", "ap_novel"), holds("III", "II", "ap_all"), holds("IV", "III", "ap_all")]))
     print(f"\nstage wall times (s): {json.dumps({k: round(v) for k, v in timings.items()})}")
 
 
