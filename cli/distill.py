@@ -61,10 +61,10 @@ def parse_image_size(ctx, param, value):
               help=f"Weight of the LiDAR depth loss (0 = off)  [default: {LossWeights().depth:g}]")
 @click.option("--bagd-weight", type=click.FloatRange(0), default=None,
               help=f"Weight of the BAGD term  [default: {LossWeights().bagd:g}]")
-@click.option("--bagd-norm", type=click.Choice(["log1p", "none"]), default="log1p", show_default=True,
+@click.option("--bagd-norm", type=click.Choice(["log1p", "none"]), default=DistillConfigDefaults.bagd_norm, show_default=True,
               help="BAGD per Gaussian pair: log(1 + KL) (default) or the raw KL (the paper's).")
 @click.option("--no-augment", is_flag=True, help="No image (resize/crop/flip) or BEV (rotation/flip) augmentation.")
-@click.option("--val-every", type=click.IntRange(1), default=250, show_default=True)
+@click.option("--val-every", type=click.IntRange(1), default=DistillConfigDefaults.val_every, show_default=True)
 @click.option("--top-k", type=click.IntRange(1, 16), default=1, show_default=True, help="Teacher Gaussians per BEV cell.")
 @click.option("--every", type=click.IntRange(1), default=1, show_default=True, help="Use every N-th labeled keyframe.")
 @click.option("--seg-loss", type=click.Choice(["focal", "bce"]), default="focal", show_default=True)

@@ -78,13 +78,9 @@ def bev_matrix(rng: np.random.Generator, rotation_deg: float = BEV_ROTATION_DEG,
 
 def source_cells(grid, R: np.ndarray) -> np.ndarray:
     """Return [S, S] long: for each cell of the augmented grid, the flat index of its source cell (-1 = outside)."""
-    rows, cols = np.meshgrid(np.arange(grid.size), np.arange(grid.size), indexing="ij")
-    x, y = grid.cell_to_xy(rows, cols)
-    src = np.asarray(R)[:2, :2].T @ np.stack([x.ravel(), y.ravel()])  # R^-1 = R^T
-    r, c = grid.xy_to_cell(src[0], src[1])
-    r, c = np.floor(r + 0.5).astype(np.int64), np.floor(c + 0.5).astype(np.int64)
-    inside = (r >= 0) & (r < grid.size) & (c >= 0) & (c < grid.size)
-    return np.where(inside, r * grid.size + c, -1).reshape(grid.shape)
+    from ovrecon.distill.data import nearest_source_cells
+
+    return nearest_source_cells(grid, grid, R)
 
 
 def transform_targets(targets, supervised, grid, R: np.ndarray):

@@ -78,29 +78,18 @@ def project_lidar(points_ego: np.ndarray, cameras) -> np.ndarray:
 
 def build_entry(sample, width: int, height: int):
     """Return (images [V, 3, H, W] uint8, cameras, lidar [N, 4]) of a sample, decoded and resized now."""
-    from PIL import Image
+    from ovrecon.distill.data import resized_images
 
-    from ovrecon.errors import InvalidValueError
-    from ovrecon.images import read_camera_image
-
-    if not sample.cameras:
-        raise InvalidValueError(f"sample {sample.token}: no camera images (the student is camera-only)")
-    images, cameras = [], []
-    for channel in sample.cameras:
-        cam = sample.cameras[channel]
-        pixels = Image.fromarray(read_camera_image(cam, "RGB")).resize((width, height), Image.BILINEAR)
-        images.append(np.asarray(pixels, np.uint8).transpose(2, 0, 1))
-        cameras.append(cam.camera.scaled(width, height))
+    images, cameras = resized_images(sample, width, height)
     has_lidar = sample.lidar is not None and Path(sample.lidar.path).is_file()
     points = sample.load_lidar(1).xyz if has_lidar else np.zeros((0, 3))
-    return np.stack(images), cameras, project_lidar(points, cameras)
+    return images, cameras, project_lidar(points, cameras)
 
 
 def cached_sample(sample, width: int, height: int, cache_dir: str | Path | None) -> CachedSample:
     """Return the `CachedSample` of a dataset sample: from CACHE when its key matches, else built (and stored)."""
     from ovrecon.atomic import write_npz
 
-    cameras = [sample.cameras[c].camera.scaled(width, height) for c in sample.cameras]
     if cache_dir is None:
         images, cameras, lidar = build_entry(sample, width, height)
         return CachedSample(sample.token, images, cameras, lidar)
@@ -110,6 +99,7 @@ def cached_sample(sample, width: int, height: int, cache_dir: str | Path | None)
         try:
             with np.load(path, allow_pickle=False) as data:
                 if str(data["key"]) == key:
+                    cameras = [sample.cameras[c].camera.scaled(width, height) for c in sample.cameras]
                     return CachedSample(sample.token, data["images"], cameras, data["lidar"])
             log.info("%s: cache entry of sample %s is stale (source or size changed), rebuilt", path, sample.token)
         except (OSError, ValueError, KeyError, EOFError) as exc:

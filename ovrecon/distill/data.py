@@ -28,9 +28,8 @@ class StudentInput:
     cameras: list
 
 
-def load_student_input(sample, width: int, height: int) -> StudentInput:
-    """Return the `StudentInput` of a dataset sample: its camera images resized to width x height."""
-    import torch
+def resized_images(sample, width: int, height: int):
+    """Return (images [V, 3, H, W] uint8 resized bilinearly to width x height, the V cameras scaled to that size)."""
     from PIL import Image
 
     from ovrecon.images import read_camera_image
@@ -40,11 +39,18 @@ def load_student_input(sample, width: int, height: int) -> StudentInput:
     images, cameras = [], []
     for channel in sample.cameras:
         cam = sample.cameras[channel]
-        pixels = Image.fromarray(read_camera_image(cam, "RGB"))
-        array = np.asarray(pixels.resize((width, height), Image.BILINEAR), np.float32) / 255.0
-        images.append(array.transpose(2, 0, 1))
+        pixels = Image.fromarray(read_camera_image(cam, "RGB")).resize((width, height), Image.BILINEAR)
+        images.append(np.asarray(pixels, np.uint8).transpose(2, 0, 1))
         cameras.append(cam.camera.scaled(width, height))
-    return StudentInput(sample.token, torch.as_tensor(np.stack(images)), cameras)
+    return np.stack(images), cameras
+
+
+def load_student_input(sample, width: int, height: int) -> StudentInput:
+    """Return the `StudentInput` of a dataset sample: its camera images resized to width x height."""
+    import torch
+
+    images, cameras = resized_images(sample, width, height)
+    return StudentInput(sample.token, torch.as_tensor(images).float().div_(255.0), cameras)
 
 
 def depth_targets(lidar: np.ndarray, views: int, width: int, height: int, feat_height: int, feat_width: int,
@@ -119,15 +125,24 @@ def training_targets(sample, classes, base, grid, pseudo=None, min_visibility: i
     return targets, supervised
 
 
+def nearest_source_cells(dst_grid, src_grid, R: np.ndarray | None = None) -> np.ndarray:
+    """Return [S_dst, S_dst] int64: for each cell centre p' of `dst_grid`, the flat index in `src_grid` of the cell
+    nearest to R^T p' (R an orthogonal BEV matrix, None = identity), -1 where that point is outside `src_grid`."""
+    rows, cols = np.meshgrid(np.arange(dst_grid.size), np.arange(dst_grid.size), indexing="ij")
+    x, y = dst_grid.cell_to_xy(rows, cols)
+    if R is not None:
+        x, y = np.asarray(R)[:2, :2].T @ np.stack([x.ravel(), y.ravel()])  # R^-1 = R^T
+    r, c = src_grid.xy_to_cell(x, y)
+    r, c = np.floor(r + 0.5).astype(np.int64), np.floor(c + 0.5).astype(np.int64)
+    inside = (r >= 0) & (r < src_grid.size) & (c >= 0) & (c < src_grid.size)
+    return np.where(inside, r * src_grid.size + c, -1).reshape(dst_grid.shape)
+
+
 def resample_raster(channel: np.ndarray, src_grid, dst_grid) -> np.ndarray:
     """Return a {0, 1} raster [S, S] on `src_grid` resampled to `dst_grid` (cell centres, nearest cell)."""
     if src_grid == dst_grid:
         return channel.astype(np.float32)
-    rows, cols = np.meshgrid(np.arange(dst_grid.size), np.arange(dst_grid.size), indexing="ij")
-    x, y = dst_grid.cell_to_xy(rows, cols)
-    r, c = src_grid.xy_to_cell(x, y)
-    r, c = np.floor(r + 0.5).astype(int), np.floor(c + 0.5).astype(int)
-    inside = (r >= 0) & (r < src_grid.size) & (c >= 0) & (c < src_grid.size)
+    src = nearest_source_cells(dst_grid, src_grid)
     out = np.zeros(dst_grid.shape, np.float32)
-    out[inside] = channel[r[inside], c[inside]]
+    out[src >= 0] = channel.reshape(-1)[src[src >= 0]]
     return out

@@ -433,10 +433,10 @@ class Student:
         std = images.new_tensor([0.229, 0.224, 0.225])[None, :, None, None]
         flat = images.reshape(N * V, *images.shape[2:])
         feats = self.module["backbone"]((flat - mean) / std)
+        h, w = feats.shape[-2:]
+        rays = [pixel_rays(views, h, w, dtype=torch.float32, device=feats.device) for views in cameras]
         if cfg.geometry_inputs:
-            h, w = feats.shape[-2:]
-            geom = torch.cat([ray_geometry(pixel_rays(views, h, w, dtype=feats.dtype, device=feats.device), h, w,
-                                           cfg.depth_max) for views in cameras])
+            geom = torch.cat([ray_geometry(r, h, w, cfg.depth_max) for r in rays])
             feats = self.module["neck"](torch.cat([feats, geom.to(feats.dtype)], dim=1))
         out = self.module["heads"](feats).float()  # [N V, B + C + 1, h, w]; lifting and splat in float32
         B = cfg.depth_bins
@@ -444,7 +444,7 @@ class Student:
         bev = BEVCamera(cfg.bev_half_extent, cfg.bev_resolution)
         splats, lifted = [], []
         with torch.autocast(out.device.type, enabled=False):  # lifting and the splat stay float32 under --amp
-            self._lift_and_splat(out, cameras, bev_transforms, bev, raster_config, splats, lifted)
+            self._lift_and_splat(out, rays, bev_transforms, bev, raster_config, splats, lifted)
         x = torch.stack([r.features.permute(2, 0, 1) for r in splats])  # [N, C, S, S]
         y = F.normalize(self.module["head"](self._decode(x)).float(), dim=1)  # [N, E, S, S]
         t = F.normalize(text_embeddings.to(y.dtype), dim=1)
@@ -452,18 +452,18 @@ class Student:
         return [StudentOutput(logits[n], out[n, :, :B], x[n], splats[n].alpha, splats[n].top1_index, lifted[n])
                 for n in range(N)]
 
-    def _lift_and_splat(self, out, cameras, bev_transforms, bev, raster_config, splats, lifted):
-        """Lift each sample's pixels to Gaussians and splat them into BEV (appends to `splats` and `lifted`)."""
+    def _lift_and_splat(self, out, rays_per_sample, bev_transforms, bev, raster_config, splats, lifted):
+        """Lift each sample's pixels (its `PixelRays`) to Gaussians and splat them into BEV (appends to `splats`
+        and `lifted`)."""
         import torch
 
-        from ovrecon.distill.lifting import PixelRays, lift, pixel_rays
+        from ovrecon.distill.lifting import PixelRays, lift
         from ovrecon.splat.rasterize import RasterConfig, rasterize_bev
 
         cfg = self.config
         B, C = cfg.depth_bins, cfg.feature_channels
-        h, w = out.shape[-2:]
         for n in range(out.shape[0]):
-            rays = pixel_rays(cameras[n], h, w, dtype=out.dtype, device=out.device)
+            rays = rays_per_sample[n]
             if bev_transforms is not None and bev_transforms[n] is not None:
                 R = torch.as_tensor(bev_transforms[n], dtype=out.dtype, device=out.device)
                 rays = PixelRays(rays.origins @ R.T, rays.directions @ R.T)

@@ -15,7 +15,7 @@ Convention:
     of ``batch_size`` samples (the items of the step: epochs of a seeded permutation), each
     augmented (`ovrecon.distill.augment`: image resize / crop / flip, BEV rotation / flip)
     from a generator seeded by (seed, item position), so a resumed run repeats an uninterrupted
-    one. AdamW (lr 1e-3, weight decay 1e-7), linear warm-up over the first ``warmup`` steps, then
+    one. AdamW (lr 1e-3, weight decay 1e-2), linear warm-up over the first ``warmup`` steps, then
     a cosine to 0 at ``iters``. Validation scenes (``val``) are scored every ``val_every`` steps
     with `ovrecon.evaluate.evaluate_samples` (threshold 0.5, min_visibility 2, the DESIGN.md grid).
     Outputs in OUT: checkpoint.pt (the last; weights_only-loadable: tensors, numbers, strings),
@@ -54,12 +54,12 @@ class DistillConfig:
 
     Attributes:
         iters: optimisation steps (each of accumulate x batch_size samples).
-        lr, weight_decay: AdamW (1e-3, 1e-7); the learning rate warms up linearly over
+        lr, weight_decay: AdamW (1e-3, 1e-2); the learning rate warms up linearly over
             `warmup` steps, then follows a cosine to 0.
         batch_size: samples per forward pass; accumulate: passes per optimiser step.
         seg_loss: "focal" (default) or "bce", per class (`ovrecon.distill.losses`).
-        focal_alpha: the focal loss's weight of positives (0.5, neutral; RetinaNet's 0.25 left every
-            validation cell below 0.5 after 750 steps, see docs/distill.md).
+        focal_alpha: the focal loss's weight of positives (0.75: evaluate thresholds at 0.5, and
+            RetinaNet's 0.25 left every validation cell below it; see docs/distill.md).
         weights: segmentation 1.0, BAGD 0.1 (log1p-normalised), depth 1.0 (see `LossWeights`).
         use_bagd: add the BAGD term where a teacher is given.
         bagd_norm: "log1p" (default, per Gaussian pair) or "none" (the paper's raw mean KL).
@@ -585,6 +585,8 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                     **({} if text_mean is None else {"text_mean": torch.as_tensor(text_mean, dtype=torch.float32)}),
                     "samples": len(items), "bagd": any(i.teacher is not None for i in items), "best": dict(best)}
 
+        bins = student.bins.cpu().numpy()
+
         def sample_loss(item, result, targets, supervised, teacher, affines):
             seg = seg_fn(result.logits, targets, supervised)
             V, _, h, wd = result.depth_logits.shape
@@ -592,7 +594,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
             depth = zero
             if w.depth > 0:
                 target = depth_targets(item.cached.lidar, V, config.student.image_width, config.student.image_height,
-                                       h, wd, student.bins.cpu().numpy(), affines)
+                                       h, wd, bins, affines)
                 depth = depth_loss(result.depth_logits, torch.as_tensor(target, device=result.logits.device))
             bagd = zero
             if teacher is not None:
