@@ -28,10 +28,13 @@ def _classes(ctx, param, value):
                    "embedded with the student's text encoder.")
 @click.option("--text-model", default=None, help="Text encoder folder for new class names (default: the student's).")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=None,
+              help="Probability threshold of the labels (default: the one distill chose on its --val scenes, "
+                   "else 0.5).")
 @click.option("--force", is_flag=True, help="Redo keyframes already predicted.")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Run directory (bev/<sample>.npz).")
 @dataroot_option
-def predict(model, scene, classes, text_model, device, force, out, dataroot):
+def predict(model, scene, classes, text_model, device, threshold, force, out, dataroot):
     """Predict BEV rasters of SCENE with a distilled student (camera images only); score with `ovrecon evaluate`."""
     from ovrecon.dataset import open_dataset
     from ovrecon.distill.predict import predict_scene
@@ -41,5 +44,5 @@ def predict(model, scene, classes, text_model, device, force, out, dataroot):
     scene = scene or dataset.default_scene()
     out = check_output_root(out, dataroot)
     summary = predict_scene(model, dataset.scene(scene), out, classes=classes, text_model=text_model, device=device,
-                            force=force, command=" ".join(["ovrecon", *sys.argv[1:]]), dataroot=dataroot)
+                            threshold=threshold, force=force, command=" ".join(["ovrecon", *sys.argv[1:]]), dataroot=dataroot)
     click.echo(json.dumps(summary))

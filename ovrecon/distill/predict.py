@@ -2,7 +2,9 @@
 
 Convention:
     Each keyframe of the scene gets ``RUN/bev/<sample>.npz`` (and a PNG preview) in the
-    run-directory format: labels [K, 200, 200] = sigmoid(logits) >= 0.5 on the DESIGN.md grid
+    run-directory format: labels [K, 200, 200] = sigmoid(logits) >= the checkpoint's threshold (chosen
+    on the validation scenes by `ovrecon.distill.train.validate`, 0.5 without them; `threshold`
+    overrides) on the DESIGN.md grid
     (logits bilinearly resampled to it when the student's grid differs), instance and
     visibility zero (a segmentation has neither), plus ``scores`` [K, 200, 200] uint8 = round(255 *
     sigmoid) for threshold-free measures (`ovrecon.bev.export.read_bev_npz` ignores it). The class embeddings cached in the checkpoint
@@ -52,8 +54,8 @@ def class_embeddings_for(state: dict, classes, text_model=None) -> np.ndarray:
     return np.stack([cached[c] for c in classes]).astype(np.float32)
 
 
-def predict_raster(student, images, cameras, embeddings, classes, grid=None):
-    """Return (`BEVRaster` of sigmoid >= 0.5 on `grid`, probabilities [K, S, S]) of one sample (no gradient).
+def predict_raster(student, images, cameras, embeddings, classes, grid=None, threshold: float = 0.5):
+    """Return (`BEVRaster` of sigmoid >= `threshold` on `grid`, probabilities [K, S, S]) of one sample (no gradient).
 
     `grid` defaults to DESIGN.md's 200 x 200; a student on another grid has its logits resampled
     bilinearly to it first. Instance and visibility are zero (a segmentation has neither).
@@ -70,13 +72,14 @@ def predict_raster(student, images, cameras, embeddings, classes, grid=None):
         if logits.shape[-1] != grid.size:
             logits = F.interpolate(logits[None], size=grid.shape, mode="bilinear", align_corners=False)[0]
         probs = torch.sigmoid(logits).cpu().numpy()
-    labels = (probs >= 0.5).astype(np.uint8)
+    labels = (probs >= threshold).astype(np.uint8)
     raster = BEVRaster(labels, np.zeros(grid.shape, np.int32), np.zeros(grid.shape, np.uint8), tuple(classes), grid)
     return raster, probs
 
 
 def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, device: str = "cpu",
-                  samples=None, force: bool = False, command: str | None = None, dataroot=None) -> dict:
+                  samples=None, force: bool = False, command: str | None = None, dataroot=None,
+                  threshold: float | None = None) -> dict:
     """Write the student's BEV rasters of `scene` into the run directory `out`; return a summary.
 
     Args:
@@ -85,6 +88,7 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
         out: run directory (created).
         classes: class names to predict (default: the checkpoint's training classes).
         samples: keyframe tokens to predict (default: all).
+        threshold: probability threshold of the labels (default: the checkpoint's calibrated one).
     """
     import torch
 
@@ -102,6 +106,11 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     ckpt = Path(model) / "checkpoint.pt" if Path(model).is_dir() else Path(model)
     student = build_student(state, device, ckpt).eval()
     classes = list(classes) if classes else list(state["classes"])
+    stored = state.get("threshold", 0.5)
+    threshold = float(stored if threshold is None else threshold)
+    if not 0.0 < threshold < 1.0:
+        raise ConfigError(f"threshold: expected a probability in (0, 1), got {threshold}"
+                          + ("" if stored == threshold else f" (the checkpoint {ckpt} holds {stored})"))
     if len(set(classes)) != len(classes):
         raise ConfigError(f"--classes: duplicate names in {','.join(classes)}")
     emb = torch.as_tensor(class_embeddings_for(state, classes, text_model), device=device)
@@ -113,14 +122,14 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     todo = [s for s in scene.samples if (wanted is None or s.token in wanted) and (force or not run.is_done(s.token, "bev"))]
     run.start(command=command, scene=scene.name, dataroot=None if dataroot is None else str(dataroot))
     run.update_manifest(stage="predict", config={"model": str(model), "classes": classes,
-                                                 "student": cfg.to_dict(), "threshold": 0.5},
+                                                 "student": cfg.to_dict(), "threshold": threshold},
                         stage_info={"status": "running", "total": len(scene.samples)})
     seconds = []
     with torch.no_grad():
         for sample in progress(todo, desc=f"predict {scene.name}"):
             inp = load_student_input(sample, cfg.image_width, cfg.image_height)
             t0 = time.perf_counter()
-            raster, probs = predict_raster(student, inp.images.to(device), inp.cameras, emb, classes, grid)
+            raster, probs = predict_raster(student, inp.images.to(device), inp.cameras, emb, classes, grid, threshold)
             seconds.append(time.perf_counter() - t0)
             write_npz(run.bev_path(sample.token), labels=raster.labels, instance=raster.instance,
                       visibility=raster.visibility, classes=np.array(raster.classes, dtype=str),
@@ -129,4 +138,5 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
             write_bev_preview(run.bev_path(sample.token).with_suffix(".png"), raster)
     run.update_manifest(stage="predict", stage_info={"status": "done", "predicted": len(todo),
                                                      "seconds_per_keyframe": float(np.median(seconds)) if seconds else None})
-    return {"run": str(run.root), "predicted": len(todo), "skipped": len(scene.samples) - len(todo), "classes": classes}
+    return {"run": str(run.root), "predicted": len(todo), "skipped": len(scene.samples) - len(todo), "classes": classes,
+            "threshold": threshold}

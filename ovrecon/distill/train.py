@@ -17,9 +17,12 @@ Convention:
     from a generator seeded by (seed, item position), so a resumed run repeats an uninterrupted
     one. AdamW (lr 1e-3, weight decay 1e-2), linear warm-up over the first ``warmup`` steps, then
     a cosine to 0 at ``iters``. Validation scenes (``val``) are scored every ``val_every`` steps
-    with `ovrecon.evaluate.evaluate_samples` (threshold 0.5, min_visibility 2, the DESIGN.md grid).
-    Outputs in OUT: checkpoint.pt (the last; weights_only-loadable: tensors, numbers, strings),
-    best.pt (highest validation vehicle IoU), config.json, log.json (one record per step, plus the
+    with `ovrecon.evaluate.evaluate_samples` (min_visibility 2, the DESIGN.md grid) at 0.5 and at
+    the thresholds `VAL_THRESHOLDS`; the one with the best vehicle IoU is stored as the
+    checkpoint's ``threshold``, which `predict` applies (0.5 without validation). With ``ema`` > 0
+    the checkpoint also holds the moving average of the weights (``ema``), which validation,
+    best.pt and `predict` use. Outputs in OUT: checkpoint.pt (the last; weights_only-loadable:
+    tensors, numbers, strings), best.pt (highest calibrated validation vehicle IoU), config.json, log.json (one record per step, plus the
     validation records), loss.png, metrics.json; a re-run with the same config resumes from
     checkpoint.pt.
 """
@@ -66,6 +69,8 @@ class DistillConfig:
         augment: image and BEV augmentation during training (`ovrecon.distill.augment`).
         center_text: subtract the training classes' mean text embedding (`center_embeddings`).
         val_every: steps between validation passes (when validation scenes are given).
+        ema: decay of the exponential moving average of the weights that validation, best.pt and
+            `predict` use (0 = the raw weights; 0.999 by default, warmed up as (1 + t) / (10 + t)).
         top_k: teacher Gaussians per cell (1 = the rasterizer's top-1).
         base_only: train on GT base classes only (no PBL pseudo-labels for novel classes).
         every: use every N-th labeled keyframe of each run.
@@ -89,6 +94,7 @@ class DistillConfig:
     augment: bool = True
     center_text: bool = True
     val_every: int = 250
+    ema: float = 0.999
     amp: bool = False
     top_k: int = 1
     base_only: bool = False
@@ -105,7 +111,7 @@ class DistillConfig:
 
         kinds = {"iters": int, "top_k": int, "every": int, "min_visibility": int, "seed": int, "checkpoint_every": int,
                  "warmup": int, "batch_size": int, "accumulate": int, "val_every": int,
-                 "lr": float, "weight_decay": float, "focal_alpha": float, "use_bagd": bool, "base_only": bool, "augment": bool, "amp": bool,
+                 "lr": float, "weight_decay": float, "focal_alpha": float, "ema": float, "use_bagd": bool, "base_only": bool, "augment": bool, "amp": bool,
                  "center_text": bool,
                  "seg_loss": str, "bagd_norm": str, "device": str}
         for name, kind in kinds.items():  # types first: a checkpoint's config is data from a file
@@ -127,6 +133,8 @@ class DistillConfig:
             raise ConfigError(f"iters: expected 1..{MAX_ITERS}, got {self.iters}")
         if not (self.lr > 0 and self.weight_decay >= 0):
             raise ConfigError(f"lr must be > 0 and weight_decay >= 0, got {self.lr}, {self.weight_decay}")
+        if not 0 <= self.ema < 1:
+            raise ConfigError(f"ema: expected a decay in [0, 1), got {self.ema}")
         if not 0 < self.focal_alpha < 1:
             raise ConfigError(f"focal_alpha: expected a value in (0, 1), got {self.focal_alpha}")
         if self.seg_loss not in SEG_LOSSES:
@@ -162,6 +170,7 @@ class DistillConfig:
         if not isinstance(weights, dict) or set(weights) - {"seg", "bagd", "depth"}:
             raise ConfigError(f"weights: expected a mapping of seg, bagd and depth, got {weights!r:.80}")
         data["weights"] = LossWeights(**weights)
+        data.setdefault("ema", 0.0)  # checkpoints from before the average was kept were trained without one
         data["student"] = StudentConfig.from_dict(data.get("student", {}))
         return cls(**data)
 
@@ -335,23 +344,71 @@ def _load_val(samples: list, config: DistillConfig, cache) -> list:
             for s in progress(samples, desc="distill: validation inputs")]
 
 
+VAL_THRESHOLDS = (0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6)
+
+
 def validate(student, items: list, embeddings, classes, base) -> dict:
-    """Return the validation record of `items`: `evaluate_samples` of the student's rasters (eval mode, no augmentation)."""
+    """Return the validation record of `items`: `evaluate_samples` of the student's rasters (eval mode, no augmentation).
+
+    The record holds the figures at the evaluate threshold 0.5 and, under ``calibrated``, the
+    threshold of `VAL_THRESHOLDS` with the highest vehicle IoU (ties: the one nearest 0.5) and its
+    figures: a focal-loss student is under-confident, and `predict` thresholds at this value.
+    """
+    from ovrecon.bev.rasterize import BEVRaster
     from ovrecon.distill.predict import predict_raster
     from ovrecon.evaluate import SampleEval, evaluate_samples
 
     was_training = student.module.training
     student.eval()
-    samples = []
+    scored = []
     for it in items:
-        raster, _ = predict_raster(student, it.cached.float_images().to(student.device), it.cached.cameras,
-                                   embeddings, classes)
-        samples.append(SampleEval(it.token, it.gt, [], raster))
+        raster, probs = predict_raster(student, it.cached.float_images().to(student.device), it.cached.cameras,
+                                       embeddings, classes)
+        scored.append((it, raster, probs))
     student.train(was_training)
     split = {"base": tuple(c for c in classes if c in base), "novel": tuple(c for c in classes if c not in base)}
-    report = evaluate_samples(samples, split)
-    return {"vehicle_iou": report["vehicle_iou"], "object_iou": report["object_iou"], "base": report["iou"]["base"],
-            "novel": report["iou"]["novel"], "per_class": report["iou"]["per_class"], "samples": len(samples)}
+
+    def figures(threshold: float) -> dict:
+        samples = [SampleEval(it.token, it.gt, [], BEVRaster((probs >= threshold).astype(np.uint8), r.instance,
+                                                               r.visibility, r.classes, r.grid))
+                   for it, r, probs in scored]
+        report = evaluate_samples(samples, split)
+        return {"vehicle_iou": report["vehicle_iou"], "object_iou": report["object_iou"], "base": report["iou"]["base"],
+                "novel": report["iou"]["novel"], "per_class": report["iou"]["per_class"]}
+
+    at = {t: figures(t) for t in VAL_THRESHOLDS}
+    ranked = sorted(VAL_THRESHOLDS, key=lambda t: (-(at[t]["vehicle_iou"] or 0.0), abs(t - 0.5)))
+    best = ranked[0]
+    return {**at[0.5], "samples": len(scored),
+            "calibrated": {"threshold": best, **at[best]},
+            "vehicle_iou_by_threshold": {f"{t:g}": at[t]["vehicle_iou"] for t in VAL_THRESHOLDS}}
+
+
+class WeightAverage:
+    """The exponential moving average of a module's state (floating parameters and buffers; others copied).
+
+    The decay of update t (1-based) is min(decay, (1 + t) / (10 + t)), so the first steps' random
+    weights fade fast; the average after `updates` steps depends only on the weights seen, so a
+    resumed run restores it from the checkpoint and continues bit for bit.
+    """
+
+    def __init__(self, module, decay: float, state: dict | None = None, updates: int = 0):
+        self.decay = float(decay)
+        self.updates = int(updates)
+        self.state = {k: v.detach().clone() for k, v in (state or module.state_dict()).items()}
+
+    def update(self, module) -> None:
+        import torch
+
+        self.updates += 1
+        d = min(self.decay, (1 + self.updates) / (10 + self.updates))
+        with torch.no_grad():
+            for key, value in module.state_dict().items():
+                mine = self.state[key]
+                if mine.dtype.is_floating_point:
+                    mine.mul_(d).add_(value.detach().to(mine.dtype), alpha=1 - d)
+                else:
+                    mine.copy_(value)
 
 
 def _lr_at(step: int, config: DistillConfig) -> float:
@@ -424,13 +481,16 @@ def checkpoint_config(path: str | Path, state: dict) -> DistillConfig:
 
 
 def build_student(state: dict, device: str = "cpu", path: str | Path = "checkpoint.pt"):
-    """Return the `Student` of a checkpoint state (from `path`, named in errors), its weights loaded."""
+    """Return the `Student` of a checkpoint state (from `path`, named in errors), its weights loaded.
+
+    The weights are the moving average (``ema``) where the run kept one, else the raw ones.
+    """
     from ovrecon.distill.student import Student
 
     config = checkpoint_config(path, state)
     student = Student(config.student, device)
     try:
-        student.module.load_state_dict(state["student"])
+        student.module.load_state_dict(state["ema"] if isinstance(state.get("ema"), dict) else state["student"])
     except (RuntimeError, KeyError, TypeError, AttributeError) as exc:
         raise CorruptFileError(path, f"weights do not fit the student config: "
                                      f"{' '.join(str(exc).split())[:200]}") from None
@@ -559,13 +619,21 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
         optimizer = torch.optim.AdamW(student.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         scaler = torch.amp.GradScaler("cuda", enabled=config.amp and config.device == "cuda")
         records, step, best = [], 0, {"step": None, "vehicle_iou": None}
+        threshold = 0.5  # predict's threshold: the latest validation's calibrated one
         if state is not None:
             student.module.load_state_dict(state["student"])
             optimizer.load_state_dict(state["optimizer"])
             records, step = list(state.get("log", [])), int(state["step"])
             best = dict(state.get("best") or best)
+            threshold = float(state.get("threshold", threshold))
             if isinstance(state.get("rng"), torch.Tensor):
                 torch.set_rng_state(state["rng"])
+        average = None
+        if config.ema > 0:
+            average = WeightAverage(student.module, config.ema, state.get("ema") if state is not None else None,
+                                    step if state is not None and isinstance(state.get("ema"), dict) else 0)
+            with torch.random.fork_rng(devices=[]):  # the training's random stream stays as without it
+                shadow = Student(config.student, config.device)  # holds the averaged weights for validation
         finished = state is not None and step >= config.iters
         items = [] if finished else _load_items(todo, classes, base, config, cache)
         val_items = [] if finished else _load_val(val_samples, config, cache)
@@ -583,7 +651,8 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                     "student": student.module.state_dict(), "optimizer": optimizer.state_dict(), "classes": classes,
                     "base": base, "embeddings": emb.cpu(), "text": text, "log": records, "rng": torch.get_rng_state(),
                     **({} if text_mean is None else {"text_mean": torch.as_tensor(text_mean, dtype=torch.float32)}),
-                    "samples": len(items), "bagd": any(i.teacher is not None for i in items), "best": dict(best)}
+                    "samples": len(items), "bagd": any(i.teacher is not None for i in items), "best": dict(best),
+                    "threshold": threshold, **({} if average is None else {"ema": average.state})}
 
         bins = student.bins.cpu().numpy()
 
@@ -638,18 +707,28 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                 scaler.scale(total / per_step).backward()
             scaler.step(optimizer)
             scaler.update()
+            if average is not None:
+                average.update(student.module)
             record = {"step": step + 1, **sums, "depth_weighted": w.depth * sums["depth"],
                       "bagd_weighted": w.bagd * sums["bagd"], "lr": _lr_at(step, config),
                       "gaussians": gaussians // per_step, "sample": tokens[0] if per_step == 1 else tokens,
                       "seconds": time.perf_counter() - t0}
             if val_items and ((step + 1) % config.val_every == 0 or step + 1 == config.iters):
-                record["val"] = validate(student, val_items, emb, classes, base)
-                v = record["val"]["vehicle_iou"]
+                scored = student
+                if average is not None:
+                    shadow.module.load_state_dict(average.state)
+                    scored = shadow
+                record["val"] = validate(scored, val_items, emb, classes, base)
+                calibrated = record["val"]["calibrated"]
+                v = calibrated["vehicle_iou"]
+                threshold = float(calibrated["threshold"])
                 if v is not None and (best["vehicle_iou"] is None or v > best["vehicle_iou"]):
-                    best = {"step": step + 1, "vehicle_iou": v}
+                    best = {"step": step + 1, "vehicle_iou": v, "threshold": threshold}
                     _save(out, snapshot(step + 1), "best.pt")
-                log.info("distill step %d: validation vehicle IoU %s (best %s at step %s)", step + 1,
-                         "-" if v is None else f"{v:.3f}", best["vehicle_iou"], best["step"])
+                log.info("distill step %d: validation vehicle IoU %s at threshold %.2f (%s at 0.5; best %s at step %s)",
+                         step + 1, "-" if v is None else f"{v:.3f}", threshold,
+                         "-" if record["val"]["vehicle_iou"] is None else f"{record['val']['vehicle_iou']:.3f}",
+                         best["vehicle_iou"], best["step"])
             records.append(record)
             if hasattr(bar, "set_postfix"):
                 bar.set_postfix(loss=f"{record['loss']:.4f}", seg=f"{record['seg']:.4f}", depth=f"{record['depth']:.3f}",
@@ -669,6 +748,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                    "seconds_per_iter_median": float(np.median(seconds)) if seconds else None,
                    "wall_seconds_this_call": time.perf_counter() - started,
                    "parameters": int(sum(p.numel() for p in student.parameters())),
-                   "val_last": vals[-1]["val"] if vals else None, "best": best}
+                   "val_last": vals[-1]["val"] if vals else None, "best": best,
+                   "threshold": float(state.get("threshold", 0.5)) if finished else threshold}
         write_json(out / "metrics.json", metrics)
     return metrics

@@ -93,7 +93,71 @@ def test_a_resumed_training_gives_the_same_checkpoint_as_an_uninterrupted_one(se
     assert a["step"] == b["step"] == 4
     for name, tensor in a["student"].items():
         assert torch.equal(tensor, b["student"][name]), name
+    for name, tensor in a["ema"].items():  # the moving average is restored and continued, not restarted
+        assert torch.equal(tensor, b["ema"][name]), name
     assert [r["loss"] for r in a["log"]] == [r["loss"] for r in b["log"]]
+
+
+def test_the_weight_average_equals_its_recurrence_computed_by_hand():
+    from ovrecon.distill.train import WeightAverage
+
+    module = torch.nn.Sequential(torch.nn.Linear(3, 2), torch.nn.BatchNorm1d(2))
+    seen = [{k: v.clone() for k, v in module.state_dict().items()}]
+    average = WeightAverage(module, 0.9)
+    for t in range(1, 6):
+        with torch.no_grad():
+            for p in module.parameters():
+                p.add_(torch.randn_like(p))
+            module[1].running_mean.add_(1.0)
+            module[1].num_batches_tracked.add_(1)
+        average.update(module)
+        seen.append({k: v.clone() for k, v in module.state_dict().items()})
+    expected = dict(seen[0])
+    for t in range(1, 6):
+        d = min(0.9, (1 + t) / (10 + t))  # 0.1818, 0.25, 0.3077, 0.3571, 0.4
+        expected = {k: (d * expected[k] + (1 - d) * seen[t][k]) if seen[t][k].dtype.is_floating_point else seen[t][k]
+                    for k in expected}
+    for key, value in expected.items():
+        assert torch.allclose(average.state[key], value, atol=1e-6), key
+    assert int(average.state["1.num_batches_tracked"]) == 5  # integer buffers are copied, not averaged
+    # resuming from the stored state and count continues the same recurrence
+    again = WeightAverage(module, 0.9, {k: v.clone() for k, v in average.state.items()}, updates=5)
+    average.update(module)
+    again.update(module)
+    assert all(torch.equal(average.state[k], again.state[k]) for k in average.state)
+
+
+def test_validation_calibrates_the_threshold_and_predict_applies_it(setup, tmp_path):
+    from ovrecon.dataset import open_dataset
+    from ovrecon.distill.train import VAL_THRESHOLDS
+    from ovrecon.run import RunDirectory
+
+    out = tmp_path / "model"
+    assert run(*small(setup, out, "--iters", 2, "--val", setup["data"], "--val-every", 2, "--no-bagd")).exit_code == 0
+    val = json.loads((out / "log.json").read_text())[-1]["val"]
+    by = val["vehicle_iou_by_threshold"]
+    assert set(by) == {f"{t:g}" for t in VAL_THRESHOLDS} and by["0.5"] == val["vehicle_iou"]
+    chosen = val["calibrated"]["threshold"]
+    assert val["calibrated"]["vehicle_iou"] == max(by.values()) == by[f"{chosen:g}"]
+    state = torch.load(out / "checkpoint.pt", weights_only=True)
+    assert state["threshold"] == chosen
+    # predict thresholds the stored scores at the checkpoint's threshold, or at --threshold
+    scene = open_dataset(setup["data"]).default_scene()
+    for extra, expected in (((), chosen), (("--threshold", 0.05), 0.05)):
+        pred = tmp_path / f"pred{len(extra)}"
+        result = run("predict", out, scene, "--dataroot", setup["data"], "--out", pred, *extra)
+        assert result.exit_code == 0, result.output
+        assert json.loads(result.output.strip().splitlines()[-1])["threshold"] == expected
+        rd = RunDirectory(pred)
+        assert rd.read_manifest()["config"]["predict"]["threshold"] == expected
+        for path in sorted((pred / "bev").glob("*.npz")):
+            with np.load(path) as d:
+                probs = d["scores"] / 255.0
+                # labels were cut from the float probabilities: compare away from the uint8 rounding
+                clear = np.abs(probs - expected) > 1 / 255
+                assert np.array_equal(d["labels"][clear] > 0, probs[clear] >= expected)
+    result = run("predict", out, scene, "--dataroot", setup["data"], "--out", tmp_path / "bad", "--threshold", 1.5)
+    assert result.exit_code == 2 and "--threshold" in result.output
 
 
 def test_bad_training_and_validation_paths_are_one_line_errors(setup, tmp_path):
