@@ -79,6 +79,8 @@ def label_ablated(root: str, run: Path, sweeps: int, ablate: set) -> None:
         cluster = cluster.replace(confidence="raw")
     if "person-pairs" in ablate:
         cluster = cluster.replace(person_pair_length=(0.0, cluster.person_pair_length[1]))
+    if "walls" in ablate:
+        cluster = cluster.replace(wall_min_length=0.0)
     dataset = open_dataset(root)
     label_scene(dataset, dataset.default_scene(), run, LabelConfig(min_score=0.0 if "confidence" in ablate else None),
                 cluster_config=cluster, force=True)
@@ -107,10 +109,11 @@ def main(argv=None) -> int:
                         help="LiDAR reads per keyframe to cluster (label --sweeps): 3 reads the 10-sweep "
                              "datasets as data_samples is recorded (the keyframe and 2 sweeps, 0.1 s).")
     parser.add_argument("--ablate", default="", help="Comma-separated stages to switch off, labeling in-process: "
-                        "confidence (raw clustering scores, no min_score), person-pairs (no split of two people).")
+                        "confidence (raw clustering scores, no min_score), person-pairs (no split of two people), "
+                        "walls (no people proposed apart from the walls they stand at).")
     args = parser.parse_args(argv)
     ablate = {a.strip() for a in args.ablate.split(",") if a.strip()}
-    unknown = ablate - {"confidence", "person-pairs"}
+    unknown = ablate - {"confidence", "person-pairs", "walls"}
     if unknown:
         parser.error(f"--ablate: unknown stage(s) {sorted(unknown)}")
     work = Path(args.work or tempfile.mkdtemp(prefix="ovrecon-quality-"))

@@ -499,6 +499,98 @@ def split_at_gaps(members: np.ndarray, xy: np.ndarray, gap: float, min_length: f
     return [members]
 
 
+WALL_RANSAC_PAIRS = 96
+WALL_MAX_LINES = 3
+WALL_RUN_BIN = 0.25  # m: a wall's returns along its line are binned at this to find its longest run
+WALL_RUN_BRIDGE = 4  # bins: a run goes on over at most this many empty bins (a doorway, a lost return)
+WALL_PART_RADIUS = 0.3  # m: returns of one object in front of a wall lie within this of each other (xy)
+WALL_PERSON_EXTENT = 1.2  # m: the most a person's (or two people's) returns span in xy either way
+WALL_PERSON_TOP = 1.0  # m: the least a standing person's returns reach (a child's head, a ring's spacing below)
+
+
+def wall_returns(xy: np.ndarray, height: np.ndarray, config: ClusterConfig,
+                 rng: np.random.Generator) -> np.ndarray:
+    """Return a mask [N] of the returns on walls: straight runs at least `wall_min_length` long and `wall_min_top` tall.
+
+    Up to `WALL_MAX_LINES` lines are found one after the other (RANSAC over `WALL_RANSAC_PAIRS`
+    point pairs, inliers within `wall_band` m); each keeps the inliers of its longest run along
+    the line (0.25 m bins, gaps of up to 1 m bridged) and counts as a wall where that run is at
+    least `wall_min_length` long and its returns' 90th-percentile height reaches `wall_min_top`.
+    """
+    on_wall = np.zeros(len(xy), bool)
+    for _ in range(WALL_MAX_LINES):
+        free = np.flatnonzero(~on_wall)
+        if len(free) < 30:
+            break
+        pts = xy[free]
+        i, j = rng.integers(0, len(pts), (2, WALL_RANSAC_PAIRS))
+        d = pts[j] - pts[i]
+        norm = np.hypot(d[:, 0], d[:, 1])
+        ok = norm >= 0.5
+        if not ok.any():
+            break
+        normal = np.stack([-d[ok, 1], d[ok, 0]], axis=1) / norm[ok, None]  # [K, 2]
+        offset = (pts[i[ok]] * normal).sum(axis=1)
+        scored = pts if len(pts) <= 2000 else pts[np.linspace(0, len(pts) - 1, 2000).astype(np.int64)]
+        best = int(np.argmax((np.abs(scored @ normal.T - offset[None]) <= config.wall_band).sum(axis=0)))
+        inliers = np.flatnonzero(np.abs(pts @ normal[best] - offset[best]) <= config.wall_band)
+        if len(inliers) < 30:
+            break
+        along = pts[inliers] @ np.array([normal[best, 1], -normal[best, 0]])
+        bins = np.floor((along - along.min()) / WALL_RUN_BIN).astype(np.int64)
+        occupied = np.flatnonzero(np.bincount(bins) > 0)
+        breaks = np.flatnonzero(np.diff(occupied) > WALL_RUN_BRIDGE + 1)
+        starts, ends = np.r_[0, breaks + 1], np.r_[breaks, len(occupied) - 1]
+        k = int(np.argmax(occupied[ends] - occupied[starts]))
+        run = inliers[(bins >= occupied[starts[k]]) & (bins <= occupied[ends[k]])]
+        length = (occupied[ends[k]] - occupied[starts[k]] + 1) * WALL_RUN_BIN
+        if length < config.wall_min_length or float(np.percentile(height[free[run]], 90)) < config.wall_min_top:
+            break
+        on_wall[free[run]] = True
+    return on_wall
+
+
+def people_at_walls(members: np.ndarray, xy: np.ndarray, height: np.ndarray, config: ClusterConfig,
+                    rng: np.random.Generator) -> list[np.ndarray]:
+    """Return the groups of `members` that are people standing in front of a wall (none where there is no wall).
+
+    A pedestrian half a metre from a shop front or a fence comes closer to it than DBSCAN's eps
+    and makes one cluster with it; the wall's size then hides the person from every filter. The
+    wall's returns are found (`wall_returns`: long, thin, taller than a car's side), the other
+    returns are grouped (within `WALL_PART_RADIUS` m of each other in xy), and a group whose
+    every return keeps at least `wall_gap` m from every wall return, holds at least
+    `min_points` returns and has a person's size (at most `WALL_PERSON_EXTENT` m across
+    either way, its top between `WALL_PERSON_TOP` and `max_person_top` m) is a person. A group
+    that comes nearer is part of the structure (a bus's front beside its side, a pillar), and
+    larger groups (cars along a fence, hedges, booths) are left to the cluster as it was: the
+    structure keeps its returns either way, so what is judged of it does not change.
+    """
+    if config.wall_min_length <= 0 or len(members) < 60 or max(np.ptp(t) for t in principal_frame(xy)) < config.wall_min_length:
+        return []
+    on_wall = wall_returns(xy, height, config, rng)
+    off = np.flatnonzero(~on_wall)
+    if not on_wall.any() or len(off) < config.min_points:
+        return []
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(xy[off]).query_pairs(WALL_PART_RADIUS, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(off), len(off)))
+    _, part = connected_components(graph, directed=False)
+    clearance = cKDTree(xy[on_wall]).query(xy[off])[0]
+    nearest = np.full(part.max() + 1, np.inf)
+    np.minimum.at(nearest, part, clearance)
+    people = []
+    for k in np.flatnonzero((nearest >= config.wall_gap) & (np.bincount(part) >= config.min_points)):
+        group = off[part == k]
+        top = float(height[group].max())
+        if (max(np.ptp(t) for t in principal_frame(xy[group])) <= WALL_PERSON_EXTENT
+                and WALL_PERSON_TOP <= top <= config.max_person_top):
+            people.append(members[group])
+    return people
+
+
 def split_person_pairs(members: np.ndarray, xy: np.ndarray, height: np.ndarray,
                        config: ClusterConfig) -> list[np.ndarray]:
     """Return `members` split in two where they are two people standing close together, else ``[members]``.
@@ -885,6 +977,7 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
     starts = np.flatnonzero(np.r_[True, sorted_labels[1:] != sorted_labels[:-1]])
     ends = np.r_[starts[1:], len(idx)]
     rng = np.random.default_rng(config.seed)
+    wall_rng = np.random.default_rng([config.seed, 1])  # its own stream: the box fits' subsamples stay as they were
     sensor_xy = np.zeros(2) if sensor_xyz is None else np.asarray(sensor_xyz, float)[:2]
     sensor_height = (None if sensor_xyz is None or config.occlusion_beam_step <= 0
                      else float(sensor_xyz[2] - ground.ground_z(sensor_xy[None])[0]))
@@ -924,6 +1017,10 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
             if velocity.any():
                 moved[members, :2] += velocity[None] * pre.time_lag[members, None]
                 velocity_of[members] = velocity
+        for front in people_at_walls(members, moved[members, :2], height[members], config, wall_rng):
+            people = split_person_pairs(front, moved[front, :2], height[front], config)
+            groups += people  # copies: the wall's cluster keeps these returns
+            overhung += [False] * len(people)
         # a row of parked cars is no taller than its tallest van: only such clusters search the rectangle's sides
         row_like = float(height[members].max()) <= config.row_max_top
         pieces = split_at_gaps(members, moved[members, :2], config.split_gap, config.split_min_length, member_links,

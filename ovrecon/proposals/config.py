@@ -82,6 +82,13 @@ class ClusterConfig:
             sweeps are aggregated, those seen from elsewhere on the ego's path fill the spacing,
             and one sweep's links would join objects its beams could not resolve (measured: -1.3
             base mIoU on the 28 tuning datasets with 10 sweeps). 0 disables the test.
+        wall_min_length, wall_min_top, wall_band, wall_gap: a person standing in
+            front of a wall, fence or facade closer than DBSCAN's eps (half a metre from a shop front)
+            is proposed on its own (`people_at_walls`): a straight run of returns at least
+            `wall_min_length` m long, `wall_band` m thick and reaching `wall_min_top` m (90th
+            percentile; taller than a car's side) is a wall, and a person-sized group of at least
+            `min_points` of the cluster's other returns that keeps `wall_gap` m from every wall
+            return is a person. The wall's cluster keeps those returns. wall_min_length 0 disables.
         split_step, split_step_length: a cluster is also split where its roof line steps by at least
             `split_step` (m) with at least `split_step_length` (m) on either side (a car beside a
             trailer; a truck's cab-to-box step is ~0.5 m, a car's hood-to-roof ~0.7 m). 0 disables.
@@ -195,6 +202,10 @@ class ClusterConfig:
     split_min_length: float = 1.0
     split_link_step: float = 1.0
     split_link_range: float = 1.0
+    wall_min_length: float = 4.0
+    wall_min_top: float = 2.0
+    wall_band: float = 0.15
+    wall_gap: float = 0.3
     split_step: float = 1.5
     split_step_length: float = 1.5
     overhang_gap: float = 0.8
@@ -248,6 +259,9 @@ class ClusterConfig:
         if self.split_link_step < 0 or not self.split_link_range > 0:
             raise ConfigError(f"ClusterConfig: split_link_step must be >= 0 and split_link_range > 0, "
                               f"got {self.split_link_step} and {self.split_link_range}")
+        if self.wall_min_length < 0 or not self.wall_gap > self.wall_band > 0:
+            raise ConfigError(f"ClusterConfig: wall_min_length must be >= 0 (0 disables) and wall_gap > wall_band > 0, "
+                              f"got {self.wall_min_length}, {self.wall_gap} and {self.wall_band}")
         if self.overhang_gap < 0 or not (self.overhang_max_top > 0 and self.overhang_max_extent > 0):
             raise ConfigError(f"ClusterConfig: overhang_gap must be >= 0 and overhang_max_top, overhang_max_extent > 0, "
                               f"got {self.overhang_gap}, {self.overhang_max_top} and {self.overhang_max_extent}")

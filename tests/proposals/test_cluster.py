@@ -280,3 +280,67 @@ def test_a_row_of_cars_parked_nose_in_is_split_along_its_rectangle(row_max_top, 
     boxes = [Box3D.from_yaw([14.0, -6 + k * 2.4, 0.85], [1.9, 4.6, 1.7], 0.0, "ego") for k in range(6)]
     proposals = propose_from_points(scene_points(boxes, seed=1), ClusterConfig(nsweeps=1, row_max_top=row_max_top))
     assert sum(any(bev_box_iou(p.box, b) >= 0.3 for p in proposals) for b in boxes) == found
+
+
+def _wall(rng, y=-10.0, x0=4.0, x1=14.0, top=3.0, step=0.1):
+    """Returns of a wall's face along x at `y`: columns every `step` m, heights up to `top`."""
+    x = np.arange(x0, x1, step)
+    h = rng.uniform(0.1, top, (len(x), 8))
+    h[:, 0] = top
+    return np.c_[np.repeat(x, 8), np.full(h.size, y) + rng.normal(0, 0.02, h.size), h.ravel()]
+
+
+@pytest.mark.parametrize("case, found", [
+    ("a person 0.7 m in front of a wall", 1),
+    ("two people 0.8 m apart in front of a wall", 2),
+    ("a person 0.2 m from a wall", 0),
+    ("a car 0.7 m in front of a wall", 0),
+    ("a person in front of a low fence", 0),
+    ("a bus's side and its front", 0),
+])
+def test_people_at_walls_are_told_from_the_wall_and_what_belongs_to_it(case, found):
+    from ovrecon.proposals.cluster import people_at_walls
+
+    rng = np.random.default_rng(3)
+    wall = _wall(rng)
+    if case == "a person 0.7 m in front of a wall":
+        pts = np.r_[wall, _column(rng, 9.0, -9.3, 1.75, n=25)]
+    elif case == "two people 0.8 m apart in front of a wall":
+        pts = np.r_[wall, _column(rng, 9.0, -9.3, 1.75, n=25), _column(rng, 9.8, -9.2, 1.65, n=25)]
+    elif case == "a person 0.2 m from a wall":
+        pts = np.r_[wall, _column(rng, 9.0, -9.6, 1.75, n=25)]
+    elif case == "a car 0.7 m in front of a wall":  # the car's side face, 4.5 m along the wall
+        x = rng.uniform(7.0, 11.5, 150)
+        pts = np.r_[wall, np.c_[x, np.full(150, -7.4), rng.uniform(0.3, 1.5, 150)],
+                    np.c_[np.full(40, 7.0), rng.uniform(-9.3, -7.4, 40), rng.uniform(0.3, 1.5, 40)]]
+    elif case == "a person in front of a low fence":
+        pts = np.r_[_wall(rng, top=1.2), _column(rng, 9.0, -9.3, 1.75, n=25)]
+    else:  # a bus seen at its front corner: the front face runs on from the side
+        front = np.c_[np.full(120, 4.0), rng.uniform(-10.0, -7.5, 120), rng.uniform(0.3, 3.0, 120)]
+        pts = np.r_[wall, front]
+    members = np.arange(100, 100 + len(pts))
+    people = people_at_walls(members, pts[:, :2], pts[:, 2], ClusterConfig(), np.random.default_rng(0))
+    assert len(people) == found, case
+    if found:
+        person = np.concatenate(people) - 100
+        assert (person >= len(wall)).all() and len(person) == len(pts) - len(wall)  # every person return, no wall
+    off = ClusterConfig().replace(wall_min_length=0.0)
+    assert people_at_walls(members, pts[:, :2], pts[:, 2], off, np.random.default_rng(0)) == []
+
+
+def test_a_person_beside_a_wall_is_proposed_and_the_wall_keeps_its_returns():
+    """A pedestrian 0.45 m in front of a 3 m facade at 12 m, where the facade turns towards the street.
+
+    DBSCAN joins them, and the turn fills the gap between them along both principal axes, so
+    `split_at_gaps` leaves them joined; `people_at_walls` proposes the person.
+    """
+    from ovrecon.evaluate import bev_box_iou
+
+    person = Box3D.from_yaw([12.0, -1.0, 0.85], [0.6, 0.6, 1.75], 0.0, "ego")
+    wall = Box3D.from_yaw([12.9, 0.0, 1.5], [8.0, 0.3, 3.0], 0.0, "ego")
+    turn = Box3D.from_yaw([11.8, -4.15, 1.5], [0.3, 2.5, 3.0], 0.0, "ego")
+    points = scene_points([person, wall, turn], seed=4)
+    found = propose_from_points(points, ClusterConfig(nsweeps=1))
+    assert any(bev_box_iou(p.box, person) > 0.2 for p in found)
+    without = propose_from_points(points, ClusterConfig(nsweeps=1, wall_min_length=0.0))
+    assert not any(bev_box_iou(p.box, person) > 0.2 for p in without)
