@@ -59,6 +59,8 @@ def parse_image_size(ctx, param, value):
                    "predictions are resampled to 200x200 either way).")
 @click.option("--depth-weight", type=click.FloatRange(0), default=None,
               help=f"Weight of the LiDAR depth loss (0 = off)  [default: {LossWeights().depth:g}]")
+@click.option("--iou-weight", type=click.FloatRange(0), default=None,
+              help=f"Weight of the soft-IoU (Jaccard) term beside the focal loss (0 = off)  [default: {LossWeights().iou:g}]")
 @click.option("--bagd-weight", type=click.FloatRange(0), default=None,
               help=f"Weight of the BAGD term  [default: {LossWeights().bagd:g}]")
 @click.option("--bagd-norm", type=click.Choice(["log1p", "none"]), default=DistillConfigDefaults.bagd_norm, show_default=True,
@@ -88,7 +90,7 @@ def parse_image_size(ctx, param, value):
 @click.option("--out", type=click.Path(path_type=Path), required=True,
               help="Model folder (checkpoint.pt, best.pt, config.json, log.json, loss.png, metrics.json).")
 def distill(train, val, teachers, no_bagd, base_only, iters, batch_size, accumulate, image_size, bev_resolution,
-            depth_weight, bagd_weight, bagd_norm, no_augment, val_every, ema, top_k, every, seg_loss, focal_alpha, lr, weight_decay, backbone, text_model,
+            depth_weight, iou_weight, bagd_weight, bagd_norm, no_augment, val_every, ema, top_k, every, seg_loss, focal_alpha, lr, weight_decay, backbone, text_model,
             device, amp, cache, seed, checkpoint_every, out):
     """Train the camera-only student on label runs, distilling BAGS teachers (BAGD); resumable."""
     from ovrecon.distill.student import StudentConfig
@@ -114,7 +116,8 @@ def distill(train, val, teachers, no_bagd, base_only, iters, batch_size, accumul
     out = check_output_root(out)
     defaults = LossWeights()
     weights = LossWeights(seg=defaults.seg, bagd=defaults.bagd if bagd_weight is None else bagd_weight,
-                          depth=defaults.depth if depth_weight is None else depth_weight)
+                          depth=defaults.depth if depth_weight is None else depth_weight,
+                          iou=defaults.iou if iou_weight is None else iou_weight)
     try:
         student = StudentConfig(image_height=image_size[0], image_width=image_size[1], backbone=backbone,
                                 bev_resolution=float(bev_resolution))

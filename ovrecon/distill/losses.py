@@ -6,9 +6,10 @@ Convention:
     of supervised *positive* pairs (at least 1), as RetinaNet normalises it: a BEV grid is >98 %
     easy negatives, and averaging over every supervised pair made the loss (~1e-3) and its
     gradient too small for the network to learn anything at 0.5 threshold. ``"bce"`` (plain
-    binary cross-entropy averaged over the supervised pairs) is the alternative.
-    The total is ``seg_weight * seg + bagd_weight * bagd`` with the paper's
-    weights 1.0 and 0.01 (`LossWeights`).
+    binary cross-entropy averaged over the supervised pairs) is the alternative. Beside it, a soft
+    IoU (Jaccard) term per class present in the sample (`soft_iou_loss`) optimises the overlap
+    that `evaluate` scores. The total is ``seg * focal + iou * soft IoU + depth * depth CE +
+    bagd * BAGD`` (`LossWeights`: 1.0, 1.0, 1.0, 0.1; see docs/distill.md for how they were chosen).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ class LossWeights:
     seg: float = 1.0
     bagd: float = 0.1
     depth: float = 1.0
+    iou: float = 1.0
 
 
 def depth_loss(depth_logits, target):
@@ -72,6 +74,30 @@ def focal_loss(logits, targets, supervised, gamma: float = FOCAL_GAMMA, alpha: f
         return logits.sum() * 0.0
     count = supervised.sum() if normalise == "supervised" else (supervised & (targets > 0)).sum().clamp(min=1)
     return (loss * supervised.to(loss.dtype)).sum() / count
+
+
+def soft_iou_loss(logits, targets, supervised):
+    """Return 1 - the soft Jaccard index (a scalar), averaged over the classes with a supervised positive.
+
+    Per class k: sum(p t) / sum(p + t - p t) over its supervised cells, p = sigmoid(logits) (the
+    Lovasz-free soft IoU of Rahman and Wang 2016). Classes without a positive cell in the sample
+    give no term (the focal loss keeps their cells empty); 0 (with a graph) where no class has one.
+    Shapes as `focal_loss`.
+    """
+    import torch
+
+    for name, t in (("targets", targets), ("supervised", supervised)):
+        if tuple(t.shape) != tuple(logits.shape):
+            raise ShapeError(f"{name}: expected shape {tuple(logits.shape)}, got {tuple(t.shape)}")
+    mask = supervised.to(logits.dtype).flatten(1)
+    t = targets.to(logits.dtype).flatten(1) * mask
+    p = torch.sigmoid(logits.float()).flatten(1) * mask
+    present = t.sum(dim=1) > 0
+    if not bool(present.any()):
+        return logits.sum() * 0.0
+    inter = (p * t).sum(dim=1)
+    union = (p + t - p * t).sum(dim=1)
+    return (1.0 - inter[present] / union[present].clamp(min=1e-6)).mean()
 
 
 def bce_loss(logits, targets, supervised):

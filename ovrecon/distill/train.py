@@ -7,8 +7,8 @@ Convention:
     Targets follow `ovrecon.distill.data` (base classes from GT, novel only from the run's PBL
     rasters). Each keyframe's images are decoded and resized once into the input cache
     (`ovrecon.distill.cache`, default ``OUT/cache``) with its LiDAR projected into them.
-    The loss of a sample is ``seg * focal + depth * CE(depth bins of the LiDAR returns) +
-    bagd * BAGD``: the depth term is BEVDepth's (camera-only at prediction time), the BAGD term
+    The loss of a sample is ``seg * focal + iou * soft IoU + depth * CE(depth bins of the LiDAR
+    returns) + bagd * BAGD``: the depth term is BEVDepth's (camera-only at prediction time), the BAGD term
     (`ovrecon.distill.gaussians.bagd_term`, normalised per Gaussian pair by log1p) compares the
     student's top-1 Gaussian with the teacher's top-K of each cell where both exist (teacher:
     `ovrecon reconstruct` output, default ``RUN/recon``). A step is ``accumulate`` micro-batches
@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ovrecon.errors import ConfigError, CorruptFileError, InvalidValueError, MissingFileError, OvreconError
-from ovrecon.distill.losses import SEG_LOSSES, LossWeights
+from ovrecon.distill.losses import SEG_LOSSES, LossWeights, soft_iou_loss
 from ovrecon.distill.student import StudentConfig
 
 log = logging.getLogger(__name__)
@@ -63,7 +63,7 @@ class DistillConfig:
         seg_loss: "focal" (default) or "bce", per class (`ovrecon.distill.losses`).
         focal_alpha: the focal loss's weight of positives (0.75: evaluate thresholds at 0.5, and
             RetinaNet's 0.25 left every validation cell below it; see docs/distill.md).
-        weights: segmentation 1.0, BAGD 0.1 (log1p-normalised), depth 1.0 (see `LossWeights`).
+        weights: segmentation 1.0, soft IoU 1.0, BAGD 0.1 (log1p-normalised), depth 1.0 (see `LossWeights`).
         use_bagd: add the BAGD term where a teacher is given.
         bagd_norm: "log1p" (default, per Gaussian pair) or "none" (the paper's raw mean KL).
         augment: image and BEV augmentation during training (`ovrecon.distill.augment`).
@@ -125,8 +125,8 @@ class DistillConfig:
             raise ConfigError(f"text_model: expected a folder name or null, got {self.text_model!r:.60}")
         if not isinstance(self.weights, LossWeights) or not all(
                 isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and w >= 0
-                for w in (self.weights.seg, self.weights.bagd, self.weights.depth)):
-            raise ConfigError(f"weights: expected finite non-negative seg, bagd and depth, got {self.weights!r:.80}")
+                for w in (self.weights.seg, self.weights.bagd, self.weights.depth, self.weights.iou)):
+            raise ConfigError(f"weights: expected finite non-negative seg, bagd, depth and iou, got {self.weights!r:.80}")
         if not isinstance(self.student, StudentConfig):
             raise ConfigError(f"student: expected a student config, got {type(self.student).__name__}")
         if not 1 <= self.iters <= MAX_ITERS:
@@ -167,9 +167,9 @@ class DistillConfig:
         if unknown:
             raise ConfigError(f"distill config: unknown key(s) {', '.join(unknown)}")
         weights = data.get("weights", {})
-        if not isinstance(weights, dict) or set(weights) - {"seg", "bagd", "depth"}:
-            raise ConfigError(f"weights: expected a mapping of seg, bagd and depth, got {weights!r:.80}")
-        data["weights"] = LossWeights(**weights)
+        if not isinstance(weights, dict) or set(weights) - {"seg", "bagd", "depth", "iou"}:
+            raise ConfigError(f"weights: expected a mapping of seg, bagd, depth and iou, got {weights!r:.80}")
+        data["weights"] = LossWeights(**{"iou": 0.0, **weights})  # checkpoints from before the term had none
         data.setdefault("ema", 0.0)  # checkpoints from before the average was kept were trained without one
         data["student"] = StudentConfig.from_dict(data.get("student", {}))
         return cls(**data)
@@ -660,6 +660,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
             seg = seg_fn(result.logits, targets, supervised)
             V, _, h, wd = result.depth_logits.shape
             zero = result.logits.new_zeros(())
+            iou = soft_iou_loss(result.logits, targets, supervised) if w.iou > 0 else zero
             depth = zero
             if w.depth > 0:
                 target = depth_targets(item.cached.lidar, V, config.student.image_width, config.student.image_height,
@@ -672,7 +673,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                 bagd = sum(bagd_term(s_mu, s_cov, teacher.means[k].to(dev), teacher.covariances[k].to(dev),
                                      s_mask & teacher.mask[k].to(dev), normalise=config.bagd_norm)
                            for k in range(teacher.top_k)) / teacher.top_k
-            return seg, depth, bagd
+            return seg, depth, bagd, iou
 
         student.train()
         bar = progress(range(step, config.iters), desc="distill", total=config.iters, initial=step)
@@ -682,7 +683,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                 group["lr"] = _lr_at(step, config)
             t0 = time.perf_counter()
             optimizer.zero_grad(set_to_none=True)
-            sums = {"loss": 0.0, "seg": 0.0, "depth": 0.0, "bagd": 0.0}
+            sums = {"loss": 0.0, "seg": 0.0, "depth": 0.0, "bagd": 0.0, "iou": 0.0}
             tokens, gaussians = [], 0
             for micro in range(config.accumulate):
                 positions = [(step * config.accumulate + micro) * config.batch_size + b for b in range(config.batch_size)]
@@ -693,14 +694,14 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                                                     bev_transforms=[p[6] for p in prepared])
                 total = 0.0
                 for (it, _), prep, result in zip(batch, prepared, results):
-                    seg, depth, bagd = sample_loss(it, result, prep[2], prep[3], prep[4], prep[5])
-                    loss = w.seg * seg + w.depth * depth + w.bagd * bagd
+                    seg, depth, bagd, iou = sample_loss(it, result, prep[2], prep[3], prep[4], prep[5])
+                    loss = w.seg * seg + w.depth * depth + w.bagd * bagd + w.iou * iou
                     if not torch.isfinite(loss):
                         kept = (step // config.checkpoint_every) * config.checkpoint_every
                         raise NonFiniteLossError(f"distill: non-finite loss at step {step} (sample {it.token}); "
                                                  f"the checkpoint at step {kept} is kept")
                     total = total + loss
-                    for key, v in (("loss", loss), ("seg", seg), ("depth", depth), ("bagd", bagd)):
+                    for key, v in (("loss", loss), ("seg", seg), ("depth", depth), ("bagd", bagd), ("iou", iou)):
                         sums[key] += float(v.detach()) / per_step
                     tokens.append(it.token)
                     gaussians += int(result.gaussians.means.shape[0])

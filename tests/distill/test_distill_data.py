@@ -9,7 +9,7 @@ torch = pytest.importorskip("torch")
 
 from ovrecon.bev.rasterize import BEVRaster, rasterize_annotations  # noqa: E402
 from ovrecon.distill.data import load_student_input, resample_raster, training_targets  # noqa: E402
-from ovrecon.distill.losses import bce_loss, focal_loss  # noqa: E402
+from ovrecon.distill.losses import bce_loss, focal_loss, soft_iou_loss  # noqa: E402
 from ovrecon.errors import InvalidValueError, ShapeError  # noqa: E402
 from ovrecon.geometry import BEVGrid  # noqa: E402
 
@@ -88,3 +88,29 @@ def test_focal_normalises_by_positives_and_bce_averages_over_supervised_entries(
     assert torch.allclose(bce_loss(logits, target, sup), ce[sup].mean())
     with pytest.raises(ShapeError, match=r"supervised: expected shape \(1, 2, 2\), got \(2, 2\)"):
         focal_loss(logits, target, sup[0])
+
+
+def test_soft_iou_loss_against_a_cell_by_cell_reference():
+    import torch
+
+    g = torch.Generator().manual_seed(5)
+    logits = torch.randn(3, 6, 6, generator=g)
+    target = (torch.rand(3, 6, 6, generator=g) > 0.7).float()
+    target[2] = 0  # a class with no positive gives no term
+    sup = torch.rand(3, 6, 6, generator=g) > 0.2
+    terms = []
+    for k in range(2):
+        inter = union = 0.0
+        for i in range(6):
+            for j in range(6):
+                if sup[k, i, j]:
+                    p, t = float(torch.sigmoid(logits[k, i, j])), float(target[k, i, j])
+                    inter += p * t
+                    union += p + t - p * t
+        terms.append(1.0 - inter / union)
+    assert abs(float(soft_iou_loss(logits, target, sup)) - sum(terms) / 2) < 1e-6
+    perfect = torch.where(target > 0, 30.0, -30.0)
+    assert float(soft_iou_loss(perfect, target, sup)) < 1e-6
+    assert float(soft_iou_loss(logits, torch.zeros_like(target), sup)) == 0.0
+    with pytest.raises(ShapeError, match=r"targets: expected shape \(3, 6, 6\), got \(6, 6\)"):
+        soft_iou_loss(logits, target[0], sup)

@@ -53,6 +53,7 @@ def test_a_label_root_trains_on_every_scene_run_and_validation_keeps_the_best(se
     assert [r["step"] for r in records] == [1, 2, 3, 4]
     assert all(len(r["sample"]) == 4 for r in records)  # batch 2 x accumulate 2 per step
     assert all(r["depth"] > 0 for r in records)  # LiDAR depth supervision is on by default
+    assert all(0 < r["iou"] <= 1 for r in records)  # so is the soft-IoU term (every sample holds a car)
     vals = [r for r in records if "val" in r]
     assert [r["step"] for r in vals] == [2, 4]
     from ovrecon.dataset import open_dataset
@@ -66,6 +67,14 @@ def test_a_label_root_trains_on_every_scene_run_and_validation_keeps_the_best(se
     assert (out / "cache").is_dir() and len(list((out / "cache").glob("*.npz"))) >= 4
     config = json.loads((out / "config.json").read_text())
     assert config["distill"]["augment"] is True and config["distill"]["weights"]["depth"] > 0
+    assert config["distill"]["weights"]["iou"] == 1.0 and config["distill"]["ema"] == 0.999
+    # a checkpoint's config from before the soft-IoU term and the average was trained without them
+    from ovrecon.distill.train import DistillConfig
+
+    old = config["distill"] | {"weights": {"seg": 1.0, "bagd": 0.1, "depth": 1.0}}
+    old.pop("ema")
+    loaded = DistillConfig.from_dict(old)
+    assert loaded.weights.iou == 0.0 and loaded.ema == 0.0
     assert config["distill"]["student"]["backbone"] == "residual"
 
 
