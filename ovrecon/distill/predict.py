@@ -106,11 +106,9 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     ckpt = Path(model) / "checkpoint.pt" if Path(model).is_dir() else Path(model)
     student = build_student(state, device, ckpt).eval()
     classes = list(classes) if classes else list(state["classes"])
-    stored = state.get("threshold", 0.5)
-    threshold = float(stored if threshold is None else threshold)
+    threshold = float(state.get("threshold", 0.5) if threshold is None else threshold)  # stored: checked on load
     if not 0.0 < threshold < 1.0:
-        raise ConfigError(f"threshold: expected a probability in (0, 1), got {threshold}"
-                          + ("" if stored == threshold else f" (the checkpoint {ckpt} holds {stored})"))
+        raise ConfigError(f"threshold: expected a probability in (0, 1), got {threshold}")
     if len(set(classes)) != len(classes):
         raise ConfigError(f"--classes: duplicate names in {','.join(classes)}")
     emb = torch.as_tensor(class_embeddings_for(state, classes, text_model), device=device)

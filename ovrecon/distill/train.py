@@ -469,6 +469,9 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> dict:
     if not isinstance(state, dict) or any(k not in state for k in needed) or state.get("format") != CHECKPOINT_FORMAT:
         raise CorruptFileError(path, f"not an ovrecon student checkpoint (expected format {CHECKPOINT_FORMAT})")
     checkpoint_config(path, state)  # every dimension typed and bounded before a module is built
+    threshold = state.get("threshold", 0.5)
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 < threshold < 1:
+        raise CorruptFileError(path, f"threshold: expected a probability in (0, 1), got {threshold!r:.40}")
     return state
 
 
@@ -750,6 +753,6 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                    "wall_seconds_this_call": time.perf_counter() - started,
                    "parameters": int(sum(p.numel() for p in student.parameters())),
                    "val_last": vals[-1]["val"] if vals else None, "best": best,
-                   "threshold": float(state.get("threshold", 0.5)) if finished else threshold}
+                   "threshold": threshold}
         write_json(out / "metrics.json", metrics)
     return metrics

@@ -167,6 +167,14 @@ def test_validation_calibrates_the_threshold_and_predict_applies_it(setup, tmp_p
                 assert np.array_equal(d["labels"][clear] > 0, probs[clear] >= expected)
     result = run("predict", out, scene, "--dataroot", setup["data"], "--out", tmp_path / "bad", "--threshold", 1.5)
     assert result.exit_code == 2 and "--threshold" in result.output
+    # a checkpoint's stored threshold is data from a file: checked when it is loaded
+    from ovrecon.distill.train import load_checkpoint
+    from ovrecon.errors import CorruptFileError
+
+    bad = tmp_path / "bad-threshold.pt"
+    torch.save(state | {"threshold": 1.5}, bad)
+    with pytest.raises(CorruptFileError, match=r"bad-threshold.pt: threshold: expected a probability in \(0, 1\), got 1.5"):
+        load_checkpoint(bad)
 
 
 def test_bad_training_and_validation_paths_are_one_line_errors(setup, tmp_path):
