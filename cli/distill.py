@@ -69,6 +69,8 @@ def parse_image_size(ctx, param, value):
 @click.option("--val-every", type=click.IntRange(1), default=DistillConfigDefaults.val_every, show_default=True)
 @click.option("--ema", type=click.FloatRange(0, 1, max_open=True), default=DistillConfigDefaults.ema, show_default=True,
               help="Decay of the moving average of the weights that validation, best.pt and predict use (0 = off).")
+@click.option("--tta/--no-tta", default=DistillConfigDefaults.tta, show_default=True,
+              help="Validate (and by default predict) with the student averaged over the four BEV mirrors.")
 @click.option("--top-k", type=click.IntRange(1, 16), default=1, show_default=True, help="Teacher Gaussians per BEV cell.")
 @click.option("--every", type=click.IntRange(1), default=1, show_default=True, help="Use every N-th labeled keyframe.")
 @click.option("--seg-loss", type=click.Choice(["focal", "bce"]), default="focal", show_default=True)
@@ -90,7 +92,7 @@ def parse_image_size(ctx, param, value):
 @click.option("--out", type=click.Path(path_type=Path), required=True,
               help="Model folder (checkpoint.pt, best.pt, config.json, log.json, loss.png, metrics.json).")
 def distill(train, val, teachers, no_bagd, base_only, iters, batch_size, accumulate, image_size, bev_resolution,
-            depth_weight, iou_weight, bagd_weight, bagd_norm, no_augment, val_every, ema, top_k, every, seg_loss, focal_alpha, lr, weight_decay, backbone, text_model,
+            depth_weight, iou_weight, bagd_weight, bagd_norm, no_augment, val_every, ema, tta, top_k, every, seg_loss, focal_alpha, lr, weight_decay, backbone, text_model,
             device, amp, cache, seed, checkpoint_every, out):
     """Train the camera-only student on label runs, distilling BAGS teachers (BAGD); resumable."""
     from ovrecon.distill.student import StudentConfig
@@ -123,7 +125,7 @@ def distill(train, val, teachers, no_bagd, base_only, iters, batch_size, accumul
                                 bev_resolution=float(bev_resolution))
         config = DistillConfig(iters=iters, lr=lr, weight_decay=weight_decay, focal_alpha=focal_alpha, batch_size=batch_size, accumulate=accumulate, seg_loss=seg_loss,
                                weights=weights, use_bagd=not no_bagd, bagd_norm=bagd_norm, augment=not no_augment,
-                               val_every=val_every, ema=ema, amp=amp, top_k=top_k, base_only=base_only, every=every,
+                               val_every=val_every, ema=ema, tta=tta, amp=amp, top_k=top_k, base_only=base_only, every=every,
                                text_model=text_model, device=device, seed=seed, checkpoint_every=checkpoint_every,
                                student=student)
     except ConfigError as exc:

@@ -54,11 +54,49 @@ def class_embeddings_for(state: dict, classes, text_model=None) -> np.ndarray:
     return np.stack([cached[c] for c in classes]).astype(np.float32)
 
 
-def predict_raster(student, images, cameras, embeddings, classes, grid=None, threshold: float = 0.5):
+TTA_MIRRORS = (None, (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))  # BEV mirrors of the flip test-time augmentation
+
+
+def tta_logits(student, images, cameras, embeddings):
+    """Return the student's logits [K, S, S] averaged over the four BEV mirrors (identity, x, y, both).
+
+    Each mirror R = diag(+-1, +-1, 1) is applied to the rays (the training BDA), and its output is
+    mapped back cell by cell (a mirror of the centred grid permutes its cells exactly), so the four
+    views are aligned before averaging. Costs four forward passes, run as one batch.
+    """
+    import torch
+
+    from ovrecon.distill.data import nearest_source_cells
+
+    grid = _student_grid(student.config)
+    mirrors = [None if m is None else np.diag([m[0], m[1], 1.0]) for m in TTA_MIRRORS]
+    outs = student.forward_batch(images[None].expand(len(mirrors), *images.shape), [cameras] * len(mirrors),
+                                 embeddings, bev_transforms=mirrors)
+    total = torch.zeros_like(outs[0].logits, dtype=torch.float32)
+    for R, out in zip(mirrors, outs):
+        logits = out.logits.float()
+        if R is not None:  # augmented cell c' shows source cell src[c']: put it back there
+            src = torch.as_tensor(nearest_source_cells(grid, grid, R).reshape(-1), device=logits.device)
+            back = torch.empty_like(logits).reshape(logits.shape[0], -1)
+            back[:, src] = logits.reshape(logits.shape[0], -1)
+            logits = back.reshape(logits.shape)
+        total += logits
+    return total / len(mirrors)
+
+
+def _student_grid(config):
+    from ovrecon.geometry import BEVGrid
+
+    return BEVGrid(config.bev_half_extent, config.bev_resolution)
+
+
+def predict_raster(student, images, cameras, embeddings, classes, grid=None, threshold: float = 0.5,
+                   tta: bool = False):
     """Return (`BEVRaster` of sigmoid >= `threshold` on `grid`, probabilities [K, S, S]) of one sample (no gradient).
 
     `grid` defaults to DESIGN.md's 200 x 200; a student on another grid has its logits resampled
-    bilinearly to it first. Instance and visibility are zero (a segmentation has neither).
+    bilinearly to it first. `tta` averages the logits over the four BEV mirrors (`tta_logits`).
+    Instance and visibility are zero (a segmentation has neither).
     """
     import torch
     import torch.nn.functional as F
@@ -68,7 +106,7 @@ def predict_raster(student, images, cameras, embeddings, classes, grid=None, thr
 
     grid = grid or BEVGrid()
     with torch.no_grad():
-        logits = student(images, cameras, embeddings).logits.float()
+        logits = tta_logits(student, images, cameras, embeddings) if tta else student(images, cameras, embeddings).logits.float()
         if logits.shape[-1] != grid.size:
             logits = F.interpolate(logits[None], size=grid.shape, mode="bilinear", align_corners=False)[0]
         probs = torch.sigmoid(logits).cpu().numpy()
@@ -79,7 +117,7 @@ def predict_raster(student, images, cameras, embeddings, classes, grid=None, thr
 
 def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, device: str = "cpu",
                   samples=None, force: bool = False, command: str | None = None, dataroot=None,
-                  threshold: float | None = None) -> dict:
+                  threshold: float | None = None, tta: bool | None = None) -> dict:
     """Write the student's BEV rasters of `scene` into the run directory `out`; return a summary.
 
     Args:
@@ -89,13 +127,15 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
         classes: class names to predict (default: the checkpoint's training classes).
         samples: keyframe tokens to predict (default: all).
         threshold: probability threshold of the labels (default: the checkpoint's calibrated one).
+        tta: average over the four BEV mirrors (`tta_logits`; default: as the checkpoint's validation
+            did, so its calibrated threshold fits; off for checkpoints from before the option).
     """
     import torch
 
     from ovrecon.atomic import write_npz
     from ovrecon.bev.export import write_bev_preview
     from ovrecon.distill.data import load_student_input
-    from ovrecon.distill.train import build_student, load_checkpoint
+    from ovrecon.distill.train import build_student, checkpoint_config, load_checkpoint
     from ovrecon.geometry import BEVGrid
     from ovrecon.progress import progress
     from ovrecon.run import RunDirectory
@@ -107,6 +147,7 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     student = build_student(state, device, ckpt).eval()
     classes = list(classes) if classes else list(state["classes"])
     threshold = float(state.get("threshold", 0.5) if threshold is None else threshold)  # stored: checked on load
+    tta = checkpoint_config(ckpt, state).tta if tta is None else bool(tta)
     if not 0.0 < threshold < 1.0:
         raise ConfigError(f"threshold: expected a probability in (0, 1), got {threshold}")
     if len(set(classes)) != len(classes):
@@ -120,14 +161,15 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     todo = [s for s in scene.samples if (wanted is None or s.token in wanted) and (force or not run.is_done(s.token, "bev"))]
     run.start(command=command, scene=scene.name, dataroot=None if dataroot is None else str(dataroot))
     run.update_manifest(stage="predict", config={"model": str(model), "classes": classes,
-                                                 "student": cfg.to_dict(), "threshold": threshold},
+                                                 "student": cfg.to_dict(), "threshold": threshold,
+                                                 "tta": tta},
                         stage_info={"status": "running", "total": len(scene.samples)})
     seconds = []
     with torch.no_grad():
         for sample in progress(todo, desc=f"predict {scene.name}"):
             inp = load_student_input(sample, cfg.image_width, cfg.image_height)
             t0 = time.perf_counter()
-            raster, probs = predict_raster(student, inp.images.to(device), inp.cameras, emb, classes, grid, threshold)
+            raster, probs = predict_raster(student, inp.images.to(device), inp.cameras, emb, classes, grid, threshold, tta)
             seconds.append(time.perf_counter() - t0)
             write_npz(run.bev_path(sample.token), labels=raster.labels, instance=raster.instance,
                       visibility=raster.visibility, classes=np.array(raster.classes, dtype=str),
@@ -137,4 +179,4 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     run.update_manifest(stage="predict", stage_info={"status": "done", "predicted": len(todo),
                                                      "seconds_per_keyframe": float(np.median(seconds)) if seconds else None})
     return {"run": str(run.root), "predicted": len(todo), "skipped": len(scene.samples) - len(todo), "classes": classes,
-            "threshold": threshold}
+            "threshold": threshold, "tta": tta}

@@ -71,6 +71,9 @@ class DistillConfig:
         val_every: steps between validation passes (when validation scenes are given).
         ema: decay of the exponential moving average of the weights that validation, best.pt and
             `predict` use (0 = the raw weights; 0.999 by default, warmed up as (1 + t) / (10 + t)).
+        tta: validation scores the student averaged over the four BEV mirrors
+            (`ovrecon.distill.predict.tta_logits`), so the calibrated threshold fits it, and
+            `predict` does the same by default.
         top_k: teacher Gaussians per cell (1 = the rasterizer's top-1).
         base_only: train on GT base classes only (no PBL pseudo-labels for novel classes).
         every: use every N-th labeled keyframe of each run.
@@ -95,6 +98,7 @@ class DistillConfig:
     center_text: bool = True
     val_every: int = 250
     ema: float = 0.999
+    tta: bool = True
     amp: bool = False
     top_k: int = 1
     base_only: bool = False
@@ -111,7 +115,7 @@ class DistillConfig:
 
         kinds = {"iters": int, "top_k": int, "every": int, "min_visibility": int, "seed": int, "checkpoint_every": int,
                  "warmup": int, "batch_size": int, "accumulate": int, "val_every": int,
-                 "lr": float, "weight_decay": float, "focal_alpha": float, "ema": float, "use_bagd": bool, "base_only": bool, "augment": bool, "amp": bool,
+                 "lr": float, "weight_decay": float, "focal_alpha": float, "ema": float, "tta": bool, "use_bagd": bool, "base_only": bool, "augment": bool, "amp": bool,
                  "center_text": bool,
                  "seg_loss": str, "bagd_norm": str, "device": str}
         for name, kind in kinds.items():  # types first: a checkpoint's config is data from a file
@@ -171,6 +175,7 @@ class DistillConfig:
             raise ConfigError(f"weights: expected a mapping of seg, bagd, depth and iou, got {weights!r:.80}")
         data["weights"] = LossWeights(**{"iou": 0.0, **weights})  # checkpoints from before the term had none
         data.setdefault("ema", 0.0)  # checkpoints from before the average was kept were trained without one
+        data.setdefault("tta", False)  # ... and those from before the mirror average were validated without it
         data["student"] = StudentConfig.from_dict(data.get("student", {}))
         return cls(**data)
 
@@ -347,8 +352,9 @@ def _load_val(samples: list, config: DistillConfig, cache) -> list:
 VAL_THRESHOLDS = (0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6)
 
 
-def validate(student, items: list, embeddings, classes, base) -> dict:
-    """Return the validation record of `items`: `evaluate_samples` of the student's rasters (eval mode, no augmentation).
+def validate(student, items: list, embeddings, classes, base, tta: bool = False) -> dict:
+    """Return the validation record of `items`: `evaluate_samples` of the student's rasters (eval mode, no
+    augmentation; averaged over the four BEV mirrors with `tta`, as `predict` does).
 
     The record holds the figures at the evaluate threshold 0.5 and, under ``calibrated``, the
     threshold of `VAL_THRESHOLDS` with the highest vehicle IoU (ties: the one nearest 0.5) and its
@@ -363,7 +369,7 @@ def validate(student, items: list, embeddings, classes, base) -> dict:
     scored = []
     for it in items:
         raster, probs = predict_raster(student, it.cached.float_images().to(student.device), it.cached.cameras,
-                                       embeddings, classes)
+                                       embeddings, classes, tta=tta)
         scored.append((it, raster, probs))
     student.train(was_training)
     split = {"base": tuple(c for c in classes if c in base), "novel": tuple(c for c in classes if c not in base)}
@@ -722,7 +728,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                 if average is not None:
                     shadow.module.load_state_dict(average.state)
                     scored = shadow
-                record["val"] = validate(scored, val_items, emb, classes, base)
+                record["val"] = validate(scored, val_items, emb, classes, base, config.tta)
                 calibrated = record["val"]["calibrated"]
                 v = calibrated["vehicle_iou"]
                 threshold = float(calibrated["threshold"])

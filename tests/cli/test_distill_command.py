@@ -62,6 +62,7 @@ def test_distill_writes_checkpoint_log_and_curve(trained):
     assert config["distill"]["lr"] == 1e-3 and config["distill"]["weight_decay"] == 1e-2
     assert config["distill"]["focal_alpha"] == 0.75 and config["distill"]["bagd_norm"] == "log1p"
     assert config["distill"]["weights"] == {"seg": 1.0, "bagd": 0.1, "depth": 1.0, "iou": 1.0}
+    assert config["distill"]["ema"] == 0.999 and config["distill"]["tta"] is True
     assert config["base"] == ["car", "trailer", "construction_vehicle", "bicycle", "pedestrian"]
     assert config["text"]["name"] == "clip" and config["text"]["dim"] == 16  # the tiny CLIP's projection
 
@@ -94,6 +95,22 @@ def test_predict_and_evaluate_score_the_student(trained, data_samples, tmp_path)
     assert report["mode"] == "raster" and report["samples"] == len(trained["scene"].samples)
     assert set(report["iou"]["per_class"]) == {"car", "trailer", "construction_vehicle", "pedestrian", "bicycle",
                                                "truck", "bus", "motorcycle"}
+
+
+def test_predict_follows_the_checkpoints_mirror_average_unless_told(trained, data_samples, tmp_path):
+    import numpy as np
+
+    token = trained["scene"].samples[0].token
+    scores = {}
+    for flag in ((), ("--no-tta",), ("--tta",)):
+        out = tmp_path / ("pred" + "".join(flag))
+        result = run("predict", trained["model"], "synth-0001", "--dataroot", data_samples, "--out", out, *flag)
+        assert result.exit_code == 0, result.output
+        assert json.loads(result.output.strip().splitlines()[-1])["tta"] is (flag != ("--no-tta",))
+        with np.load(out / "bev" / f"{token}.npz") as d:
+            scores[flag] = d["scores"]
+    assert np.array_equal(scores[()], scores[("--tta",)])
+    assert not np.array_equal(scores[()], scores[("--no-tta",)])
 
 
 def test_predict_on_the_real_keyframe(trained, real_pkl, tmp_path):

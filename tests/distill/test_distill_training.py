@@ -68,13 +68,15 @@ def test_a_label_root_trains_on_every_scene_run_and_validation_keeps_the_best(se
     config = json.loads((out / "config.json").read_text())
     assert config["distill"]["augment"] is True and config["distill"]["weights"]["depth"] > 0
     assert config["distill"]["weights"]["iou"] == 1.0 and config["distill"]["ema"] == 0.999
-    # a checkpoint's config from before the soft-IoU term and the average was trained without them
+    assert config["distill"]["tta"] is True
+    # a checkpoint's config from before the soft-IoU term, the average and the mirror average was
+    # trained and validated without them
     from ovrecon.distill.train import DistillConfig
 
     old = config["distill"] | {"weights": {"seg": 1.0, "bagd": 0.1, "depth": 1.0}}
-    old.pop("ema")
+    old.pop("ema"), old.pop("tta")
     loaded = DistillConfig.from_dict(old)
-    assert loaded.weights.iou == 0.0 and loaded.ema == 0.0
+    assert loaded.weights.iou == 0.0 and loaded.ema == 0.0 and loaded.tta is False
     assert config["distill"]["student"]["backbone"] == "residual"
 
 

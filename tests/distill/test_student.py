@@ -107,3 +107,27 @@ def test_checkpoints_load_weights_only(tmp_path):
     torch.save({"format": "other"}, tmp_path / "checkpoint.pt")
     with pytest.raises(CorruptFileError, match="not an ovrecon student checkpoint"):
         load_checkpoint(tmp_path / "checkpoint.pt")
+
+
+def test_tta_averages_the_four_bev_mirrors_mapped_back_onto_the_grid():
+    from ovrecon.distill.predict import predict_raster, tta_logits
+    from ovrecon.geometry import BEVGrid
+
+    torch.manual_seed(5)
+    st = Student(CONFIG).eval()
+    images, emb = torch.rand(3, 3, 16, 32), torch.nn.functional.normalize(torch.randn(2, 6), dim=1)
+    with torch.no_grad():
+        got = tta_logits(st, images, rig(), emb)
+        # reference: one pass per mirror; rows run along ego x and columns along ego y, so a
+        # mirror of x is a flip of the rows and a mirror of y one of the columns
+        views = []
+        for mx, my in ((1, 1), (-1, 1), (1, -1), (-1, -1)):
+            logits = st(images, rig(), emb, bev_transform=np.diag([mx, my, 1.0])).logits
+            dims = [d for d, m in ((-2, mx), (-1, my)) if m < 0]
+            views.append(torch.flip(logits, dims) if dims else logits)
+        plain = st(images, rig(), emb).logits
+    assert torch.allclose(got, torch.stack(views).mean(0), atol=1e-5)
+    assert not torch.allclose(got, plain, atol=1e-3)  # the mirrors do see another layout
+    raster, probs = predict_raster(st, images, rig(), emb, ["a", "b"], BEVGrid(8.0, 0.5), 0.5, tta=True)
+    assert np.allclose(probs, torch.sigmoid(got).numpy(), atol=1e-6)
+    assert np.array_equal(raster.labels, (probs >= 0.5).astype(np.uint8))
