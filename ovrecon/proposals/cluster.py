@@ -663,14 +663,18 @@ def split_overhangs(members: np.ndarray, xyz: np.ndarray, height: np.ndarray,
     only when less than the gap apart. A component that then stands apart is split off when
     it stands on the ground (lowest point at most `max_bottom` up), has `min_points` points,
     is no taller than `overhang_max_top` and no longer than `overhang_max_extent`, and
-    everything of the cluster over its footprint (grown by eps) starts at least the gap above
-    its top. The rest stays one piece: a trailer's wheels under its body, an excavator's
-    tracks under its boom are nearer than that to what hangs over them.
+    everything of the cluster within eps of its returns in (x, y) starts at least the gap above
+    its top (within eps of the returns, not of their bounding box: a sign's post 0.8 m beside a
+    sparsely seen pedestrian whose arm reaches over them is beside the person, not over them).
+    The rest stays one piece, however few returns it keeps: a trailer's wheels under its body,
+    an excavator's tracks under its boom are nearer than that to what hangs over them.
     """
     eps, gap, max_top = config.dbscan_eps, config.overhang_gap, config.overhang_max_top
-    if gap <= 0 or len(members) < 2 * config.min_points or float(height.min()) > max_top \
+    if gap <= 0 or len(members) <= config.min_points or float(height.min()) > max_top \
             or float(height.max()) < max_top + gap:
         return [members], [False]
+    from scipy.spatial import cKDTree
+
     scaled = np.column_stack([xyz[:, :2], height * (eps / gap)])
     voxels, voxel_of_point = voxel_downsample(scaled, config.voxel_size)
     labels = cluster_dbscan(voxels, eps, 1)[voxel_of_point]
@@ -685,8 +689,8 @@ def split_overhangs(members: np.ndarray, xyz: np.ndarray, height: np.ndarray,
         along, across = principal_frame(xy)
         if max(np.ptp(along), np.ptp(across)) > config.overhang_max_extent:
             continue
-        lo, hi = xy.min(axis=0) - eps, xy.max(axis=0) + eps
-        above = ~part & np.all((xyz[:, :2] >= lo) & (xyz[:, :2] <= hi), axis=1)
+        above = ~part
+        above[above] = cKDTree(xy).query(xyz[above, :2], distance_upper_bound=eps)[0] <= eps
         if above.any() and float(height[above].min()) >= top + gap:
             pieces.append(members[part])
             rest &= ~part

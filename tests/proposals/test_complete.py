@@ -296,6 +296,33 @@ def test_split_overhangs_parts_a_pedestrian_from_the_crown_above():
     assert len(split_overhangs(np.arange(len(xyz)), xyz, height, ClusterConfig(overhang_max_top=2.6))[0]) == 1
 
 
+def _sign_over(person_xy, rng, n_person=12):
+    """A sparsely seen pedestrian beside a sign post at the origin whose arm reaches over them at 3.3 m
+    (scene-0103's fdc39b23 holds one: 10 returns, a post 0.8 m away, 19 returns in all)."""
+    person = np.c_[rng.uniform(-0.15, 0.15, (n_person, 2)) + person_xy, rng.uniform(0.6, 1.6, n_person)]
+    post = np.c_[np.zeros((4, 2)), [1.0, 1.5, 1.9, 2.4]]
+    t = np.linspace(0.0, 1.0, 6)[:, None]
+    arm = np.c_[t * (np.asarray(person_xy) + [0.1, 0.0]), np.full(6, 3.3)]
+    xyz = np.vstack([person, post, arm])
+    return xyz, xyz[:, 2].copy()
+
+
+def test_split_overhangs_parts_a_sparse_pedestrian_from_a_sign_arm_beside_its_post():
+    from ovrecon.proposals.cluster import split_overhangs
+
+    rng = np.random.default_rng(6)
+    xyz, height = _sign_over(np.array([-0.75, 0.7]), rng)  # 22 returns: fewer than two clusters' minimum
+    parts, under = split_overhangs(np.arange(len(xyz)), xyz, height, ClusterConfig())
+    assert under == [False, True] and parts[1].tolist() == list(range(12))
+    # what stands over the person is judged within eps (0.7 m) of its returns: the post 0.81 m
+    # away is beside it, not over it; one 0.5 m away is part of what the person stands at
+    xyz, height = _sign_over(np.array([-0.35, 0.35]), rng)
+    assert len(split_overhangs(np.arange(len(xyz)), xyz, height, ClusterConfig())[0]) == 1
+    # a cluster of no more than min_points returns is left whole
+    xyz, height = _sign_over(np.array([-0.75, 0.7]), rng, n_person=0)
+    assert len(split_overhangs(np.arange(len(xyz)), xyz, height, ClusterConfig())[0]) == 1
+
+
 def test_split_overhangs_keeps_a_trailer_over_its_wheels_whole():
     from ovrecon.proposals.cluster import split_overhangs
 
