@@ -67,8 +67,9 @@ def tta_logits(student, images, cameras, embeddings):
     import torch
 
     from ovrecon.distill.data import nearest_source_cells
+    from ovrecon.distill.train import _grid
 
-    grid = _student_grid(student.config)
+    grid = _grid(student.config)
     mirrors = [None if m is None else np.diag([m[0], m[1], 1.0]) for m in TTA_MIRRORS]
     outs = student.forward_batch(images[None].expand(len(mirrors), *images.shape), [cameras] * len(mirrors),
                                  embeddings, bev_transforms=mirrors)
@@ -82,12 +83,6 @@ def tta_logits(student, images, cameras, embeddings):
             logits = back.reshape(logits.shape)
         total += logits
     return total / len(mirrors)
-
-
-def _student_grid(config):
-    from ovrecon.geometry import BEVGrid
-
-    return BEVGrid(config.bev_half_extent, config.bev_resolution)
 
 
 def predict_raster(student, images, cameras, embeddings, classes, grid=None, threshold: float = 0.5,
