@@ -108,6 +108,9 @@ def main(argv=None) -> int:
     parser.add_argument("--sweeps", type=int, default=10,
                         help="LiDAR reads per keyframe to cluster (label --sweeps): 3 reads the 10-sweep "
                              "datasets as data_samples is recorded (the keyframe and 2 sweeps, 0.1 s).")
+    parser.add_argument("--clutter", type=float, default=1.0,
+                        help="ovrecon synth --clutter: street furniture and car parks (0: the bare street of "
+                             "the tables in docs/quality.md before the furniture; datasets are kept apart per value).")
     parser.add_argument("--ablate", default="", help="Comma-separated stages to switch off, labeling in-process: "
                         "confidence (raw clustering scores, no min_score), person-pairs (no split of two people), "
                         "walls (no people proposed apart from the walls they stand at).")
@@ -120,13 +123,13 @@ def main(argv=None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     datasets = []
     for seed in [int(s) for s in args.seeds.split(",") if s.strip()]:
-        root = work / f"synth-seed{seed}"
+        root = work / (f"synth-seed{seed}" + ("" if args.clutter == 1.0 else f"-clutter{args.clutter:g}"))
         if not (root / "v1.0-mini").is_dir():
             t0 = time.perf_counter()
             ovrecon("synth", str(root), "--scenes", "1", "--samples", "10", "--sweeps", "9", "--image-size", "800x450",
-                    "--seed", str(seed), "--jpeg-quality", "85")
+                    "--seed", str(seed), "--jpeg-quality", "85", "--clutter", f"{args.clutter:g}")
             print(f"generated seed {seed} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
-        datasets.append((f"seed {seed}", str(root)))
+        datasets.append((f"seed {seed}" + ("" if args.clutter == 1.0 else f" clutter {args.clutter:g}"), str(root)))
     if args.data_samples:
         datasets.append(("data_samples", str(ROOT / "data_samples")))
     rows = {}

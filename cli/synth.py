@@ -46,13 +46,16 @@ def _parse_classes(ctx, param, values):
 @click.option("--seed", type=int, default=0, show_default=True, help="Same seed, identical output.")
 @click.option("--classes", multiple=True, callback=_parse_classes, metavar="NAME[,NAME...]",
               help=f"Object classes to place (repeatable; default all): {', '.join(SYNTH_CLASSES)}.")
+@click.option("--clutter", type=click.FloatRange(0, 4), default=1.0, show_default=True,
+              help="Scales the street furniture (bollards, hedges, fences, bus shelters, kiosks) and the chance "
+                   "of a car park with rows of parked cars, a gate and a booth; 0: the bare street.")
 @click.option("--no-sensors", is_flag=True, help="Write only the tables (no LiDAR, images or gt/): fast, for index tests.")
 @click.option("--version", "version", default="v1.0-mini", show_default=True, help="Name of the table folder.")
 @click.option("--jpeg-quality", type=click.IntRange(1, 95), default=90, show_default=True)
 @click.option("--threads", type=click.IntRange(min=0), default=0, show_default=True,
               help="Ray-casting threads (0: all cores).")
 @click.option("--force", is_flag=True, help="Write into OUT even if it already holds a table folder.")
-def synth(out, scenes, samples, sweeps, image_size, seed, classes, no_sensors, version, jpeg_quality, threads, force):
+def synth(out, scenes, samples, sweeps, image_size, seed, classes, clutter, no_sensors, version, jpeg_quality, threads, force):
     """Write synthetic nuScenes-format scenes with exact ground truth into OUT.
 
     The tables open with the nuScenes devkit (NuScenes(version=..., dataroot=OUT)) and with
@@ -66,7 +69,8 @@ def synth(out, scenes, samples, sweeps, image_size, seed, classes, no_sensors, v
         raise click.BadParameter(f"{out / version} already exists; pass --force to overwrite", param_hint="OUT")
     try:
         config = SynthConfig(scenes=scenes, samples=samples, sweeps=sweeps, image_width=image_size[0],
-                             image_height=image_size[1], seed=seed, classes=classes, sensors=not no_sensors,
+                             image_height=image_size[1], seed=seed, classes=classes, clutter=clutter,
+                             sensors=not no_sensors,
                              version=version, jpeg_quality=jpeg_quality, threads=threads)
     except ConfigError as exc:
         raise click.UsageError(str(exc)) from None

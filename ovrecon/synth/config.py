@@ -28,6 +28,9 @@ class SynthConfig:
         version: name of the table folder (``v1.0-mini`` opens with the devkit's default).
         annotation_range: objects within this xy distance (m) of the ego get an annotation.
         density: scales the number of objects per 100 m of street.
+        clutter: scales the street furniture (bollards, hedges, fences, shelters, kiosks) and the
+            chance of a car park with rows of parked cars, a gate and a booth
+            (`ovrecon.synth.furniture`); 0 gives the bare street of earlier versions.
         box_margin: metres between an object's surface and its annotation box (sides and top).
         jpeg_quality: 1..95.
         threads: Open3D ray-casting threads (0: all cores).
@@ -44,6 +47,7 @@ class SynthConfig:
     version: str = "v1.0-mini"
     annotation_range: float = 60.0
     density: float = 1.0
+    clutter: float = 1.0
     box_margin: float = 0.05
     jpeg_quality: int = 90
     threads: int = 0
@@ -70,6 +74,8 @@ class SynthConfig:
             problems.append(f"version must look like v1.0-<split>, got '{self.version}'")
         if not self.annotation_range > 0 or not self.density > 0:
             problems.append("annotation_range and density must be > 0")
+        if not 0 <= self.clutter <= 4:
+            problems.append(f"clutter must be in [0, 4], got {self.clutter}")
         if not 0.02 <= self.box_margin <= 0.3:
             problems.append(f"box_margin must be in [0.02, 0.3] m, got {self.box_margin}")
         if not 1 <= self.jpeg_quality <= 95:

@@ -98,6 +98,20 @@ def generate_dataset(out: str | Path, config: SynthConfig, show_progress: bool =
     return SynthSummary(out, counts, tuple(names), seconds)
 
 
+def scene_world(config: SynthConfig, index: int) -> World:
+    """Return the world of scene `index` (0-based) of a dataset generated with `config`.
+
+    Objects and street come from the stream (seed, index, 0), the street furniture from
+    (seed, index, 1), so a dataset with ``clutter=0`` holds the same objects as before the furniture.
+    """
+    duration = (config.samples - 1) * KEYFRAME_INTERVAL_US / 1e6
+    t_first = -config.sweeps * SWEEP_INTERVAL_US / 1e6
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([config.seed, index, 0])))
+    clutter_rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([config.seed, index, 1])))
+    return generate_world(rng, config.classes, duration, t_first, config.annotation_range, config.density,
+                          config.clutter, clutter_rng)
+
+
 def _write_scene(out: Path, writer: TableWriter, config: SynthConfig, index: int) -> str:
     """Generate scene `index`, write its files and rows; return its log token."""
     seed = config.seed
@@ -106,8 +120,7 @@ def _write_scene(out: Path, writer: TableWriter, config: SynthConfig, index: int
     K, S = config.samples, config.sweeps
     t_first = -S * SWEEP_INTERVAL_US / 1e6
     duration = (K - 1) * KEYFRAME_INTERVAL_US / 1e6
-    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, index, 0])))
-    world = generate_world(rng, config.classes, duration, t_first, config.annotation_range, config.density)
+    world = scene_world(config, index)
     lidar_spec = LidarSpec()
     T_ego_lidar = lidar_spec.T_ego_lidar()
     width, height = config.image_width, config.image_height

@@ -21,6 +21,7 @@ import numpy as np
 from ovrecon.geometry import RigidTransform
 from ovrecon.synth import meshes as M
 from ovrecon.synth.catalog import CLASS_SPECS, attributes_for
+from ovrecon.synth.furniture import CarPark, Furniture, car_park_bays, place_car_park, place_furniture
 
 
 @dataclass(frozen=True)
@@ -155,7 +156,8 @@ class SceneObject:
 
 @dataclass(frozen=True, eq=False)
 class World:
-    """A generated street scene: layout, buildings, poles, trees, objects, ego trajectory."""
+    """A generated street scene: layout, buildings, poles, trees, objects, ego trajectory, and the
+    street furniture and car park of `ovrecon.synth.furniture` (none where generated with clutter 0)."""
 
     layout: StreetLayout
     s_range: tuple[float, float]  # street extent modelled, metres
@@ -165,6 +167,8 @@ class World:
     objects: tuple[SceneObject, ...]
     ego: EgoTrajectory
     T_global_street: RigidTransform
+    furniture: tuple[Furniture, ...] = ()
+    car_park: CarPark | None = None
 
     @cached_property
     def static_meshes(self) -> dict[str, M.Mesh]:
@@ -198,6 +202,7 @@ def build_static_meshes(world: World) -> dict[str, M.Mesh]:
     for s, d, r in world.trees:
         plain.append(M.cylinder([s, d, kh + 1.6], "z", 0.15, 3.2, (90, 65, 40), 0.2, 8))
         plain.append(M.sphere([s, d, kh + 3.0 + r], r, (60, 110, 50), 0.2, 6, 10))
+    plain += [piece.mesh() for piece in world.furniture]
     return {"ground": M.concatenate(ground), "facade": M.concatenate(facades), "plain": M.concatenate(plain)}
 
 
@@ -307,7 +312,8 @@ def _style(rng, name: str, rider: bool) -> dict:
 
 
 def generate_world(rng: np.random.Generator, classes: tuple[str, ...], duration: float, t_first: float,
-                   annotation_range: float, density: float = 1.0) -> World:
+                   annotation_range: float, density: float = 1.0, clutter: float = 0.0,
+                   clutter_rng: np.random.Generator | None = None) -> World:
     """Return a random street scene whose objects stay near the ego for a drive of `duration` seconds.
 
     Args:
@@ -317,6 +323,10 @@ def generate_world(rng: np.random.Generator, classes: tuple[str, ...], duration:
         t_first: time of the earliest sensor reading (<= 0: sweeps before the first keyframe).
         annotation_range: objects are placed within this distance (m) of the ego's path.
         density: multiplies every class's rate of objects per 100 m.
+        clutter: multiplies the rates of street furniture and the chance of a car park
+            (`ovrecon.synth.furniture`); 0 gives the bare street.
+        clutter_rng: the furniture's own random stream (required where clutter > 0), so that the
+            rest of the world is drawn as with clutter 0; objects then keep clear of the furniture.
     """
     lay = StreetLayout()
     stopped = rng.random() < 0.15
@@ -352,6 +362,17 @@ def generate_world(rng: np.random.Generator, classes: tuple[str, ...], duration:
             d = side * (lay.building_line - 0.6)
             trees.append((float(s), d, float(rng.uniform(1.2, 2.0))))
             occ.add(s - 0.3, s + 0.3, d - 0.3, d + 0.3)
+
+    # Street furniture and a car park, from their own stream; objects keep clear of them.
+    furniture, park = [], None
+    if clutter > 0:
+        if clutter_rng is None:
+            raise ValueError("generate_world: clutter > 0 needs clutter_rng")
+        if clutter_rng.random() < min(1.0, 0.5 * clutter):
+            park, buildings = place_car_park(clutter_rng, buildings, s_ego, lay.building_line, lay.kerb_height)
+        furniture = place_furniture(clutter_rng, lay, s_lo, s_hi, buildings, poles, trees, clutter, park)
+        for piece in furniture:
+            occ.add(*piece.footprint())
 
     # Lane speeds: the ego's lane flows with the ego, the others at their own pace.
     lane_speed = {}
@@ -390,12 +411,32 @@ def generate_world(rng: np.random.Generator, classes: tuple[str, ...], duration:
                     objects.append(obj)
                     break
 
+    if park is not None and "car" in classes:
+        objects += _parked_in_rows(clutter_rng, park, lay, len(objects), occ)
+
     angle = float(rng.uniform(-np.pi, np.pi))
     c, s = np.cos(angle), np.sin(angle)
     offset = np.array([rng.uniform(300, 1800), rng.uniform(300, 1800), 0.0])
     T_global_street = RigidTransform.from_rt(
         np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), offset, "global", "street")
-    return World(lay, (s_lo, s_hi), tuple(buildings), tuple(poles), tuple(trees), tuple(objects), ego, T_global_street)
+    return World(lay, (s_lo, s_hi), tuple(buildings), tuple(poles), tuple(trees), tuple(objects), ego, T_global_street,
+                 tuple(furniture), park)
+
+
+def _parked_in_rows(rng, park: CarPark, lay: StreetLayout, first_index: int, occ: _Occupancy) -> list[SceneObject]:
+    """Return the cars standing in a car park's rows (across the street direction), clear of all placed."""
+    spec = CLASS_SPECS["car"]
+    cars = []
+    for s, d, yaw in car_park_bays(rng, park, lay.building_line):
+        wlh = _draw_size(rng, "car", False)
+        hs, hd = _footprint_half(wlh, yaw)
+        if not occ.free(s - hs, s + hs, d - hd, d + hd, 0.15):
+            continue
+        occ.add(s - hs, s + hs, d - hd, d + hd)
+        cars.append(SceneObject(first_index + len(cars), "car", wlh, s, d, lay.kerb_height, 0.0, yaw,
+                                attributes_for(spec.kind, moving=False, parked=True, rider=False),
+                                _style(rng, "car", False)))
+    return cars
 
 
 def _propose(rng, name, index, lay: StreetLayout, ego: EgoTrajectory, lane_speed, works_zones, duration, reach):

@@ -18,6 +18,7 @@ from ovrecon.cli.main import cli
         (["--classes", "car,unicorn"], "unknown class 'unicorn'; choose from car, truck"),
         (["--sweeps", "10"], "10 is not in the range 0<=x<=9"),
         (["--samples", "0"], "0 is not in the range x>=1"),
+        (["--clutter", "5"], "5.0 is not in the range 0<=x<=4"),
     ],
 )
 def test_bad_arguments_exit_2_with_a_clear_message(tmp_path, args, message):

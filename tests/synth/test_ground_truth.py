@@ -10,9 +10,8 @@ from PIL import Image
 
 from ovrecon.dataset import open_dataset
 from ovrecon.dataset.lidar import load_pcd_bin
-from ovrecon.synth.generate import DEPTH_SCALE, UNANNOTATED_ID
+from ovrecon.synth.generate import DEPTH_SCALE, UNANNOTATED_ID, scene_world
 from ovrecon.synth.sensors import LidarSpec
-from ovrecon.synth.world import generate_world
 
 
 @pytest.fixture(scope="module")
@@ -56,9 +55,8 @@ def test_returns_lie_on_the_mesh_surfaces(scene, small_dataset):
     import open3d as o3d
 
     root, config = small_dataset
-    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([config.seed, 0, 0])))
-    world = generate_world(rng, config.classes, (config.samples - 1) * 0.5, -config.sweeps * 0.05,
-                           config.annotation_range, config.density)
+    world = scene_world(config, 0)
+    assert world.furniture  # the street furniture is part of the surfaces
     sample = scene.samples[1]
     t = 0.5
     T_street_lidar = world.ego.T_street_ego(t) @ LidarSpec().T_ego_lidar()
