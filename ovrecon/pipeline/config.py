@@ -65,6 +65,12 @@ class LabelConfig:
             BEV rasters; ``proposals/`` keep them). None (default): the threshold of the
             confidence model that scored clustered proposals (`ovrecon.proposals.confidence`),
             and no threshold for imported boxes, whose scores are their detector's.
+        occluded_min_points: a box that passes every test but that no camera sees (hidden from
+            the cameras, 1.5-1.7 m up at the car's corners, behind a nearer object, while the LiDAR
+            on the roof sees over it: the second row of a car park) is labeled from its LiDAR
+            points alone, with no mask, when it holds at least this many of its own returns (the
+            `nsweeps` cloud) and the classifier names boxes without image crops (``shape-prior``).
+            None drops every box no camera sees, as the paper does.
     """
 
     segmenter: str = "grabcut"
@@ -80,6 +86,7 @@ class LabelConfig:
     min_visibility_points: int = 3
     raster_rule: str = "centre"
     min_score: float | None = None
+    occluded_min_points: int | None = 10
 
     def __post_init__(self):
         from ovrecon.bev.rasterize import RASTER_RULES
@@ -92,6 +99,8 @@ class LabelConfig:
             raise ConfigError(f"nsweeps must be >= 1, got {self.nsweeps}")
         if self.min_score is not None and not 0.0 <= float(self.min_score) <= 1.0:
             raise ConfigError(f"min_score must lie in [0, 1], got {self.min_score}")
+        if self.occluded_min_points is not None and self.occluded_min_points < 1:
+            raise ConfigError(f"occluded_min_points must be >= 1 or None, got {self.occluded_min_points}")
         if self.prompt_sweeps < 1:
             raise ConfigError(f"prompt_sweeps must be >= 1, got {self.prompt_sweeps}")
         if not 0 <= self.prune.min_area_ratio < self.prune.max_area_ratio:

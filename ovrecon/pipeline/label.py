@@ -136,7 +136,8 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
     from ovrecon.segment import BoxPrompt
 
     t_start = time.perf_counter()
-    counts = Counter({"proposals": len(proposals), **{r: 0 for r in PRUNE_REASONS}, "small-mask-kept-by-lidar": 0})
+    counts = Counter({"proposals": len(proposals), **{r: 0 for r in PRUNE_REASONS}, "small-mask-kept-by-lidar": 0,
+                      "occluded-kept-by-lidar": 0})
     channels = list(sample.cameras)
     cameras = [sample.camera(c) for c in channels]
     # a camera-only keyframe (boxes imported, no LiDAR file): no occlusion test, no point prompts
@@ -189,10 +190,22 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
             produced.append(int(i))
             yield CropItem(boxes[i], crop=None, points=points[inside[i]], key=int(i), features=proposals[i].features)
 
+    # Confident boxes that no camera sees but the LiDAR does: named from their points alone.
+    occluded = []
+    if not lidar_only and not wants_crops and config.occluded_min_points is not None:
+        occluded = [int(i) for i in np.flatnonzero(candidates) if int(i) not in best
+                    and int(inside[i].sum()) >= config.occluded_min_points]
+        counts["not-visible"] -= len(occluded)
+        counts["occluded-kept-by-lidar"] = len(occluded)
+
     def produce():
         if lidar_only:
             yield from produce_from_lidar()
             return
+        for i in occluded:
+            kept[i] = (None, None, 1.0)
+            produced.append(i)
+            yield CropItem(boxes[i], crop=None, points=points[inside[i]], key=i, features=proposals[i].features)
         for channel, camera in zip(channels, cameras):
             views = [v for v in best.values() if v.channel == channel]
             if not views:
@@ -271,7 +284,8 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
         ))
         views.append(kept[i][0])
     masks = {} if lidar_only else {ch: np.zeros((cam.height, cam.width), np.uint16) for ch, cam in zip(channels, cameras)}
-    for k in sorted(range(len(order) if masks else 0), key=lambda k: -views[k].min_depth):
+    with_view = [k for k in range(len(order) if masks else 0) if views[k] is not None]  # occluded: no mask
+    for k in sorted(with_view, key=lambda k: -views[k].min_depth):
         mask = kept[order[k]][1]
         target = masks[views[k].channel]
         if mask.shape != target.shape:

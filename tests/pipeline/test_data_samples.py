@@ -42,6 +42,8 @@ def mask_ious(data_samples, scene, segmenter, keyframes=(0, 5)):
         result = label_sample(sample, proposals, *models, config)
         ids = gt_instance_ids(data_samples, sample)
         for j, (p, view) in enumerate(zip(result.proposal_index, result.views)):
+            if view is None:  # seen by the LiDAR only (occluded_min_points): no mask to compare
+                continue
             gt_png = data_samples / "gt" / sample.token / f"{view.channel}.instances.png"
             gt = np.asarray(Image.open(gt_png)) == ids[sample.annotations[p].token]
             if gt.sum() < 50:  # a few pixels: IoU is noise
@@ -180,3 +182,34 @@ def test_images_stored_smaller_than_calibrated(scene, monkeypatch):
     assert 0 < len(result.boxes) < len(proposals)
     assert result.counts["not-visible"] > 0
     assert {m.shape for m in result.masks.values()} == {(450, 800)}  # masks come back at the calibrated size
+
+
+def test_boxes_no_camera_sees_are_named_from_the_lidar(scene, monkeypatch):
+    # Every camera's LiDAR depth map says a wall stands 0.5 m in front of it: no box has a view.
+    import ovrecon.pipeline.label as label_module
+
+    real = label_module.lidar_depth_maps
+
+    def walled(cameras, points, cell):
+        return [replace(dm, depth=np.full_like(dm.depth, 0.5)) for dm in real(cameras, points, cell)]
+
+    from dataclasses import replace
+
+    monkeypatch.setattr(label_module, "lidar_depth_maps", walled)
+    sample = scene.samples[0]
+    proposals = [Proposal(a.box, 1.0, "gt", a.num_lidar_pts) for a in sample.annotations]
+    points = sample.load_lidar(1).xyz
+    own = np.array([int(a.box.contains(points).sum()) for a in sample.annotations])
+    config = LabelConfig(prune=PruneConfig(max_size_sigma=None))
+    result = label_sample(sample, proposals, *build_models(config), config)
+    assert result.counts["occluded-kept-by-lidar"] == int((own >= 10).sum()) > 5
+    assert result.counts["not-visible"] == int((own < 10).sum())
+    assert result.proposal_index == sorted(np.flatnonzero(own >= 10).tolist())
+    assert all(v is None for v in result.views) and all(b.visibility == 1 for b in result.boxes)
+    assert all(not m.any() for m in result.masks.values())  # no mask: no camera sees them
+    cars = [b for b, i in zip(result.boxes, result.proposal_index) if sample.annotations[i].detection_class == "car"]
+    assert cars and np.mean([b.label == "car" for b in cars]) > 0.8  # named from their points
+    # the paper's rule: a box no camera sees is dropped
+    paper = replace(config, occluded_min_points=None)
+    result = label_sample(sample, proposals, *build_models(paper), paper)
+    assert result.boxes == [] and result.counts["not-visible"] == len(proposals)

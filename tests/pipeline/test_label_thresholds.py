@@ -21,3 +21,14 @@ def test_point_agreement_counts_projected_points_inside_the_mask():
     assert point_agreement(uv, mask) == pytest.approx(0.5)
     assert point_agreement(None, mask) == 0.0
     assert point_agreement(np.zeros((0, 2)), mask) == 0.0
+
+
+def test_occluded_min_points_must_be_positive_or_none():
+    import pytest
+
+    from ovrecon.errors import ConfigError
+    from ovrecon.pipeline.config import LabelConfig
+
+    with pytest.raises(ConfigError, match="occluded_min_points must be >= 1 or None, got 0"):
+        LabelConfig(occluded_min_points=0)
+    assert LabelConfig.from_dict({"occluded_min_points": None}).occluded_min_points is None
