@@ -254,8 +254,9 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
         length, width, height = model.complete(summary.features.visible_lwh, c, swapped)
         if swapped:
             summary = summary.turned()
+        turned = _turned_hypothesis(model, summary, c, swapped)
         boxes = _track_boxes(track, summary, samples, detections, length, width, height, completion,
-                             tuple(model.full_ratio_lw[c]), casters, tuple(model.far_share_lw[c]))
+                             tuple(model.full_ratio_lw[c]), casters, tuple(model.far_share_lw[c]), turned, counts)
         kept = 0
         for k, box, num_points, lowest in boxes:
             distance = float(np.hypot(*box.center[:2]))
@@ -440,11 +441,71 @@ def _box_from_points(det: Detection, yaw_ego: float, length: float, width: float
     return Box3D.from_yaw([center[0], center[1], det.bottom + h / 2], [w, l, h], yaw_ego, "ego")
 
 
+def _turned_hypothesis(model: ShapeModel, summary: "_TrackSummary", c: int, swapped: bool,
+                       max_sigma: float = 3.0) -> tuple[float, float, float, float] | None:
+    """Return (yaw offset, length, width, height) of a standing track's other footprint orientation,
+    or None where it is not worth trying.
+
+    Only rigid classes (`ShapePrior.rigid_classes`: rays that cross a car's box did not meet
+    it, where a bicycle or an excavator's boom lets them through) and only where the visible
+    extents fit that orientation within `max_sigma` of the class's size (the label stage's
+    size gate): a 4.5 m side is no car's width.
+    """
+    if summary.axis_known or model.names[c] not in model.prior.rigid_classes:
+        return None
+    along, across = summary.features.visible_lwh[:2]  # along the chosen length axis and across it
+    bound = model.mean_lwh[c] + max_sigma * model.std_lwh[c]
+    if across > bound[0] or along > bound[1]:
+        return None
+    visible = summary.features.visible_lwh
+    if swapped:  # the summary was turned: its visible extents are (width side, long side)
+        visible = (visible[1], visible[0], visible[2])
+    return (math.pi / 2, *model.complete(visible, c, not swapped))
+
+
+def _free_space_conflict(caster: RayCaster, box: Box3D, completion: CompletionConfig) -> tuple[int, bool]:
+    """Return (passes, conflict) of an ego-frame box against a keyframe's rays: the rays that run
+    through its core, and whether they are enough (`free_space_min_passes`) and most of those that reach it."""
+    l, w, h = box.wlh[1], box.wlh[0], box.wlh[2]
+    passes, reach = caster.count(box.center[:2], box.center[2] - h / 2, (l, w, h), box.yaw)
+    return passes, passes >= completion.free_space_min_passes and 2 * passes > reach
+
+
+def _standing_box(det: Detection, yaw_ego: float, lwh: tuple[float, float, float], sensor_xy: np.ndarray,
+                  full_view_ratio: tuple[float, float], caster: RayCaster | None, completion: CompletionConfig,
+                  far_share: tuple[float, float], turned: tuple[float, float, float, float] | None = None
+                  ) -> tuple[Box3D, bool]:
+    """Return (box, turned?) of a standing object's detection: `_box_from_points` along `yaw_ego`,
+    or along its `turned` orientation (yaw offset, length, width, height) where the keyframe's
+    rays still run through the first box and the turned one halves them (`_track_boxes`)."""
+    box = _box_from_points(det, yaw_ego, *lwh, sensor_xy, np.zeros(2), full_view_ratio=full_view_ratio,
+                           caster=caster, completion=completion, far_share=far_share)
+    if turned is None or caster is None or completion.free_space_min_passes <= 0:
+        return box, False
+    passes, conflict = _free_space_conflict(caster, box, completion)
+    if not conflict:
+        return box, False
+    offset, *other_lwh = turned
+    other = _box_from_points(det, yaw_ego + offset, *other_lwh, sensor_xy, np.zeros(2),
+                             full_view_ratio=full_view_ratio, caster=caster, completion=completion, far_share=far_share)
+    if 2 * _free_space_conflict(caster, other, completion)[0] <= passes:
+        return other, True
+    return box, False
+
+
 def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, length, width, height,
                  completion: CompletionConfig, full_view_ratio: tuple[float, float] = (1.0, 1.0),
-                 casters: Sequence[RayCaster] | None = None, far_share: tuple[float, float] = (1.0, 1.0)
+                 casters: Sequence[RayCaster] | None = None, far_share: tuple[float, float] = (1.0, 1.0),
+                 turned: tuple[float, float, float, float] | None = None, counts: Counter | None = None
                  ) -> list[tuple[int, Box3D, int, float]]:
-    """Return (keyframe, box in its ego frame, points of its own, lowest point height) of a track's keyframes."""
+    """Return (keyframe, box in its ego frame, points of its own, lowest point height) of a track's keyframes.
+
+    `turned` (yaw offset, length, width, height): the standing track's other footprint
+    orientation. Where the keyframe's rays still run through the box after its sides were
+    grown towards the sensor (`_box_from_points`), and the turned box halves them, the turned
+    box is placed: a car seen end-on shows a 1.6 m face that could be its rear or a cut side,
+    and what the LiDAR sees beyond says which (counted as ``turned_by_free_space``).
+    """
     hit_of = {k: detections[k][i] for k, i in track.hits}
     first, last = track.hits[0][0], track.hits[-1][0]
     span = range(first, last + 1) if completion.fill_gaps else sorted(hit_of)
@@ -454,10 +515,12 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         det = detections[k][i]
         sample = samples[k]
         sensor = sample.T_ego_lidar.matrix[:2, 3]
-        box_global = _box_from_points(det, summary.yaw_global - _yaw_of(sample.T_global_ego), length, width,
-                                      height, sensor, np.zeros(2), full_view_ratio=full_view_ratio,
-                                      caster=casters[k] if casters else None,
-                                      completion=completion, far_share=far_share).transform(sample.T_global_ego)
+        box, was_turned = _standing_box(det, summary.yaw_global - _yaw_of(sample.T_global_ego), (length, width, height),
+                                        sensor, full_view_ratio, casters[k] if casters else None, completion,
+                                        far_share, turned)
+        if was_turned and counts is not None:
+            counts["turned_by_free_space"] += 1
+        box_global = box.transform(sample.T_global_ego)
         # One object in one place: where a keyframe sees only its upper part (a trailer's wheels
         # hidden behind parked cars), its lowest return in the view that saw it lowest stands.
         lowest = float(min(d.lowest for d in hit_of.values()))

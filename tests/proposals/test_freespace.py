@@ -107,3 +107,49 @@ def test_completion_grows_towards_the_sensor_where_the_rays_cross_the_space_behi
     blind = RayCaster(det.points, origin)
     assert _box_from_points(det, 0.0, 4.6, 1.9, 1.5, sensor, caster=blind,
                             completion=CompletionConfig()).center[0] == pytest.approx(12.3, abs=1e-6)
+
+
+def test_a_face_seen_end_on_turns_where_the_rays_run_through_its_first_orientation():
+    """A car 15 m ahead shows only its rear face (1.8 m across, one ring at 0.7 m): as a cut side
+    (length 4.6 m along y) its box reaches 2.3 m to either side, where the LiDAR sees the road
+    12-25 m ahead past the face; turned (length along x, away from the sensor) the same rays pass
+    beside it, and the road behind the face, in its shadow, returns nothing."""
+    from ovrecon.proposals.complete import _standing_box
+
+    rng = np.random.default_rng(3)
+    face = np.column_stack([rng.uniform(15.0, 15.08, 60), np.linspace(-0.9, 0.9, 60), rng.uniform(0.3, 1.0, 60)])
+    fit = BoxFit2D(np.array([15.04, 0.0]), 1.8, 0.08, math.pi / 2)
+    det = Detection(face, face[:, 2], fit, 0.0, 1.0, shape_features(face, face[:, 2], fit.center, math.pi / 2),
+                    np.zeros(2))
+    xs, ys = np.meshgrid(np.linspace(18.0, 25.0, 8), np.r_[np.linspace(-3.0, -1.6, 6), np.linspace(1.6, 3.0, 6)])
+    road = np.column_stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)])
+    caster = RayCaster(np.vstack([face, road]), np.array([0.0, 0.0, 1.84]))
+    args = (np.zeros(2), (1.0, 1.0), caster, CompletionConfig(), (1.0, 1.0))
+    box, turned = _standing_box(det, math.pi / 2, (4.6, 1.9, 1.5), *args, turned=(math.pi / 2, 4.6, 1.9, 1.5))
+    assert turned and abs(math.cos(box.yaw)) == pytest.approx(1.0, abs=1e-6)  # its length along x now
+    assert box.center[0] == pytest.approx(15.0 + 4.6 / 2, abs=0.05)  # grown away from the sensor
+    # Without the turned hypothesis (a moving track, a see-through class) the first box stands.
+    kept, turned = _standing_box(det, math.pi / 2, (4.6, 1.9, 1.5), *args)
+    assert not turned and abs(math.sin(kept.yaw)) == pytest.approx(1.0, abs=1e-6)
+    # Nothing seen past the face: no ray says which, and the first orientation stands.
+    blind = (np.zeros(2), (1.0, 1.0), RayCaster(face, np.array([0.0, 0.0, 1.84])), CompletionConfig(), (1.0, 1.0))
+    assert not _standing_box(det, math.pi / 2, (4.6, 1.9, 1.5), *blind, turned=(math.pi / 2, 4.6, 1.9, 1.5))[1]
+
+
+def test_the_turned_orientation_is_tried_only_for_rigid_classes_it_fits():
+    from ovrecon.proposals.complete import _TrackSummary, _turned_hypothesis
+    from ovrecon.proposals.shape import ShapeFeatures, ShapeModel
+    from ovrecon.vocab import Vocabulary
+
+    model = ShapeModel(Vocabulary.load())
+
+    def summary(l, w, axis_known=False):
+        f = ShapeFeatures((l, w, 1.0), 0.3, 0.1, 0, 40, 15.0)
+        return _TrackSummary(f, 0.0, axis_known, axis_known, np.zeros(2), (0, 0))
+
+    car, bicycle = model.names.index("car"), model.names.index("bicycle")
+    offset, length, width, height = _turned_hypothesis(model, summary(1.6, 1.1), car, swapped=False)
+    assert offset == pytest.approx(math.pi / 2) and length > 4.0 and 1.6 <= width < 2.5  # the face is its width
+    assert _turned_hypothesis(model, summary(4.5, 1.2), car, swapped=False) is None  # no car is 4.5 m wide
+    assert _turned_hypothesis(model, summary(1.6, 1.1, axis_known=True), car, swapped=False) is None  # moving
+    assert _turned_hypothesis(model, summary(1.6, 0.5), bicycle, swapped=False) is None  # rays pass through wheels
