@@ -68,11 +68,17 @@ def _parse_classes(ctx, param, value):
 @click.option("--raster-rule", type=click.Choice(["centre", "polygon"]), default="centre", show_default=True,
               help="BEV cells of a box: centre = cell centre in the footprint; polygon = CVT's and GaussianLSS's "
                    "cv2.fillPoly on rounded vertices, boundary included.")
+@click.option("--occluded-min-points", type=click.IntRange(min=1), default=10, show_default=True,
+              help="A box no camera sees but the LiDAR does (a car park's second row, hidden from the cameras "
+                   "behind the first) is labeled from its points alone when it holds this many returns "
+                   "(shape-prior classifier).")
+@click.option("--drop-occluded", is_flag=True, help="Drop every box no camera sees (the paper's rule).")
 @click.option("--force", is_flag=True, help="Redo keyframes already labeled.")
 @scale_options
 @click.option("--dry-run", is_flag=True, help="With --scenes: print the plan (`ovrecon plan`) and stop.")
 def label(scene, dataroot, out, boxes, segmenter, sam_model, classifier, clip_model, vocab, classes, sweeps, every,
-          samples, batch_size, jobs, segmenter_options, min_score, raster_rule, force, dry_run, scale):
+          samples, batch_size, jobs, segmenter_options, min_score, raster_rule, occluded_min_points, drop_occluded, force,
+          dry_run, scale):
     """Label SCENE: proposals -> masks -> pruning -> open-vocabulary names -> BEV rasters.
 
     Without SCENE, the dataset's only scene (the bundled data_samples/ scene by default).
@@ -100,7 +106,8 @@ def label(scene, dataroot, out, boxes, segmenter, sam_model, classifier, clip_mo
         seg_options["model"] = sam_model
     config = LabelConfig(segmenter=segmenter, segmenter_options=seg_options, classifier=classifier,
                          classifier_options={"model": clip_model} if clip_model else {}, batch_size=batch_size,
-                         raster_rule=raster_rule, min_score=min_score)
+                         raster_rule=raster_rule, min_score=min_score,
+                         occluded_min_points=None if drop_occluded else occluded_min_points)
     if scale["scenes"] is not None:
         from ovrecon.cli.many import label_many
 

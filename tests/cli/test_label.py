@@ -21,6 +21,13 @@ def test_label_real_keyframe_prints_the_run(real_pkl, tmp_path):
     assert "0 keyframe(s) labeled, 1 already done" in again.stderr
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["command"].startswith("ovrecon")
+    assert manifest["config"]["label"]["pipeline"]["occluded_min_points"] == 10
+    paper = tmp_path / "paper"
+    result = run("label", "--dataroot", real_pkl, "--out", paper, "--segmenter", "box", "--drop-occluded")
+    assert result.exit_code == 0, result.output
+    assert json.loads((paper / "manifest.json").read_text())["config"]["label"]["pipeline"]["occluded_min_points"] is None
+    result = run("label", "--dataroot", real_pkl, "--out", tmp_path / "bad", "--occluded-min-points", "0")
+    assert result.exit_code == 2 and "0 is not in the range x>=1" in result.output
 
 
 def test_sam_and_clip_need_local_weights(real_pkl, tmp_path):
