@@ -59,7 +59,8 @@ for ax, channel in zip(axes.ravel(), channels):
         colour = np.array(class_colour(box.label)) / 255
         overlay[ids == k + 1] = 0.5 * overlay[ids == k + 1] + 0.5 * colour
         proj = camera.project_box(box.box)
-        if proj.visible and labels.views[k].channel == channel:
+        view = labels.views[k]  # None: a box only the LiDAR sees (no camera view, no mask)
+        if proj.visible and view is not None and view.channel == channel:
             hull = np.vstack([proj.hull, proj.hull[:1]])
             ax.plot(hull[:, 0], hull[:, 1], color=colour, lw=1)
             ax.text(*proj.hull.min(0), box.label, color="white", fontsize=7, backgroundcolor=colour)

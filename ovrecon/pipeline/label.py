@@ -91,7 +91,8 @@ class SampleLabels:
         sample_token: the keyframe.
         boxes: the kept, labeled boxes (ego frame), in proposal order.
         proposal_index: for each kept box, the index of its proposal.
-        views: the kept view of each kept box (same order as `boxes`).
+        views: the kept view of each kept box (same order as `boxes`); None for a box labeled from
+            its LiDAR points alone (a LiDAR-only keyframe, or no camera sees it: `LabelConfig.occluded_min_points`).
         masks: {channel: uint16 [H, W] instance ids}, id k + 1 = boxes[k]; every camera present.
         counts: proposals, kept, and one count per pruning reason.
         seconds: wall time per step (views, segment, classify, total).
@@ -101,7 +102,7 @@ class SampleLabels:
     sample_token: str
     boxes: list[LabeledBox]
     proposal_index: list[int]
-    views: list[BoxView]
+    views: list[BoxView | None]
     masks: dict[str, np.ndarray]
     counts: dict[str, int]
     seconds: dict[str, float] = field(default_factory=dict)
