@@ -185,11 +185,11 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
     if lidar_only:
         counts["not-visible"] = 0
 
-    def produce_from_lidar():
-        for i in np.flatnonzero(candidates):
-            kept[int(i)] = (None, None, 1.0)
-            produced.append(int(i))
-            yield CropItem(boxes[i], crop=None, points=points[inside[i]], key=int(i), features=proposals[i].features)
+    def produce_from_lidar(indices):
+        for i in map(int, indices):
+            kept[i] = (None, None, 1.0)
+            produced.append(i)
+            yield CropItem(boxes[i], crop=None, points=points[inside[i]], key=i, features=proposals[i].features)
 
     # Confident boxes that no camera sees but the LiDAR does: named from their points alone.
     occluded = []
@@ -201,12 +201,9 @@ def label_sample(sample, proposals, segmenter, classifier, vocab, config: LabelC
 
     def produce():
         if lidar_only:
-            yield from produce_from_lidar()
+            yield from produce_from_lidar(np.flatnonzero(candidates))
             return
-        for i in occluded:
-            kept[i] = (None, None, 1.0)
-            produced.append(i)
-            yield CropItem(boxes[i], crop=None, points=points[inside[i]], key=i, features=proposals[i].features)
+        yield from produce_from_lidar(occluded)
         for channel, camera in zip(channels, cameras):
             views = [v for v in best.values() if v.channel == channel]
             if not views:

@@ -430,7 +430,7 @@ def _box_from_points(det: Detection, yaw_ego: float, length: float, width: float
     h = max(height, det.top - det.bottom)
     if caster is not None and completion is not None and completion.free_space_min_passes > 0:
         passes, reach = caster.count(center, det.bottom, (l, w, h), yaw_ego)
-        if passes >= completion.free_space_min_passes and 2 * passes > reach:
+        if _crossed(passes, reach, completion):
             best = passes
             for toward in _TOWARD:
                 c2, l2, w2 = amodal_footprint(xy, yaw_ego, length, width, sensor_xy, full_view_ratio, toward,
@@ -463,12 +463,17 @@ def _turned_hypothesis(model: ShapeModel, summary: "_TrackSummary", c: int, swap
     return (math.pi / 2, *model.complete(visible, c, not swapped))
 
 
+def _crossed(passes: int, reach: int, completion: CompletionConfig) -> bool:
+    """Whether the rays through a box's core (`RayCaster.count`) say it is not there: at least
+    `free_space_min_passes` of them, and most of those that reach it."""
+    return passes >= completion.free_space_min_passes and 2 * passes > reach
+
+
 def _free_space_conflict(caster: RayCaster, box: Box3D, completion: CompletionConfig) -> tuple[int, bool]:
-    """Return (passes, conflict) of an ego-frame box against a keyframe's rays: the rays that run
-    through its core, and whether they are enough (`free_space_min_passes`) and most of those that reach it."""
+    """Return (passes, `_crossed`) of an ego-frame box against a keyframe's rays."""
     l, w, h = box.wlh[1], box.wlh[0], box.wlh[2]
     passes, reach = caster.count(box.center[:2], box.center[2] - h / 2, (l, w, h), box.yaw)
-    return passes, passes >= completion.free_space_min_passes and 2 * passes > reach
+    return passes, _crossed(passes, reach, completion)
 
 
 def _standing_box(det: Detection, yaw_ego: float, lwh: tuple[float, float, float], sensor_xy: np.ndarray,

@@ -170,10 +170,6 @@ _BUILDERS = {"bollard": _bollard, "hedge": _hedge, "railing": _railing, "fence":
              "kiosk": _kiosk, "booth": _kiosk, "gate": _gate}
 
 
-def furniture_meshes(pieces) -> list[M.Mesh]:
-    return [p.mesh() for p in pieces]
-
-
 def _poisson_positions(rng, rate: float, s_lo: float, s_hi: float) -> np.ndarray:
     count = int(rng.poisson(rate * (s_hi - s_lo) / 100.0))
     return np.sort(rng.uniform(s_lo, s_hi, count))
@@ -189,8 +185,8 @@ def _setback_at(buildings, side: float, s0: float, s1: float, building_line: flo
     return gap
 
 
-def place_car_park(rng, buildings, s_ego: np.ndarray, building_line: float, kerb_height: float):
-    """Return (CarPark, buildings without those it replaces, with its back wall) or (None, buildings)."""
+def place_car_park(rng, buildings, s_ego: np.ndarray, building_line: float):
+    """Return (CarPark, buildings without those it replaces, with its back wall) near the ego's path."""
     side = float(rng.choice([-1, 1]))
     length = float(rng.uniform(25, 45))
     s0 = float(rng.uniform(s_ego.min() - 35, s_ego.max() + 35 - length))
@@ -303,5 +299,4 @@ def place_furniture(rng, layout, s_lo: float, s_hi: float, buildings, poles, tre
     return out
 
 
-__all__ = ["CarPark", "FURNITURE_KINDS", "Furniture", "car_park_bays", "furniture_meshes", "place_car_park",
-           "place_furniture"]
+__all__ = ["CarPark", "FURNITURE_KINDS", "Furniture", "car_park_bays", "place_car_park", "place_furniture"]

@@ -369,7 +369,7 @@ def generate_world(rng: np.random.Generator, classes: tuple[str, ...], duration:
         if clutter_rng is None:
             raise ValueError("generate_world: clutter > 0 needs clutter_rng")
         if clutter_rng.random() < min(1.0, 0.5 * clutter):
-            park, buildings = place_car_park(clutter_rng, buildings, s_ego, lay.building_line, lay.kerb_height)
+            park, buildings = place_car_park(clutter_rng, buildings, s_ego, lay.building_line)
         furniture = place_furniture(clutter_rng, lay, s_lo, s_hi, buildings, poles, trees, clutter, park)
         for piece in furniture:
             occ.add(*piece.footprint())

@@ -9,7 +9,7 @@ import pytest
 from ovrecon.errors import ConfigError
 from ovrecon.proposals.shape import ShapePrior
 from ovrecon.synth import SynthConfig
-from ovrecon.synth.furniture import Furniture
+from ovrecon.synth.furniture import FURNITURE_KINDS, Furniture
 from ovrecon.synth.generate import scene_world
 from ovrecon.synth.world import _footprint_half
 
@@ -111,7 +111,7 @@ def test_a_hedge_scatters_returns_and_a_fence_does_not():
     assert _ring_roughness(fence) < 0.005
 
 
-@pytest.mark.parametrize("kind", ["bollard", "hedge", "railing", "fence", "shelter", "kiosk", "booth", "gate"])
+@pytest.mark.parametrize("kind", FURNITURE_KINDS)
 def test_every_piece_stays_inside_its_footprint(kind):
     piece = Furniture(kind, 5.0, -12.0, 4.0, 1.5, 2.5, 0.15, seed=1)
     lo, hi = piece.mesh().bounds()
