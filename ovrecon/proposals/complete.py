@@ -65,6 +65,15 @@ class CompletionConfig:
             sensor instead when that halves them. 0 disables the check.
         fill_gaps: place a track's box into the keyframes between its hits where it was missed.
         gap_score: score factor of a box placed into a gap (no points of its own there).
+        extend_min_returns: a standing track's box is also placed into the keyframes before its
+            first hit and after its last where at least this many of that keyframe's clustered
+            returns lie inside it and its rays do not run through it (`_track_boxes`): a parked
+            object merged with what stands beside it in those keyframes (a trailer with a kiosk
+            0.5 m behind it, a car with the railing of a car park) is not there as a detection of
+            its own, and its track starts where it parts from them. 0 disables. Only tracks with
+            detections of their own in at least `extend_min_hits` keyframes extend (MOT's
+            confirmed tracks): on the tuning scenes a box extended from a track seen in one or two
+            keyframes was clutter more often than not, from one seen in three or more, one time in seven.
         nms_iou, nms_cover: a keyframe's proposal is dropped when its footprint IoU with a better one
             exceeds `nms_iou`, or more than `nms_cover` of the smaller footprint lies inside it.
     """
@@ -73,6 +82,8 @@ class CompletionConfig:
     free_space_min_passes: int = 5
     fill_gaps: bool = True
     gap_score: float = 0.8
+    extend_min_returns: int = 10
+    extend_min_hits: int = 3
     nms_iou: float = 0.3
     nms_cover: float = 0.6
 
@@ -498,6 +509,47 @@ def _standing_box(det: Detection, yaw_ego: float, lwh: tuple[float, float, float
     return box, False
 
 
+def _returns_inside(dets: Sequence[Detection], box: Box3D, margin: float = 0.1) -> int:
+    """Return how many of a keyframe's clustered returns (its detections' points) lie inside an
+    ego-frame box's footprint grown by `margin` (m; completion puts its seen faces on the
+    returns) and below its top."""
+    l, w, h = float(box.wlh[1]) + 2 * margin, float(box.wlh[0]) + 2 * margin, float(box.wlh[2])
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    center = np.asarray(box.center[:2], float)
+    reach = math.hypot(l, w) / 2
+    top = float(box.center[2]) + h / 2
+    n = 0
+    for d in dets:
+        if math.hypot(*(np.asarray(d.fit.center, float) - center)) > reach + math.hypot(d.fit.length, d.fit.width) / 2:
+            continue
+        rel = d.points[:, :2] - center
+        along, across = rel @ np.array([c, s]), rel @ np.array([-s, c])
+        n += int(np.count_nonzero((np.abs(along) <= l / 2) & (np.abs(across) <= w / 2) & (d.points[:, 2] <= top)))
+    return n
+
+
+def _extend_standing(box_global: Box3D, first: int, last: int, samples, detections, casters,
+                     completion: CompletionConfig, lowest: float, counts: Counter | None
+                     ) -> list[tuple[int, Box3D, int, float]]:
+    """Return a standing track's box in the keyframes before `first` and after `last` that
+    support it: at least `CompletionConfig.extend_min_returns` clustered returns inside it, and
+    (with the keyframes' rays) no free-space conflict. Each box counts the returns it holds."""
+    out = []
+    for k in range(len(samples)):
+        if first <= k <= last:
+            continue
+        box = box_global.transform(samples[k].T_global_ego.inverse())
+        n = _returns_inside(detections[k], box)
+        if n < completion.extend_min_returns:
+            continue
+        if casters and completion.free_space_min_passes > 0 and _free_space_conflict(casters[k], box, completion)[1]:
+            continue
+        out.append((k, box, n, lowest))
+        if counts is not None:
+            counts["extended_standing"] += 1
+    return out
+
+
 def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, length, width, height,
                  completion: CompletionConfig, full_view_ratio: tuple[float, float] = (1.0, 1.0),
                  casters: Sequence[RayCaster] | None = None, far_share: tuple[float, float] = (1.0, 1.0),
@@ -535,6 +587,8 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
             box = box_global.transform(samples[k].T_global_ego.inverse())
             det_k = hit_of.get(k)
             out.append((k, box, len(det_k.points) if det_k is not None else 0, lowest))
+        if completion.extend_min_returns > 0 and len(hit_of) >= completion.extend_min_hits:
+            out += _extend_standing(box_global, first, last, samples, detections, casters, completion, lowest, counts)
         return out
     placed: dict[int, Box3D] = {}
     for k, det in hit_of.items():

@@ -2,6 +2,7 @@
 a box towards the sensor where the rays say the space behind the visible part is free."""
 
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -153,3 +154,68 @@ def test_the_turned_orientation_is_tried_only_for_rigid_classes_it_fits():
     assert _turned_hypothesis(model, summary(4.5, 1.2), car, swapped=False) is None  # no car is 4.5 m wide
     assert _turned_hypothesis(model, summary(1.6, 1.1, axis_known=True), car, swapped=False) is None  # moving
     assert _turned_hypothesis(model, summary(1.6, 0.5), bicycle, swapped=False) is None  # rays pass through wheels
+
+
+def test_a_standing_tracks_box_extends_to_keyframes_that_hold_its_returns():
+    # A car parked at (12, 5) while the ego drives +x at 4 m/s (keyframes 0.5 s apart). Its track
+    # holds keyframes 1-2; in keyframe 0 its returns are part of one cluster with a kiosk 0.5 m
+    # behind it (so no detection of its own), in keyframe 3 another object has taken its place
+    # but the rays run through it, and in keyframe 4 the place is empty.
+    from types import SimpleNamespace
+
+    from ovrecon.geometry import Box3D, RigidTransform
+    from ovrecon.proposals.complete import _extend_standing, _returns_inside
+    from ovrecon.proposals.shape import shape_features
+
+    rng = np.random.default_rng(3)
+    ego_x = [0.0, 2.0, 4.0, 6.0, 8.0]
+    samples = [SimpleNamespace(T_global_ego=RigidTransform.from_rt(np.eye(3), np.array([x, 0.0, 0.0]), "global", "ego"))
+               for x in ego_x]
+    # the car's near side (y = 4.05) and rear: ground truth in the global frame
+    side = np.c_[rng.uniform(9.7, 14.3, 150), np.full(150, 4.05), rng.uniform(0.3, 1.5, 150)]
+
+    def detection(points_ego):
+        c = points_ego[:, :2].mean(0)
+        fit = BoxFit2D(c, float(np.ptp(points_ego[:, 0])), float(max(np.ptp(points_ego[:, 1]), 0.05)), 0.0)
+        return Detection(points_ego, points_ego[:, 2], fit, 0.0, float(points_ego[:, 2].max()),
+                         shape_features(points_ego, points_ego[:, 2], c, 0.0), np.zeros(2))
+
+    kiosk = np.c_[rng.uniform(11.0, 13.0, 80), rng.uniform(6.5, 8.0, 80), rng.uniform(1.9, 2.5, 80)]  # seen over the car
+    detections = [[detection(np.vstack([side, kiosk]) - [ego_x[0], 0, 0])],  # merged
+                  [detection(side - [ego_x[1], 0, 0])], [detection(side - [ego_x[2], 0, 0])],
+                  [detection(np.c_[rng.uniform(9.7, 14.3, 30), np.full(30, 4.05), rng.uniform(0.3, 0.6, 30)]
+                             - [ego_x[3], 0, 0])],  # a low wall where the car stood: rays pass above it
+                  []]
+    box_global = Box3D.from_yaw([12.0, 5.0, 0.85], [1.9, 4.6, 1.7], 0.0, "global")
+    box0 = box_global.transform(samples[0].T_global_ego.inverse())
+    assert _returns_inside(detections[0], box0) == 150  # the car's, not the kiosk's
+    # keyframe 3's rays: the wall's returns, and returns 3 m past the car's place, their rays through its core
+    origin = np.array([0.0, 0.0, 1.8])
+    past = np.c_[rng.uniform(9.0, 13.0, 400), np.full(400, 9.0), rng.uniform(0.6, 1.1, 400)]
+    clouds = [np.vstack([d.points for d in dets]) if dets else np.zeros((0, 3)) for dets in detections]
+    clouds[3] = np.vstack([clouds[3], past])
+    casters = [RayCaster(c, origin) for c in clouds]
+    counts = Counter()
+    out = _extend_standing(box_global, 1, 2, samples, detections, casters, CompletionConfig(), 0.3, counts)
+    assert [(k, n) for k, _, n, _ in out] == [(0, 150)]
+    assert out[0][1].center == pytest.approx([12.0, 5.0, 0.85], abs=1e-9)  # keyframe 0's ego is the global frame
+    assert counts["extended_standing"] == 1
+    # without the rays, keyframe 3's wall supports the box (30 returns); with a higher bar it does not
+    no_rays = _extend_standing(box_global, 1, 2, samples, detections, None, CompletionConfig(), 0.3, None)
+    assert [k for k, *_ in no_rays] == [0, 3]
+    strict = _extend_standing(box_global, 1, 2, samples, detections, None, CompletionConfig(extend_min_returns=40),
+                              0.3, None)
+    assert [k for k, *_ in strict] == [0]
+    # through `_track_boxes`: a track with detections in two keyframes is not confirmed (the
+    # default `extend_min_hits` 3) and stays in them; allowed two, it extends
+    from ovrecon.proposals.complete import _track_boxes, _TrackSummary
+    from ovrecon.proposals.track import Track
+
+    for s in samples:
+        s.T_ego_lidar = RigidTransform.identity("ego")
+    track = Track(0, hits=[(1, 0), (2, 0)])
+    summary = _TrackSummary(detections[1][0].features, 0.0, False, False, np.zeros(2), (1, 0), frozenset({1, 2}))
+    placed = _track_boxes(track, summary, samples, detections, 4.6, 1.9, 1.7, CompletionConfig())
+    assert sorted(k for k, *_ in placed) == [1, 2]
+    placed = _track_boxes(track, summary, samples, detections, 4.6, 1.9, 1.7, CompletionConfig(extend_min_hits=2))
+    assert sorted(k for k, *_ in placed) == [0, 1, 2, 3]
