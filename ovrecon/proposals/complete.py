@@ -65,12 +65,14 @@ class CompletionConfig:
             sensor instead when that halves them. 0 disables the check.
         fill_gaps: place a track's box into the keyframes between its hits where it was missed.
         gap_score: score factor of a box placed into a gap (no points of its own there).
-        extend_min_returns: a standing track's box is also placed into the keyframes before its
-            first hit and after its last where at least this many of that keyframe's clustered
-            returns lie inside it and its rays do not run through it (`_track_boxes`): a parked
-            object merged with what stands beside it in those keyframes (a trailer with a kiosk
-            0.5 m behind it, a car with the railing of a car park) is not there as a detection of
-            its own, and its track starts where it parts from them. 0 disables. Only tracks with
+        extend_min_returns: a track's box is also placed into the keyframes before its first hit
+            and after its last (a standing track's one box; a moving one's at constant velocity
+            from its nearest placed box) where at least this many of that keyframe's clustered
+            returns lie inside it and its rays do not run through it (`_track_boxes`): an object
+            merged with what stands beside it in those keyframes (a parked trailer with a kiosk
+            0.5 m behind it, a car with a barrier in line with its side, a bus with the truck
+            it follows) is not there as a detection of its own, and its track starts where it
+            parts from them. 0 disables. Only tracks with
             detections of their own in at least `extend_min_hits` keyframes extend (MOT's
             confirmed tracks): on the tuning scenes a box extended from a track seen in one or two
             keyframes was clutter more often than not, from one seen in three or more, one time in seven.
@@ -528,16 +530,13 @@ def _returns_inside(dets: Sequence[Detection], box: Box3D, margin: float = 0.1) 
     return n
 
 
-def _extend_standing(box_global: Box3D, first: int, last: int, samples, detections, casters,
-                     completion: CompletionConfig, lowest: float, counts: Counter | None
-                     ) -> list[tuple[int, Box3D, int, float]]:
-    """Return a standing track's box in the keyframes before `first` and after `last` that
-    support it: at least `CompletionConfig.extend_min_returns` clustered returns inside it, and
+def _extend_track(boxes_global: dict[int, Box3D], samples, detections, casters, completion: CompletionConfig,
+                  lowest: float, counts: Counter | None) -> list[tuple[int, Box3D, int, float]]:
+    """Return those of a track's boxes beyond its hits (keyframe -> global box) that the keyframe
+    supports: at least `CompletionConfig.extend_min_returns` clustered returns inside it, and
     (with the keyframes' rays) no free-space conflict. Each box counts the returns it holds."""
     out = []
-    for k in range(len(samples)):
-        if first <= k <= last:
-            continue
+    for k, box_global in sorted(boxes_global.items()):
         box = box_global.transform(samples[k].T_global_ego.inverse())
         n = _returns_inside(detections[k], box)
         if n < completion.extend_min_returns:
@@ -546,7 +545,7 @@ def _extend_standing(box_global: Box3D, first: int, last: int, samples, detectio
             continue
         out.append((k, box, n, lowest))
         if counts is not None:
-            counts["extended_standing"] += 1
+            counts["extended_track"] += 1
     return out
 
 
@@ -588,7 +587,8 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
             det_k = hit_of.get(k)
             out.append((k, box, len(det_k.points) if det_k is not None else 0, lowest))
         if completion.extend_min_returns > 0 and len(hit_of) >= completion.extend_min_hits:
-            out += _extend_standing(box_global, first, last, samples, detections, casters, completion, lowest, counts)
+            beyond = {k: box_global for k in range(len(samples)) if not first <= k <= last}
+            out += _extend_track(beyond, samples, detections, casters, completion, lowest, counts)
         return out
     placed: dict[int, Box3D] = {}
     for k, det in hit_of.items():
@@ -627,6 +627,17 @@ def _track_boxes(track: Track, summary: _TrackSummary, samples, detections, leng
         box_global = Box3D(center, ref.wlh, ref.wxyz, "global")
         out.append((k, box_global.transform(samples[k].T_global_ego.inverse()),
                     len(det_k.points) if det_k is not None else 0, lowest))
+    if completion.extend_min_returns > 0 and len(hit_of) >= completion.extend_min_hits and ks:
+        # before the first hit and after the last: constant velocity from the nearest placed box
+        beyond = {}
+        for k in range(len(samples)):
+            if first <= k <= last:
+                continue
+            ref_k = ks[0] if k < first else ks[-1]
+            ref = placed[ref_k]
+            beyond[k] = Box3D(ref.center + np.r_[summary.velocity * (times[k] - times[ref_k]), 0.0], ref.wlh,
+                              ref.wxyz, "global")
+        out += _extend_track(beyond, samples, detections, casters, completion, lowest, counts)
     return sorted(out, key=lambda x: x[0])
 
 

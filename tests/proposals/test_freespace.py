@@ -164,7 +164,7 @@ def test_a_standing_tracks_box_extends_to_keyframes_that_hold_its_returns():
     from types import SimpleNamespace
 
     from ovrecon.geometry import Box3D, RigidTransform
-    from ovrecon.proposals.complete import _extend_standing, _returns_inside
+    from ovrecon.proposals.complete import _extend_track, _returns_inside
     from ovrecon.proposals.shape import shape_features
 
     rng = np.random.default_rng(3)
@@ -196,14 +196,15 @@ def test_a_standing_tracks_box_extends_to_keyframes_that_hold_its_returns():
     clouds[3] = np.vstack([clouds[3], past])
     casters = [RayCaster(c, origin) for c in clouds]
     counts = Counter()
-    out = _extend_standing(box_global, 1, 2, samples, detections, casters, CompletionConfig(), 0.3, counts)
+    beyond = {k: box_global for k in (0, 3, 4)}  # the keyframes before and after the track's hits
+    out = _extend_track(beyond, samples, detections, casters, CompletionConfig(), 0.3, counts)
     assert [(k, n) for k, _, n, _ in out] == [(0, 150)]
     assert out[0][1].center == pytest.approx([12.0, 5.0, 0.85], abs=1e-9)  # keyframe 0's ego is the global frame
-    assert counts["extended_standing"] == 1
+    assert counts["extended_track"] == 1
     # without the rays, keyframe 3's wall supports the box (30 returns); with a higher bar it does not
-    no_rays = _extend_standing(box_global, 1, 2, samples, detections, None, CompletionConfig(), 0.3, None)
+    no_rays = _extend_track(beyond, samples, detections, None, CompletionConfig(), 0.3, None)
     assert [k for k, *_ in no_rays] == [0, 3]
-    strict = _extend_standing(box_global, 1, 2, samples, detections, None, CompletionConfig(extend_min_returns=40),
+    strict = _extend_track(beyond, samples, detections, None, CompletionConfig(extend_min_returns=40),
                               0.3, None)
     assert [k for k, *_ in strict] == [0]
     # through `_track_boxes`: a track with detections in two keyframes is not confirmed (the
@@ -219,3 +220,43 @@ def test_a_standing_tracks_box_extends_to_keyframes_that_hold_its_returns():
     assert sorted(k for k, *_ in placed) == [1, 2]
     placed = _track_boxes(track, summary, samples, detections, 4.6, 1.9, 1.7, CompletionConfig(extend_min_hits=2))
     assert sorted(k for k, *_ in placed) == [0, 1, 2, 3]
+
+
+def test_a_moving_tracks_box_extends_at_constant_velocity_to_keyframes_that_hold_its_returns():
+    # A bus driving +x at 5 m/s past a standing ego, keyframes 0.5 s apart; its track holds
+    # keyframes 1-3. In keyframe 0 it is one cluster with the truck it follows 0.5 m ahead; in
+    # keyframe 4 it has left the place constant velocity puts it (it turned off): no returns.
+    from types import SimpleNamespace
+
+    from ovrecon.geometry import RigidTransform
+    from ovrecon.proposals.complete import _track_boxes, _TrackSummary
+    from ovrecon.proposals.track import Track
+
+    rng = np.random.default_rng(4)
+    ego = RigidTransform.identity("ego")
+    samples = [SimpleNamespace(T_global_ego=RigidTransform.from_rt(np.eye(3), np.zeros(3), "global", "ego"),
+                               T_ego_lidar=ego, timestamp=int(k * 500_000)) for k in range(5)]
+
+    def side(x_rear, length, n):  # the near side (y = 6) of a vehicle whose rear is at x_rear
+        return np.c_[rng.uniform(x_rear, x_rear + length, n), np.full(n, 6.0), rng.uniform(0.5, 3.0, n)]
+
+    def detection(points):
+        c = points[:, :2].mean(0)
+        fit = BoxFit2D(c, float(np.ptp(points[:, 0])), 0.05, 0.0)
+        return Detection(points, points[:, 2], fit, 0.0, float(points[:, 2].max()),
+                         shape_features(points, points[:, 2], c, 0.0), np.array([5.0, 0.0]))
+
+    bus_rear = {k: 2.5 * k for k in range(5)}
+    detections = [[detection(np.vstack([side(0.0, 12.0, 300), side(12.5, 7.0, 200)]))],
+                  *[[detection(side(bus_rear[k], 12.0, 300))] for k in (1, 2, 3)],
+                  [detection(side(40.0, 7.0, 200))]]  # keyframe 4: only a truck far ahead
+    track = Track(0, hits=[(1, 0), (2, 0), (3, 0)])
+    summary = _TrackSummary(detections[2][0].features, 0.0, True, True, np.array([5.0, 0.0]), (2, 0),
+                            frozenset({1, 2, 3}))
+    placed = {k: box for k, box, *_ in _track_boxes(track, summary, samples, detections, 12.0, 2.5, 3.0,
+                                                     CompletionConfig())}
+    assert sorted(placed) == [0, 1, 2, 3]
+    assert placed[0].center[0] == pytest.approx(placed[1].center[0] - 2.5, abs=1e-6)
+    assert placed[0].center[0] - placed[0].wlh[1] / 2 == pytest.approx(0.0, abs=0.05)  # the bus's rear
+    disabled = _track_boxes(track, summary, samples, detections, 12.0, 2.5, 3.0, CompletionConfig(extend_min_returns=0))
+    assert sorted(k for k, *_ in disabled) == [1, 2, 3]
