@@ -322,6 +322,9 @@ class _TrackSummary:
                              self.axis_known, self.moving, self.velocity, self.best, self.placeable)
 
 
+SIDE_MERGE = 2.0  # m: a view this much wider than the track's typical one along its short axis is merged
+
+
 def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> _TrackSummary:
     hits = [(k, detections[k][i]) for k, i in track.hits]
     best_j = max(range(len(hits)), key=lambda j: len(hits[j][1].points))
@@ -346,6 +349,12 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     # in that keyframe: it neither sizes the track nor places its box.
     ml, mw = float(np.median(along)), float(np.median(across))
     consistent = [a <= 2 * ml + 1.0 and b <= 2 * mw + 1.0 for a, b in zip(along, across)]
+    # Along the track's short axis a merged view is a neighbour side by side (cars in a car-park
+    # row 0.4-1 m apart): wider than the typical view by a car's width and more.
+    short = across if mw <= ml else along
+    ms = min(ml, mw)
+    narrow = [ok and s <= ms + SIDE_MERGE for ok, s in zip(consistent, short)]
+    consistent = narrow if any(narrow) else consistent
     if float(np.median([a * b for a, b in zip(along, across)])) <= config.height_gate_area:
         # A small track's detection of another height (a pedestrian merged with a pole or a
         # hedge in that keyframe) is the tracker's height gate applied after the fact.

@@ -507,3 +507,38 @@ def test_length_axis_is_known_only_for_a_side_no_vehicle_is_that_wide():
     assert math.isnan(_length_axis(det(1.9, 1.8), 0.5, config))  # a car seen end-on: its width
     assert math.isnan(_length_axis(det(3.3, 2.5), 0.5, config))  # an L of two partial sides
     assert _length_axis(det(3.3, 2.1), 0.0, config) == pytest.approx(0.3)
+
+
+def test_a_tracks_views_merged_with_a_neighbour_side_by_side_do_not_size_it():
+    """A car standing nose-in in a car-park row (4.4 m along y, 2.0 m across), seen in eight
+    keyframes; in three of them DBSCAN joined the next car of the row, 0.5 m beside it. Those
+    views hold the most points and are 4.5 m across the row: under twice the typical width plus a
+    metre, so the size rule alone keeps them, and the car became a 4.5 x 4.4 m square."""
+    from types import SimpleNamespace
+
+    from ovrecon.geometry import RigidTransform
+    from ovrecon.proposals.cluster import BoxFit2D, Detection
+    from ovrecon.proposals.complete import _summarise_track
+    from ovrecon.proposals.shape import shape_features
+    from ovrecon.proposals.track import Track, TrackConfig
+
+    rng = np.random.default_rng(9)
+
+    def detection(x1, n, yaw):
+        pts = rng.uniform([7.5, -19.0, 0.3], [x1, -14.6, 1.6], (n, 3))
+        c = pts[:, :2].mean(0)
+        fit = BoxFit2D(c, 4.4, x1 - 7.5, yaw) if yaw else BoxFit2D(c, x1 - 7.5, 4.4, 0.0)
+        return Detection(pts, pts[:, 2], fit, 0.0, 1.6, shape_features(pts, pts[:, 2], c, yaw), np.zeros(2))
+
+    merged = {2, 3, 4}
+    detections = [[detection(12.0, 900, 0.0) if k in merged else detection(9.5, 500, np.pi / 2)] for k in range(8)]
+    samples = [SimpleNamespace(T_global_ego=RigidTransform.from_rt(np.eye(3), np.zeros(3), "global", "ego"))] * 8
+    track = Track(0, hits=[(k, 0) for k in range(8)], centers=[np.array([8.5, -16.8])] * 8,
+                  times=[0.5 * k for k in range(8)])
+    summary = _summarise_track(track, samples, detections, TrackConfig())
+    length, width, _ = summary.features.visible_lwh
+    assert (length, width) == pytest.approx((4.4, 2.0), abs=0.1)
+    assert summary.placeable == frozenset({0, 1, 5, 6, 7})
+    # an object passed from its end to its side grows along its length: every view stays
+    growing = [[detection(7.5 + 2.5 + 1.6 * k, 500, 0.0)] for k in range(8)]
+    assert _summarise_track(track, samples, growing, TrackConfig()).placeable == frozenset(range(8))
