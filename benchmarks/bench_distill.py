@@ -59,9 +59,10 @@ def ovrecon(*args: str, threads: int | None = None) -> str:
     return out.stdout
 
 
-def synth(path: Path, scenes: int, seed: int) -> Path:
+def synth(path: Path, scenes: int, seed: int, clutter: float = 0.0) -> Path:
     if not (path / "v1.0-mini").is_dir():
-        ovrecon("synth", path, "--scenes", scenes, "--samples", 10, "--image-size", "800x450", "--seed", seed)
+        ovrecon("synth", path, "--scenes", scenes, "--samples", 10, "--image-size", "800x450", "--seed", seed,
+                "--clutter", f"{clutter:g}")
     return path
 
 
@@ -166,6 +167,10 @@ def main() -> None:
     ap.add_argument("--eval-scenes", type=int, default=2, help="Scenes per evaluation seed.")
     ap.add_argument("--data", type=Path, default=None, help="Folder holding train<seed>/ and eval<seed>/ datasets "
                                                             "(default: WORK/data).")
+    ap.add_argument("--clutter", type=float, default=0.0,
+                    help="ovrecon synth --clutter of the generated datasets: 0 (the default here) is the street of "
+                         "docs/distill.md's tables, generated before the furniture; 1 adds it (ovrecon synth's default). "
+                         "A folder already generated is reused as it is.")
     ap.add_argument("--seeds", default="0,1,2", help="Student training seeds.")
     ap.add_argument("--groups", default="I,II,III,IV")
     ap.add_argument("--iters", type=int, default=1500)
@@ -189,8 +194,10 @@ def main() -> None:
         timings[key] = timings.get(key, 0.0) + time.perf_counter() - t0
         return out
 
-    train_roots = [timed("data", synth, data / f"train{s}", args.train_scenes, int(s)) for s in args.train_seeds.split(",")]
-    eval_roots = [timed("data", synth, data / f"eval{s}", args.eval_scenes, int(s)) for s in args.eval_seeds.split(",")]
+    train_roots = [timed("data", synth, data / f"train{s}", args.train_scenes, int(s), args.clutter)
+                   for s in args.train_seeds.split(",")]
+    eval_roots = [timed("data", synth, data / f"eval{s}", args.eval_scenes, int(s), args.clutter)
+                  for s in args.eval_seeds.split(",")]
     label_roots, teachers = [], {"bags": [], "vanilla": []}
     for root in train_roots:
         names = scene_names(root)
