@@ -524,18 +524,15 @@ def _returns_inside(dets: Sequence[Detection], box: Box3D, margin: float = 0.1) 
     """Return how many of a keyframe's clustered returns (its detections' points) lie inside an
     ego-frame box's footprint grown by `margin` (m; completion puts its seen faces on the
     returns) and below its top."""
-    l, w, h = float(box.wlh[1]) + 2 * margin, float(box.wlh[0]) + 2 * margin, float(box.wlh[2])
-    c, s = math.cos(box.yaw), math.sin(box.yaw)
-    center = np.asarray(box.center[:2], float)
-    reach = math.hypot(l, w) / 2
-    top = float(box.center[2]) + h / 2
+    half = box.wlh[[1, 0, 2]] / 2.0 + [margin, margin, 0.0]  # along, across, up (`Box3D.contains`' frame)
+    rotation = box.rotation
+    reach = math.hypot(half[0], half[1])
     n = 0
     for d in dets:
-        if math.hypot(*(np.asarray(d.fit.center, float) - center)) > reach + math.hypot(d.fit.length, d.fit.width) / 2:
+        if math.hypot(*(np.asarray(d.fit.center, float) - box.center[:2])) > reach + math.hypot(d.fit.length, d.fit.width) / 2:
             continue
-        rel = d.points[:, :2] - center
-        along, across = rel @ np.array([c, s]), rel @ np.array([-s, c])
-        n += int(np.count_nonzero((np.abs(along) <= l / 2) & (np.abs(across) <= w / 2) & (d.points[:, 2] <= top)))
+        local = (d.points - box.center) @ rotation
+        n += int(np.count_nonzero(np.all(np.abs(local[:, :2]) <= half[:2], axis=1) & (local[:, 2] <= half[2])))
     return n
 
 

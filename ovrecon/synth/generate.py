@@ -118,8 +118,6 @@ def _write_scene(out: Path, writer: TableWriter, config: SynthConfig, index: int
     name = scene_name(index)
     tok = lambda kind, *key: make_token(seed, kind, name, *key)  # noqa: E731
     K, S = config.samples, config.sweeps
-    t_first = -S * SWEEP_INTERVAL_US / 1e6
-    duration = (K - 1) * KEYFRAME_INTERVAL_US / 1e6
     world = scene_world(config, index)
     lidar_spec = LidarSpec()
     T_ego_lidar = lidar_spec.T_ego_lidar()
