@@ -24,6 +24,20 @@ def _paths(ctx, param, value):
     return [Path(v) for v in items]
 
 
+def exclusive_classes(ctx, param, value):
+    """'car,truck,...' or 'none' -> a tuple of distinct class names (empty for 'none')."""
+    if value is None:
+        return None
+    if value.strip().lower() == "none":
+        return ()
+    names = tuple(v.strip() for v in value.split(","))
+    if not all(names):
+        raise click.BadParameter(f"empty class name in {value!r}", ctx=ctx, param=param)
+    if len(set(names)) != len(names):
+        raise click.BadParameter(f"duplicate class names in {value!r}", ctx=ctx, param=param)
+    return names
+
+
 def parse_image_size(ctx, param, value):
     """'HxW' (height x width, as the paper's 224x480) -> (height, width)."""
     try:
@@ -61,6 +75,12 @@ def parse_image_size(ctx, param, value):
               help=f"Weight of the LiDAR depth loss (0 = off)  [default: {LossWeights().depth:g}]")
 @click.option("--iou-weight", type=click.FloatRange(0), default=None,
               help=f"Weight of the soft-IoU (Jaccard) term beside the focal loss (0 = off)  [default: {LossWeights().iou:g}]")
+@click.option("--group-iou-weight", type=click.FloatRange(0), default=None,
+              help="Weight of the soft-IoU term of the --exclusive classes' summed probability (0 = off)  "
+                   f"[default: {LossWeights().group:g}]")
+@click.option("--exclusive", callback=exclusive_classes, default=",".join(DistillConfigDefaults.exclusive), show_default=True,
+              help="Classes that exclude each other in a BEV cell, comma-separated, or 'none': validation and predict "
+                   "label a cell with the most probable of them where their probabilities sum to the threshold.")
 @click.option("--bagd-weight", type=click.FloatRange(0), default=None,
               help=f"Weight of the BAGD term  [default: {LossWeights().bagd:g}]")
 @click.option("--bagd-norm", type=click.Choice(["log1p", "none"]), default=DistillConfigDefaults.bagd_norm, show_default=True,
@@ -92,7 +112,7 @@ def parse_image_size(ctx, param, value):
 @click.option("--out", type=click.Path(path_type=Path), required=True,
               help="Model folder (checkpoint.pt, best.pt, config.json, log.json, loss.png, metrics.json).")
 def distill(train, val, teachers, no_bagd, base_only, iters, batch_size, accumulate, image_size, bev_resolution,
-            depth_weight, iou_weight, bagd_weight, bagd_norm, no_augment, val_every, ema, tta, top_k, every, seg_loss, focal_alpha, lr, weight_decay, backbone, text_model,
+            depth_weight, iou_weight, group_iou_weight, exclusive, bagd_weight, bagd_norm, no_augment, val_every, ema, tta, top_k, every, seg_loss, focal_alpha, lr, weight_decay, backbone, text_model,
             device, amp, cache, seed, checkpoint_every, out):
     """Train the camera-only student on label runs, distilling BAGS teachers (BAGD); resumable."""
     from ovrecon.distill.student import StudentConfig
@@ -119,13 +139,14 @@ def distill(train, val, teachers, no_bagd, base_only, iters, batch_size, accumul
     defaults = LossWeights()
     weights = LossWeights(seg=defaults.seg, bagd=defaults.bagd if bagd_weight is None else bagd_weight,
                           depth=defaults.depth if depth_weight is None else depth_weight,
-                          iou=defaults.iou if iou_weight is None else iou_weight)
+                          iou=defaults.iou if iou_weight is None else iou_weight,
+                          group=defaults.group if group_iou_weight is None else group_iou_weight)
     try:
         student = StudentConfig(image_height=image_size[0], image_width=image_size[1], backbone=backbone,
                                 bev_resolution=float(bev_resolution))
         config = DistillConfig(iters=iters, lr=lr, weight_decay=weight_decay, focal_alpha=focal_alpha, batch_size=batch_size, accumulate=accumulate, seg_loss=seg_loss,
                                weights=weights, use_bagd=not no_bagd, bagd_norm=bagd_norm, augment=not no_augment,
-                               val_every=val_every, ema=ema, tta=tta, amp=amp, top_k=top_k, base_only=base_only, every=every,
+                               val_every=val_every, ema=ema, tta=tta, exclusive=exclusive, amp=amp, top_k=top_k, base_only=base_only, every=every,
                                text_model=text_model, device=device, seed=seed, checkpoint_every=checkpoint_every,
                                student=student)
     except ConfigError as exc:

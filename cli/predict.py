@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from ovrecon.cli.distill import exclusive_classes
 from ovrecon.cli.options import dataroot_option
 
 
@@ -34,10 +35,13 @@ def _classes(ctx, param, value):
 @click.option("--tta/--no-tta", default=None,
               help="Average the student over the four BEV mirrors (4x the compute; default: as its threshold "
                    "was calibrated on the --val scenes).")
+@click.option("--exclusive", callback=exclusive_classes, default=None,
+              help="Classes decoded as mutually exclusive, comma-separated, or 'none' (default: the student's, with "
+                   "which its threshold was calibrated).")
 @click.option("--force", is_flag=True, help="Redo keyframes already predicted.")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Run directory (bev/<sample>.npz).")
 @dataroot_option
-def predict(model, scene, classes, text_model, device, threshold, tta, force, out, dataroot):
+def predict(model, scene, classes, text_model, device, threshold, tta, exclusive, force, out, dataroot):
     """Predict BEV rasters of SCENE with a distilled student (camera images only); score with `ovrecon evaluate`."""
     from ovrecon.dataset import open_dataset
     from ovrecon.distill.predict import predict_scene
@@ -47,5 +51,5 @@ def predict(model, scene, classes, text_model, device, threshold, tta, force, ou
     scene = scene or dataset.default_scene()
     out = check_output_root(out, dataroot)
     summary = predict_scene(model, dataset.scene(scene), out, classes=classes, text_model=text_model, device=device,
-                            threshold=threshold, tta=tta, force=force, command=" ".join(["ovrecon", *sys.argv[1:]]), dataroot=dataroot)
+                            threshold=threshold, tta=tta, exclusive=exclusive, force=force, command=" ".join(["ovrecon", *sys.argv[1:]]), dataroot=dataroot)
     click.echo(json.dumps(summary))

@@ -8,8 +8,11 @@ Convention:
     gradient too small for the network to learn anything at 0.5 threshold. ``"bce"`` (plain
     binary cross-entropy averaged over the supervised pairs) is the alternative. Beside it, a soft
     IoU (Jaccard) term per class present in the sample (`soft_iou_loss`) optimises the overlap
-    that `evaluate` scores. The total is ``seg * focal + iou * soft IoU + depth * depth CE +
-    bagd * BAGD`` (`LossWeights`: 1.0, 1.0, 1.0, 0.1; see docs/distill.md for how they were chosen).
+    that `evaluate` scores, and a second one (`group_iou_loss`) on the summed probability of a
+    group of mutually exclusive classes (the vehicles), the quantity that `predict`'s exclusive
+    decoding thresholds. The total is ``seg * focal + iou * soft IoU + group * group soft IoU +
+    depth * depth CE + bagd * BAGD`` (`LossWeights`: 1.0, 1.0, 1.0, 1.0, 0.1; see docs/distill.md
+    for how they were chosen).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ class LossWeights:
     bagd: float = 0.1
     depth: float = 1.0
     iou: float = 1.0
+    group: float = 1.0
 
 
 def depth_loss(depth_logits, target):
@@ -98,6 +102,32 @@ def soft_iou_loss(logits, targets, supervised):
     inter = (p * t).sum(dim=1)
     union = (p + t - p * t).sum(dim=1)
     return (1.0 - inter[present] / union[present].clamp(min=1e-6)).mean()
+
+
+def group_iou_loss(logits, targets, supervised, members):
+    """Return 1 - the soft Jaccard index (a scalar) of a group of mutually exclusive classes taken as one class.
+
+    The group's probability of a cell is min(1, sum_k p_k) over the `members` (channel indices)
+    that have any supervised cell in the sample, the probability that the cell holds one of them
+    when they exclude each other (one object per cell); its target is the union of theirs, over
+    the cells supervised for all of them. 0 (with a graph) where no member is supervised or the
+    group has no positive cell. Shapes as `focal_loss`.
+    """
+    import torch
+
+    for name, t in (("targets", targets), ("supervised", supervised)):
+        if tuple(t.shape) != tuple(logits.shape):
+            raise ShapeError(f"{name}: expected shape {tuple(logits.shape)}, got {tuple(t.shape)}")
+    members = [int(k) for k in members if bool(supervised[int(k)].any())]
+    if not members:
+        return logits.sum() * 0.0
+    mask = supervised[members].all(dim=0).to(torch.float32)
+    t = targets[members].to(torch.float32).amax(dim=0) * mask
+    if not bool((t > 0).any()):
+        return logits.sum() * 0.0
+    p = torch.sigmoid(logits[members].float()).sum(dim=0).clamp(max=1.0) * mask
+    inter = (p * t).sum()
+    return 1.0 - inter / (p + t - p * t).sum().clamp(min=1e-6)
 
 
 def bce_loss(logits, targets, supervised):

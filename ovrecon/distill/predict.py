@@ -4,7 +4,8 @@ Convention:
     Each keyframe of the scene gets ``RUN/bev/<sample>.npz`` (and a PNG preview) in the
     run-directory format: labels [K, 200, 200] = sigmoid(logits) >= the checkpoint's threshold (chosen
     on the validation scenes by `ovrecon.distill.train.validate`, 0.5 without them; `threshold`
-    overrides) on the DESIGN.md grid
+    overrides) on the DESIGN.md grid, except for the checkpoint's exclusive classes (the vehicles
+    by default; `decode_labels`), which share one decision per cell,
     (logits bilinearly resampled to it when the student's grid differs), instance and
     visibility zero (a segmentation has neither), plus ``scores`` [K, 200, 200] uint8 = round(255 *
     sigmoid) for threshold-free measures (`ovrecon.bev.export.read_bev_npz` ignores it). The class embeddings cached in the checkpoint
@@ -85,13 +86,38 @@ def tta_logits(student, images, cameras, embeddings):
     return total / len(mirrors)
 
 
-def predict_raster(student, images, cameras, embeddings, classes, grid=None, threshold: float = 0.5,
-                   tta: bool = False):
-    """Return (`BEVRaster` of sigmoid >= `threshold` on `grid`, probabilities [K, S, S]) of one sample (no gradient).
+def decode_labels(probs: np.ndarray, classes, threshold: float, exclusive=()) -> np.ndarray:
+    """Return labels [K, S, S] uint8 of class probabilities [K, S, S]: p >= `threshold` per class, except the
+    classes of `exclusive` among `classes`, which share one decision.
 
-    `grid` defaults to DESIGN.md's 200 x 200; a student on another grid has its logits resampled
-    bilinearly to it first. `tta` averages the logits over the four BEV mirrors (`tta_logits`).
-    Instance and visibility are zero (a segmentation has neither).
+    The exclusive classes exclude each other (a BEV cell holds one vehicle, a car or a truck, not
+    both), so the probability that a cell holds one of them is the sum of theirs: the cell is
+    labeled where that sum reaches `threshold`, with the most probable of them (ties: the first).
+    A cell whose evidence is split between car and truck at 0.3 each is a vehicle at 0.5, where
+    independent thresholds label it nothing. With fewer than two exclusive classes present this
+    is the independent rule. Vocabularies whose names overlap (car and vehicle) should not list
+    both as exclusive.
+    """
+    probs = np.asarray(probs)
+    labels = (probs >= threshold).astype(np.uint8)
+    members = [k for k, name in enumerate(classes) if name in set(exclusive)]
+    if len(members) >= 2:
+        group = probs[members]
+        held = group.sum(axis=0) >= threshold
+        best = group.argmax(axis=0)
+        for i, k in enumerate(members):
+            labels[k] = (held & (best == i)).astype(np.uint8)
+    return labels
+
+
+def predict_raster(student, images, cameras, embeddings, classes, grid=None, threshold: float = 0.5,
+                   tta: bool = False, exclusive=()):
+    """Return (`BEVRaster` of the labels on `grid`, probabilities [K, S, S]) of one sample (no gradient).
+
+    The labels are `decode_labels` of the probabilities at `threshold` with the `exclusive`
+    classes. `grid` defaults to DESIGN.md's 200 x 200; a student on another grid has its logits
+    resampled bilinearly to it first. `tta` averages the logits over the four BEV mirrors
+    (`tta_logits`). Instance and visibility are zero (a segmentation has neither).
     """
     import torch
     import torch.nn.functional as F
@@ -105,14 +131,14 @@ def predict_raster(student, images, cameras, embeddings, classes, grid=None, thr
         if logits.shape[-1] != grid.size:
             logits = F.interpolate(logits[None], size=grid.shape, mode="bilinear", align_corners=False)[0]
         probs = torch.sigmoid(logits).cpu().numpy()
-    labels = (probs >= threshold).astype(np.uint8)
+    labels = decode_labels(probs, classes, threshold, exclusive)
     raster = BEVRaster(labels, np.zeros(grid.shape, np.int32), np.zeros(grid.shape, np.uint8), tuple(classes), grid)
     return raster, probs
 
 
 def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, device: str = "cpu",
                   samples=None, force: bool = False, command: str | None = None, dataroot=None,
-                  threshold: float | None = None, tta: bool | None = None) -> dict:
+                  threshold: float | None = None, tta: bool | None = None, exclusive=None) -> dict:
     """Write the student's BEV rasters of `scene` into the run directory `out`; return a summary.
 
     Args:
@@ -124,6 +150,9 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
         threshold: probability threshold of the labels (default: the checkpoint's calibrated one).
         tta: average over the four BEV mirrors (`tta_logits`; default: as the checkpoint's validation
             did, so its calibrated threshold fits; off for checkpoints from before the option).
+        exclusive: class names decoded as mutually exclusive (`decode_labels`; default: the
+            checkpoint's, with which its threshold was calibrated; none for checkpoints from
+            before the option).
     """
     import torch
 
@@ -142,7 +171,9 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     student = build_student(state, device, ckpt).eval()
     classes = list(classes) if classes else list(state["classes"])
     threshold = float(state.get("threshold", 0.5) if threshold is None else threshold)  # stored: checked on load
-    tta = checkpoint_config(ckpt, state).tta if tta is None else bool(tta)
+    saved = checkpoint_config(ckpt, state)
+    tta = saved.tta if tta is None else bool(tta)
+    exclusive = tuple(saved.exclusive if exclusive is None else exclusive)
     if not 0.0 < threshold < 1.0:
         raise ConfigError(f"threshold: expected a probability in (0, 1), got {threshold}")
     if len(set(classes)) != len(classes):
@@ -157,14 +188,15 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     run.start(command=command, scene=scene.name, dataroot=None if dataroot is None else str(dataroot))
     run.update_manifest(stage="predict", config={"model": str(model), "classes": classes,
                                                  "student": cfg.to_dict(), "threshold": threshold,
-                                                 "tta": tta},
+                                                 "tta": tta, "exclusive": list(exclusive)},
                         stage_info={"status": "running", "total": len(scene.samples)})
     seconds = []
     with torch.no_grad():
         for sample in progress(todo, desc=f"predict {scene.name}"):
             inp = load_student_input(sample, cfg.image_width, cfg.image_height)
             t0 = time.perf_counter()
-            raster, probs = predict_raster(student, inp.images.to(device), inp.cameras, emb, classes, grid, threshold, tta)
+            raster, probs = predict_raster(student, inp.images.to(device), inp.cameras, emb, classes, grid, threshold, tta,
+                                           exclusive)
             seconds.append(time.perf_counter() - t0)
             write_npz(run.bev_path(sample.token), labels=raster.labels, instance=raster.instance,
                       visibility=raster.visibility, classes=np.array(raster.classes, dtype=str),
@@ -174,4 +206,4 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     run.update_manifest(stage="predict", stage_info={"status": "done", "predicted": len(todo),
                                                      "seconds_per_keyframe": float(np.median(seconds)) if seconds else None})
     return {"run": str(run.root), "predicted": len(todo), "skipped": len(scene.samples) - len(todo), "classes": classes,
-            "threshold": threshold, "tta": tta}
+            "threshold": threshold, "tta": tta, "exclusive": list(exclusive)}

@@ -7,8 +7,9 @@ Convention:
     Targets follow `ovrecon.distill.data` (base classes from GT, novel only from the run's PBL
     rasters). Each keyframe's images are decoded and resized once into the input cache
     (`ovrecon.distill.cache`, default ``OUT/cache``) with its LiDAR projected into them.
-    The loss of a sample is ``seg * focal + iou * soft IoU + depth * CE(depth bins of the LiDAR
-    returns) + bagd * BAGD``: the depth term is BEVDepth's (camera-only at prediction time), the BAGD term
+    The loss of a sample is ``seg * focal + iou * soft IoU + group * soft IoU of the exclusive
+    classes' summed probability + depth * CE(depth bins of the LiDAR returns) + bagd * BAGD``:
+    the depth term is BEVDepth's (camera-only at prediction time), the BAGD term
     (`ovrecon.distill.gaussians.bagd_term`, normalised per Gaussian pair by log1p) compares the
     student's top-1 Gaussian with the teacher's top-K of each cell where both exist (teacher:
     `ovrecon reconstruct` output, default ``RUN/recon``). A step is ``accumulate`` micro-batches
@@ -39,7 +40,8 @@ from pathlib import Path
 import numpy as np
 
 from ovrecon.errors import ConfigError, CorruptFileError, InvalidValueError, MissingFileError, OvreconError
-from ovrecon.distill.losses import SEG_LOSSES, LossWeights, soft_iou_loss
+from ovrecon.distill.losses import SEG_LOSSES, LossWeights, group_iou_loss, soft_iou_loss
+from ovrecon.evaluate import VEHICLE_CLASSES
 from ovrecon.distill.student import StudentConfig
 
 log = logging.getLogger(__name__)
@@ -63,7 +65,11 @@ class DistillConfig:
         seg_loss: "focal" (default) or "bce", per class (`ovrecon.distill.losses`).
         focal_alpha: the focal loss's weight of positives (0.75: evaluate thresholds at 0.5, and
             RetinaNet's 0.25 left every validation cell below it; see docs/distill.md).
-        weights: segmentation 1.0, soft IoU 1.0, BAGD 0.1 (log1p-normalised), depth 1.0 (see `LossWeights`).
+        weights: segmentation 1.0, soft IoU 1.0, group soft IoU 1.0, BAGD 0.1 (log1p-normalised), depth 1.0
+            (see `LossWeights`).
+        exclusive: classes that exclude each other in a cell (the five nuScenes vehicle classes):
+            validation and `predict` decode them together (`ovrecon.distill.predict.decode_labels`)
+            and the group soft-IoU term trains their summed probability; () = every class on its own.
         use_bagd: add the BAGD term where a teacher is given.
         bagd_norm: "log1p" (default, per Gaussian pair) or "none" (the paper's raw mean KL).
         augment: image and BEV augmentation during training (`ovrecon.distill.augment`).
@@ -99,6 +105,7 @@ class DistillConfig:
     val_every: int = 250
     ema: float = 0.999
     tta: bool = True
+    exclusive: tuple = VEHICLE_CLASSES
     amp: bool = False
     top_k: int = 1
     base_only: bool = False
@@ -129,8 +136,11 @@ class DistillConfig:
             raise ConfigError(f"text_model: expected a folder name or null, got {self.text_model!r:.60}")
         if not isinstance(self.weights, LossWeights) or not all(
                 isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and w >= 0
-                for w in (self.weights.seg, self.weights.bagd, self.weights.depth, self.weights.iou)):
-            raise ConfigError(f"weights: expected finite non-negative seg, bagd, depth and iou, got {self.weights!r:.80}")
+                for w in (self.weights.seg, self.weights.bagd, self.weights.depth, self.weights.iou, self.weights.group)):
+            raise ConfigError(f"weights: expected finite non-negative seg, bagd, depth, iou and group, got {self.weights!r:.80}")
+        if not (isinstance(self.exclusive, tuple) and all(isinstance(c, str) and c for c in self.exclusive)
+                and len(set(self.exclusive)) == len(self.exclusive)):
+            raise ConfigError(f"exclusive: expected distinct class names, got {self.exclusive!r:.80}")
         if not isinstance(self.student, StudentConfig):
             raise ConfigError(f"student: expected a student config, got {type(self.student).__name__}")
         if not 1 <= self.iters <= MAX_ITERS:
@@ -171,9 +181,13 @@ class DistillConfig:
         if unknown:
             raise ConfigError(f"distill config: unknown key(s) {', '.join(unknown)}")
         weights = data.get("weights", {})
-        if not isinstance(weights, dict) or set(weights) - {"seg", "bagd", "depth", "iou"}:
-            raise ConfigError(f"weights: expected a mapping of seg, bagd, depth and iou, got {weights!r:.80}")
-        data["weights"] = LossWeights(**{"iou": 0.0, **weights})  # checkpoints from before the term had none
+        if not isinstance(weights, dict) or set(weights) - {"seg", "bagd", "depth", "iou", "group"}:
+            raise ConfigError(f"weights: expected a mapping of seg, bagd, depth, iou and group, got {weights!r:.80}")
+        data["weights"] = LossWeights(**{"iou": 0.0, "group": 0.0, **weights})  # checkpoints from before the terms had none
+        exclusive = data.get("exclusive", ())  # ... and those from before the exclusive decoding decoded every class alone
+        if not isinstance(exclusive, (list, tuple)):
+            raise ConfigError(f"exclusive: expected a list of class names, got {exclusive!r:.60}")
+        data["exclusive"] = tuple(exclusive)
         data.setdefault("ema", 0.0)  # checkpoints from before the average was kept were trained without one
         data.setdefault("tta", False)  # ... and those from before the mirror average were validated without it
         data["student"] = StudentConfig.from_dict(data.get("student", {}))
@@ -349,19 +363,20 @@ def _load_val(samples: list, config: DistillConfig, cache) -> list:
             for s in progress(samples, desc="distill: validation inputs")]
 
 
-VAL_THRESHOLDS = (0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6)
+VAL_THRESHOLDS = tuple(round(0.3 + 0.05 * i, 2) for i in range(11))  # 0.30 .. 0.80
 
 
-def validate(student, items: list, embeddings, classes, base, tta: bool = False) -> dict:
+def validate(student, items: list, embeddings, classes, base, tta: bool = False, exclusive=()) -> dict:
     """Return the validation record of `items`: `evaluate_samples` of the student's rasters (eval mode, no
-    augmentation; averaged over the four BEV mirrors with `tta`, as `predict` does).
+    augmentation; averaged over the four BEV mirrors with `tta` and the `exclusive` classes decoded
+    together, as `predict` does).
 
     The record holds the figures at the evaluate threshold 0.5 and, under ``calibrated``, the
     threshold of `VAL_THRESHOLDS` with the highest vehicle IoU (ties: the one nearest 0.5) and its
     figures: a focal-loss student is under-confident, and `predict` thresholds at this value.
     """
     from ovrecon.bev.rasterize import BEVRaster
-    from ovrecon.distill.predict import predict_raster
+    from ovrecon.distill.predict import decode_labels, predict_raster
     from ovrecon.evaluate import SampleEval, evaluate_samples
 
     was_training = student.module.training
@@ -375,8 +390,8 @@ def validate(student, items: list, embeddings, classes, base, tta: bool = False)
     split = {"base": tuple(c for c in classes if c in base), "novel": tuple(c for c in classes if c not in base)}
 
     def figures(threshold: float) -> dict:
-        samples = [SampleEval(it.token, it.gt, [], BEVRaster((probs >= threshold).astype(np.uint8), r.instance,
-                                                               r.visibility, r.classes, r.grid))
+        samples = [SampleEval(it.token, it.gt, [], BEVRaster(decode_labels(probs, classes, threshold, exclusive),
+                                                               r.instance, r.visibility, r.classes, r.grid))
                    for it, r, probs in scored]
         report = evaluate_samples(samples, split)
         return {"vehicle_iou": report["vehicle_iou"], "object_iou": report["object_iou"], "base": report["iou"]["base"],
@@ -665,11 +680,14 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
 
         bins = student.bins.cpu().numpy()
 
+        members = [k for k, name in enumerate(classes) if name in set(config.exclusive)]
+
         def sample_loss(item, result, targets, supervised, teacher, affines):
             seg = seg_fn(result.logits, targets, supervised)
             V, _, h, wd = result.depth_logits.shape
             zero = result.logits.new_zeros(())
             iou = soft_iou_loss(result.logits, targets, supervised) if w.iou > 0 else zero
+            group = group_iou_loss(result.logits, targets, supervised, members) if w.group > 0 and members else zero
             depth = zero
             if w.depth > 0:
                 target = depth_targets(item.cached.lidar, V, config.student.image_width, config.student.image_height,
@@ -682,7 +700,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                 bagd = sum(bagd_term(s_mu, s_cov, teacher.means[k].to(dev), teacher.covariances[k].to(dev),
                                      s_mask & teacher.mask[k].to(dev), normalise=config.bagd_norm)
                            for k in range(teacher.top_k)) / teacher.top_k
-            return seg, depth, bagd, iou
+            return seg, depth, bagd, iou, group
 
         student.train()
         bar = progress(range(step, config.iters), desc="distill", total=config.iters, initial=step)
@@ -692,7 +710,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                 group["lr"] = _lr_at(step, config)
             t0 = time.perf_counter()
             optimizer.zero_grad(set_to_none=True)
-            sums = {"loss": 0.0, "seg": 0.0, "depth": 0.0, "bagd": 0.0, "iou": 0.0}
+            sums = {"loss": 0.0, "seg": 0.0, "depth": 0.0, "bagd": 0.0, "iou": 0.0, "group": 0.0}
             tokens, gaussians = [], 0
             for micro in range(config.accumulate):
                 positions = [(step * config.accumulate + micro) * config.batch_size + b for b in range(config.batch_size)]
@@ -703,14 +721,15 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                                                     bev_transforms=[p[6] for p in prepared])
                 total = 0.0
                 for (it, _), prep, result in zip(batch, prepared, results):
-                    seg, depth, bagd, iou = sample_loss(it, result, prep[2], prep[3], prep[4], prep[5])
-                    loss = w.seg * seg + w.depth * depth + w.bagd * bagd + w.iou * iou
+                    seg, depth, bagd, iou, group = sample_loss(it, result, prep[2], prep[3], prep[4], prep[5])
+                    loss = w.seg * seg + w.depth * depth + w.bagd * bagd + w.iou * iou + w.group * group
                     if not torch.isfinite(loss):
                         kept = (step // config.checkpoint_every) * config.checkpoint_every
                         raise NonFiniteLossError(f"distill: non-finite loss at step {step} (sample {it.token}); "
                                                  f"the checkpoint at step {kept} is kept")
                     total = total + loss
-                    for key, v in (("loss", loss), ("seg", seg), ("depth", depth), ("bagd", bagd), ("iou", iou)):
+                    for key, v in (("loss", loss), ("seg", seg), ("depth", depth), ("bagd", bagd), ("iou", iou),
+                                   ("group", group)):
                         sums[key] += float(v.detach()) / per_step
                     tokens.append(it.token)
                     gaussians += int(result.gaussians.means.shape[0])
@@ -728,7 +747,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                 if average is not None:
                     shadow.module.load_state_dict(average.state)
                     scored = shadow
-                record["val"] = validate(scored, val_items, emb, classes, base, config.tta)
+                record["val"] = validate(scored, val_items, emb, classes, base, config.tta, config.exclusive)
                 calibrated = record["val"]["calibrated"]
                 v = calibrated["vehicle_iou"]
                 threshold = float(calibrated["threshold"])

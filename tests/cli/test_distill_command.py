@@ -61,7 +61,8 @@ def test_distill_writes_checkpoint_log_and_curve(trained):
     config = json.loads((model / "config.json").read_text())
     assert config["distill"]["lr"] == 1e-3 and config["distill"]["weight_decay"] == 1e-2
     assert config["distill"]["focal_alpha"] == 0.75 and config["distill"]["bagd_norm"] == "log1p"
-    assert config["distill"]["weights"] == {"seg": 1.0, "bagd": 0.1, "depth": 1.0, "iou": 1.0}
+    assert config["distill"]["weights"] == {"seg": 1.0, "bagd": 0.1, "depth": 1.0, "iou": 1.0, "group": 1.0}
+    assert config["distill"]["exclusive"] == ["car", "truck", "bus", "trailer", "construction_vehicle"]
     assert config["distill"]["ema"] == 0.999 and config["distill"]["tta"] is True
     assert config["base"] == ["car", "trailer", "construction_vehicle", "bicycle", "pedestrian"]
     assert config["text"]["name"] == "clip" and config["text"]["dim"] == 16  # the tiny CLIP's projection

@@ -9,7 +9,7 @@ torch = pytest.importorskip("torch")
 
 from ovrecon.bev.rasterize import BEVRaster, rasterize_annotations  # noqa: E402
 from ovrecon.distill.data import load_student_input, resample_raster, training_targets  # noqa: E402
-from ovrecon.distill.losses import bce_loss, focal_loss, soft_iou_loss  # noqa: E402
+from ovrecon.distill.losses import bce_loss, focal_loss, group_iou_loss, soft_iou_loss  # noqa: E402
 from ovrecon.errors import InvalidValueError, ShapeError  # noqa: E402
 from ovrecon.geometry import BEVGrid  # noqa: E402
 
@@ -114,3 +114,50 @@ def test_soft_iou_loss_against_a_cell_by_cell_reference():
     assert float(soft_iou_loss(logits, torch.zeros_like(target), sup)) == 0.0
     with pytest.raises(ShapeError, match=r"targets: expected shape \(3, 6, 6\), got \(6, 6\)"):
         soft_iou_loss(logits, target[0], sup)
+
+
+def test_group_iou_loss_takes_the_exclusive_classes_summed_probability_as_one_class():
+    import torch
+
+    g = torch.Generator().manual_seed(7)
+    logits = torch.randn(4, 5, 5, generator=g)
+    target = (torch.rand(4, 5, 5, generator=g) > 0.7).float()
+    sup = torch.rand(4, 5, 5, generator=g) > 0.2
+    sup[3] = False  # a member without supervision in the sample (group I's novel classes) is left out
+    inter = union = 0.0
+    for i in range(5):
+        for j in range(5):
+            if sup[0, i, j] and sup[2, i, j]:
+                p = min(1.0, float(torch.sigmoid(logits[0, i, j]) + torch.sigmoid(logits[2, i, j])))
+                t = max(float(target[0, i, j]), float(target[2, i, j]))
+                inter += p * t
+                union += p + t - p * t
+    assert abs(float(group_iou_loss(logits, target, sup, [0, 2, 3])) - (1.0 - inter / union)) < 1e-6
+    # split evidence is whole evidence: car 0.5 + truck 0.5 on a vehicle cell is a perfect group score
+    half = torch.zeros(2, 3, 3)
+    both = torch.zeros(2, 3, 3)
+    both[0, 1, 1] = 1.0
+    assert float(group_iou_loss(torch.where(both.amax(0) > 0, half, -30.0), both, both >= 0, [0, 1])) < 1e-6
+    assert float(group_iou_loss(logits, torch.zeros_like(target), sup, [0, 2])) == 0.0
+    assert float(group_iou_loss(logits, target, sup, [3])) == 0.0
+    with pytest.raises(ShapeError, match=r"supervised: expected shape \(4, 5, 5\), got \(5, 5\)"):
+        group_iou_loss(logits, target, sup[0], [0, 2])
+
+
+def test_exclusive_decoding_labels_a_cell_with_one_of_its_classes_where_their_sum_reaches_the_threshold():
+    from ovrecon.distill.predict import decode_labels
+
+    classes = ["pedestrian", "truck", "car", "bus"]
+    vehicles = ("car", "truck", "bus", "trailer")  # order and classes absent from `classes` do not matter
+    probs = np.zeros((4, 1, 5), np.float32)
+    probs[[1, 2], 0, 0] = 0.25, 0.3   # split: a car (0.55 >= 0.5), where each alone is below
+    probs[[1, 2], 0, 1] = 0.55, 0.6   # both above: only the more probable, the car
+    probs[3, 0, 2] = 0.45             # alone and below: nothing
+    probs[[0, 2], 0, 3] = 0.4, 0.4    # a pedestrian is not exclusive with the car: 0.8 labels neither
+    probs[[1, 3], 0, 4] = 0.3, 0.3    # a tie goes to the first in channel order, the truck
+    got = decode_labels(probs, classes, 0.5, vehicles)
+    want = np.zeros_like(got)
+    want[2, 0, 0] = want[2, 0, 1] = want[1, 0, 4] = 1
+    assert np.array_equal(got, want)
+    assert np.array_equal(decode_labels(probs, classes, 0.5, ()), (probs >= 0.5).astype(np.uint8))
+    assert np.array_equal(decode_labels(probs, classes, 0.5, ("car",)), (probs >= 0.5).astype(np.uint8))

@@ -152,21 +152,36 @@ def test_validation_calibrates_the_threshold_and_predict_applies_it(setup, tmp_p
     assert val["calibrated"]["vehicle_iou"] == max(by.values()) == by[f"{chosen:g}"]
     state = torch.load(out / "checkpoint.pt", weights_only=True)
     assert state["threshold"] == chosen
-    # predict thresholds the stored scores at the checkpoint's threshold, or at --threshold
+    # predict thresholds the stored scores at the checkpoint's threshold, or at --threshold; the
+    # vehicles (the default --exclusive) are decoded together: a cell is the most probable vehicle
+    # class where their probabilities sum to the threshold
+    from ovrecon.evaluate import VEHICLE_CLASSES
+
     scene = open_dataset(setup["data"]).default_scene()
-    for extra, expected in (((), chosen), (("--threshold", 0.05), 0.05)):
-        pred = tmp_path / f"pred{len(extra)}"
+    for extra, expected, exclusive in (((), chosen, VEHICLE_CLASSES), (("--threshold", 0.05), 0.05, VEHICLE_CLASSES),
+                                       (("--exclusive", "none"), chosen, ())):
+        pred = tmp_path / f"pred{len(extra)}{len(exclusive)}"
         result = run("predict", out, scene, "--dataroot", setup["data"], "--out", pred, *extra)
         assert result.exit_code == 0, result.output
-        assert json.loads(result.output.strip().splitlines()[-1])["threshold"] == expected
+        summary = json.loads(result.output.strip().splitlines()[-1])
+        assert summary["threshold"] == expected and summary["exclusive"] == list(exclusive)
         rd = RunDirectory(pred)
         assert rd.read_manifest()["config"]["predict"]["threshold"] == expected
         for path in sorted((pred / "bev").glob("*.npz")):
             with np.load(path) as d:
-                probs = d["scores"] / 255.0
-                # labels were cut from the float probabilities: compare away from the uint8 rounding
-                clear = np.abs(probs - expected) > 1 / 255
-                assert np.array_equal(d["labels"][clear] > 0, probs[clear] >= expected)
+                probs, labels, classes = d["scores"] / 255.0, d["labels"] > 0, list(d["classes"])
+            # labels were cut from the float probabilities: compare away from the uint8 rounding
+            members = [k for k, c in enumerate(classes) if c in exclusive]
+            alone = [k for k in range(len(classes)) if k not in members]
+            clear = np.abs(probs[alone] - expected) > 1 / 255
+            assert np.array_equal(labels[alone][clear], probs[alone][clear] >= expected)
+            if members:
+                group = probs[members]
+                top2 = np.sort(group, axis=0)[-2:]
+                clear = (np.abs(group.sum(0) - expected) > len(members) / 255) & (top2[1] - top2[0] > 2 / 255)
+                want = (group.sum(0) >= expected) & (group.argmax(0) == np.arange(len(members))[:, None, None])
+                assert np.array_equal(labels[members][:, clear], want[:, clear])
+                assert labels[members].sum(0).max() <= 1  # one vehicle class per cell
     result = run("predict", out, scene, "--dataroot", setup["data"], "--out", tmp_path / "bad", "--threshold", 1.5)
     assert result.exit_code == 2 and "--threshold" in result.output
     # a checkpoint's stored threshold is data from a file: checked when it is loaded
@@ -213,3 +228,26 @@ def test_mixed_precision_trains_with_finite_losses(setup):
     result = run(*small(setup, setup["root"] / "gpu", "--iters", 1, "--device", "cuda"))
     if not torch.cuda.is_available():
         assert result.exit_code != 0 and "no CUDA device is available to torch" in result.output
+
+
+def test_the_exclusive_classes_are_part_of_the_config_and_checked(setup, tmp_path):
+    from ovrecon.distill.train import DistillConfig
+    from ovrecon.errors import ConfigError
+    from ovrecon.evaluate import VEHICLE_CLASSES
+
+    assert DistillConfig().exclusive == VEHICLE_CLASSES and DistillConfig().weights.group == 1.0
+    old = DistillConfig().to_dict()
+    del old["exclusive"], old["weights"]["group"]
+    # a checkpoint from before the option decoded every class alone and trained no group term
+    loaded = DistillConfig.from_dict(old)
+    assert loaded.exclusive == () and loaded.weights.group == 0.0
+    assert DistillConfig.from_dict(DistillConfig().to_dict()) == DistillConfig()
+    with pytest.raises(ConfigError, match=r"exclusive: expected distinct class names, got \('car', 'car'\)"):
+        DistillConfig(exclusive=("car", "car"))
+    with pytest.raises(ConfigError, match=r"exclusive: expected a list of class names, got 'car'"):
+        DistillConfig.from_dict({**DistillConfig().to_dict(), "exclusive": "car"})
+    result = run(*small(setup, tmp_path / "m", "--iters", 1, "--exclusive", "car,,truck"))
+    assert result.exit_code == 2 and "empty class name in 'car,,truck'" in result.output
+    out = tmp_path / "none"
+    assert run(*small(setup, out, "--iters", 1, "--exclusive", "none", "--no-bagd")).exit_code == 0
+    assert json.loads((out / "config.json").read_text())["distill"]["exclusive"] == []
