@@ -2,15 +2,16 @@
 
 Convention:
     Each keyframe of the scene gets ``RUN/bev/<sample>.npz`` (and a PNG preview) in the
-    run-directory format: labels [K, 200, 200] = sigmoid(logits) >= the checkpoint's threshold (chosen
-    on the validation scenes by `ovrecon.distill.train.validate`, 0.5 without them; `threshold`
-    overrides) on the DESIGN.md grid, except for the checkpoint's exclusive classes (the vehicles
-    by default; `decode_labels`), which share one decision per cell,
-    (logits bilinearly resampled to it when the student's grid differs), instance and
-    visibility zero (a segmentation has neither), plus ``scores`` [K, 200, 200] uint8 = round(255 *
-    sigmoid) for threshold-free measures (`ovrecon.bev.export.read_bev_npz` ignores it). The class embeddings cached in the checkpoint
-    are used for its own classes; other class names are embedded with the checkpoint's text
-    encoder (or `text_model`). Keyframes already predicted are skipped unless `force`.
+    run-directory format on the DESIGN.md grid (logits bilinearly resampled to it when the
+    student's grid differs): labels [K, 200, 200] = sigmoid(logits) >= the checkpoint's threshold
+    (chosen on the validation scenes by `ovrecon.distill.train.validate`, 0.5 without them;
+    `threshold` overrides), except for the checkpoint's exclusive classes (the vehicles by
+    default), which share one decision per cell (`decode_labels`); instance and visibility zero
+    (a segmentation has neither); and ``scores`` [K, 200, 200] uint8 = round(255 * sigmoid) for
+    threshold-free measures (`ovrecon.bev.export.read_bev_npz` ignores it). The class embeddings
+    cached in the checkpoint are used for its own classes; other class names are embedded with the
+    checkpoint's text encoder (or `text_model`). Keyframes already predicted are skipped unless
+    `force`.
 """
 
 from __future__ import annotations
