@@ -210,12 +210,14 @@ def test_bad_training_and_validation_paths_are_one_line_errors(setup, tmp_path):
 
 def test_augmentation_and_depth_can_be_switched_off(setup):
     out = setup["root"] / "plain"
-    result = run(*small(setup, out, "--iters", 1, "--no-augment", "--depth-weight", 0, "--bagd-norm", "none"))
+    result = run(*small(setup, out, "--iters", 1, "--no-augment", "--depth-weight", 0, "--bagd-norm", "none",
+                        "--group-iou-weight", 0))
     assert result.exit_code == 0, result.output
     config = json.loads((out / "config.json").read_text())["distill"]
     assert config["augment"] is False and config["weights"]["depth"] == 0 and config["bagd_norm"] == "none"
+    assert config["weights"]["group"] == 0
     record = json.loads((out / "log.json").read_text())[0]
-    assert record["depth"] == 0.0 and np.isfinite(record["loss"])
+    assert record["depth"] == 0.0 and record["group"] == 0.0 and np.isfinite(record["loss"])
 
 
 def test_mixed_precision_trains_with_finite_losses(setup):
@@ -225,6 +227,7 @@ def test_mixed_precision_trains_with_finite_losses(setup):
     assert result.exit_code == 0, result.output
     records = json.loads((out / "log.json").read_text())
     assert all(np.isfinite(r["loss"]) and r["seg"] > 0 and r["depth"] > 0 for r in records)
+    assert all(0 < r["group"] <= 1 for r in records)  # the synthetic keyframes hold vehicles
     result = run(*small(setup, setup["root"] / "gpu", "--iters", 1, "--device", "cuda"))
     if not torch.cuda.is_available():
         assert result.exit_code != 0 and "no CUDA device is available to torch" in result.output
