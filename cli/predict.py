@@ -32,6 +32,9 @@ def _classes(ctx, param, value):
 @click.option("--threshold", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=None,
               help="Probability threshold of the labels (default: the one distill chose on its --val scenes, "
                    "else 0.5).")
+@click.option("--group-threshold", type=click.FloatRange(0, 10, min_open=True), default=None,
+              help="Threshold of the exclusive classes' summed probability (default: the one distill chose on its "
+                   "--val scenes, else --threshold).")
 @click.option("--tta/--no-tta", default=None,
               help="Average the student over the four BEV mirrors (4x the compute; default: as its threshold "
                    "was calibrated on the --val scenes).")
@@ -41,7 +44,8 @@ def _classes(ctx, param, value):
 @click.option("--force", is_flag=True, help="Redo keyframes already predicted.")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Run directory (bev/<sample>.npz).")
 @dataroot_option
-def predict(model, scene, classes, text_model, device, threshold, tta, exclusive, force, out, dataroot):
+def predict(model, scene, classes, text_model, device, threshold, group_threshold, tta, exclusive, force, out,
+            dataroot):
     """Predict BEV rasters of SCENE with a distilled student (camera images only); score with `ovrecon evaluate`."""
     from ovrecon.dataset import open_dataset
     from ovrecon.distill.predict import predict_scene
@@ -51,5 +55,5 @@ def predict(model, scene, classes, text_model, device, threshold, tta, exclusive
     scene = scene or dataset.default_scene()
     out = check_output_root(out, dataroot)
     summary = predict_scene(model, dataset.scene(scene), out, classes=classes, text_model=text_model, device=device,
-                            threshold=threshold, tta=tta, exclusive=exclusive, force=force, command=" ".join(["ovrecon", *sys.argv[1:]]), dataroot=dataroot)
+                            threshold=threshold, group_threshold=group_threshold, tta=tta, exclusive=exclusive, force=force, command=" ".join(["ovrecon", *sys.argv[1:]]), dataroot=dataroot)
     click.echo(json.dumps(summary))

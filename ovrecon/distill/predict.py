@@ -6,7 +6,7 @@ Convention:
     student's grid differs): labels [K, 200, 200] = sigmoid(logits) >= the checkpoint's threshold
     (chosen on the validation scenes by `ovrecon.distill.train.validate`, 0.5 without them;
     `threshold` overrides), except for the checkpoint's exclusive classes (the vehicles by
-    default), which share one decision per cell (`decode_labels`); instance and visibility zero
+    default), which share one decision per cell at the checkpoint's group threshold (`decode_labels`); instance and visibility zero
     (a segmentation has neither); and ``scores`` [K, 200, 200] uint8 = round(255 * sigmoid) for
     threshold-free measures (`ovrecon.bev.export.read_bev_npz` ignores it). The class embeddings
     cached in the checkpoint are used for its own classes; other class names are embedded with the
@@ -87,13 +87,16 @@ def tta_logits(student, images, cameras, embeddings):
     return total / len(mirrors)
 
 
-def decode_labels(probs: np.ndarray, classes, threshold: float, exclusive=()) -> np.ndarray:
+def decode_labels(probs: np.ndarray, classes, threshold: float, exclusive=(), group_threshold: float | None = None
+                  ) -> np.ndarray:
     """Return labels [K, S, S] uint8 of class probabilities [K, S, S]: p >= `threshold` per class, except the
     classes of `exclusive` among `classes`, which share one decision.
 
     The exclusive classes exclude each other (a BEV cell holds one vehicle, a car or a truck, not
     both), so the probability that a cell holds one of them is the sum of theirs: the cell is
-    labeled where that sum reaches `threshold`, with the most probable of them (ties: the first).
+    labeled where that sum reaches `group_threshold` (default `threshold`), with the most
+    probable of them (ties: the first). A miscalibrated student's sum may exceed 1, so its
+    calibrated threshold may too (`ovrecon.distill.train.validate`).
     A cell whose evidence is split between car and truck at 0.3 each is a vehicle at 0.5, where
     independent thresholds label it nothing. With fewer than two exclusive classes present this
     is the independent rule. Vocabularies whose names overlap (car and vehicle) should not list
@@ -104,7 +107,7 @@ def decode_labels(probs: np.ndarray, classes, threshold: float, exclusive=()) ->
     members = [k for k, name in enumerate(classes) if name in set(exclusive)]
     if len(members) >= 2:
         group = probs[members]
-        held = group.sum(axis=0) >= threshold
+        held = group.sum(axis=0) >= (threshold if group_threshold is None else group_threshold)
         best = group.argmax(axis=0)
         for i, k in enumerate(members):
             labels[k] = (held & (best == i)).astype(np.uint8)
@@ -112,13 +115,14 @@ def decode_labels(probs: np.ndarray, classes, threshold: float, exclusive=()) ->
 
 
 def predict_raster(student, images, cameras, embeddings, classes, grid=None, threshold: float = 0.5,
-                   tta: bool = False, exclusive=()):
+                   tta: bool = False, exclusive=(), group_threshold: float | None = None):
     """Return (`BEVRaster` of the labels on `grid`, probabilities [K, S, S]) of one sample (no gradient).
 
     The labels are `decode_labels` of the probabilities at `threshold` with the `exclusive`
-    classes. `grid` defaults to DESIGN.md's 200 x 200; a student on another grid has its logits
-    resampled bilinearly to it first. `tta` averages the logits over the four BEV mirrors
-    (`tta_logits`). Instance and visibility are zero (a segmentation has neither).
+    classes (their sum at `group_threshold`, default `threshold`). `grid` defaults to DESIGN.md's
+    200 x 200; a student on another grid has its logits resampled bilinearly to it first. `tta`
+    averages the logits over the four BEV mirrors (`tta_logits`). Instance and visibility are zero
+    (a segmentation has neither).
     """
     import torch
     import torch.nn.functional as F
@@ -132,14 +136,15 @@ def predict_raster(student, images, cameras, embeddings, classes, grid=None, thr
         if logits.shape[-1] != grid.size:
             logits = F.interpolate(logits[None], size=grid.shape, mode="bilinear", align_corners=False)[0]
         probs = torch.sigmoid(logits).cpu().numpy()
-    labels = decode_labels(probs, classes, threshold, exclusive)
+    labels = decode_labels(probs, classes, threshold, exclusive, group_threshold)
     raster = BEVRaster(labels, np.zeros(grid.shape, np.int32), np.zeros(grid.shape, np.uint8), tuple(classes), grid)
     return raster, probs
 
 
 def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, device: str = "cpu",
                   samples=None, force: bool = False, command: str | None = None, dataroot=None,
-                  threshold: float | None = None, tta: bool | None = None, exclusive=None) -> dict:
+                  threshold: float | None = None, tta: bool | None = None, exclusive=None,
+                  group_threshold: float | None = None) -> dict:
     """Write the student's BEV rasters of `scene` into the run directory `out`; return a summary.
 
     Args:
@@ -149,6 +154,8 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
         classes: class names to predict (default: the checkpoint's training classes).
         samples: keyframe tokens to predict (default: all).
         threshold: probability threshold of the labels (default: the checkpoint's calibrated one).
+        group_threshold: threshold of the exclusive classes' summed probability (default: the
+            checkpoint's calibrated one; its `threshold` for checkpoints from before it).
         tta: average over the four BEV mirrors (`tta_logits`; default: as the checkpoint's validation
             did, so its calibrated threshold fits; off for checkpoints from before the option).
         exclusive: class names decoded as mutually exclusive (`decode_labels`; default: the
@@ -160,7 +167,7 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     from ovrecon.atomic import write_npz
     from ovrecon.bev.export import write_bev_preview
     from ovrecon.distill.data import load_student_input
-    from ovrecon.distill.train import build_student, checkpoint_config, load_checkpoint
+    from ovrecon.distill.train import MAX_GROUP_THRESHOLD, build_student, checkpoint_config, load_checkpoint
     from ovrecon.geometry import BEVGrid
     from ovrecon.progress import progress
     from ovrecon.run import RunDirectory
@@ -177,6 +184,9 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     exclusive = tuple(saved.exclusive if exclusive is None else exclusive)
     if not 0.0 < threshold < 1.0:
         raise ConfigError(f"threshold: expected a probability in (0, 1), got {threshold}")
+    group_threshold = float(state.get("group_threshold", threshold) if group_threshold is None else group_threshold)
+    if not 0.0 < group_threshold <= MAX_GROUP_THRESHOLD:
+        raise ConfigError(f"group_threshold: expected a value in (0, {MAX_GROUP_THRESHOLD:g}], got {group_threshold}")
     if len(set(classes)) != len(classes):
         raise ConfigError(f"--classes: duplicate names in {','.join(classes)}")
     emb = torch.as_tensor(class_embeddings_for(state, classes, text_model), device=device)
@@ -189,7 +199,8 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     run.start(command=command, scene=scene.name, dataroot=None if dataroot is None else str(dataroot))
     run.update_manifest(stage="predict", config={"model": str(model), "classes": classes,
                                                  "student": cfg.to_dict(), "threshold": threshold,
-                                                 "tta": tta, "exclusive": list(exclusive)},
+                                                 "group_threshold": group_threshold, "tta": tta,
+                                                 "exclusive": list(exclusive)},
                         stage_info={"status": "running", "total": len(scene.samples)})
     seconds = []
     with torch.no_grad():
@@ -197,7 +208,7 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
             inp = load_student_input(sample, cfg.image_width, cfg.image_height)
             t0 = time.perf_counter()
             raster, probs = predict_raster(student, inp.images.to(device), inp.cameras, emb, classes, grid, threshold, tta,
-                                           exclusive)
+                                           exclusive, group_threshold)
             seconds.append(time.perf_counter() - t0)
             write_npz(run.bev_path(sample.token), labels=raster.labels, instance=raster.instance,
                       visibility=raster.visibility, classes=np.array(raster.classes, dtype=str),
@@ -207,4 +218,4 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     run.update_manifest(stage="predict", stage_info={"status": "done", "predicted": len(todo),
                                                      "seconds_per_keyframe": float(np.median(seconds)) if seconds else None})
     return {"run": str(run.root), "predicted": len(todo), "skipped": len(scene.samples) - len(todo), "classes": classes,
-            "threshold": threshold, "tta": tta, "exclusive": list(exclusive)}
+            "threshold": threshold, "group_threshold": group_threshold, "tta": tta, "exclusive": list(exclusive)}

@@ -19,8 +19,9 @@ Convention:
     one. AdamW (lr 1e-3, weight decay 1e-2), linear warm-up over the first ``warmup`` steps, then
     a cosine to 0 at ``iters``. Validation scenes (``val``) are scored every ``val_every`` steps
     with `ovrecon.evaluate.evaluate_samples` (min_visibility 2, the DESIGN.md grid) at 0.5 and at
-    the thresholds `VAL_THRESHOLDS`; the one with the best vehicle IoU is stored as the
-    checkpoint's ``threshold``, which `predict` applies (0.5 without validation). With ``ema`` > 0
+    the thresholds `VAL_THRESHOLDS` (and, for the exclusive classes' summed probability,
+    `GROUP_THRESHOLDS`); the calibrated ones (`validate`) are stored as the checkpoint's
+    ``threshold`` and ``group_threshold``, which `predict` applies (0.5 without validation). With ``ema`` > 0
     the checkpoint also holds the moving average of the weights (``ema``), which validation,
     best.pt and `predict` use. Outputs in OUT: checkpoint.pt (the last; weights_only-loadable:
     tensors, numbers, strings), best.pt (highest calibrated validation vehicle IoU), config.json, log.json (one record per step, plus the
@@ -47,6 +48,7 @@ from ovrecon.distill.student import StudentConfig
 log = logging.getLogger(__name__)
 CHECKPOINT_FORMAT = "ovrecon-student-1"
 MAX_ITERS = 10_000_000
+MAX_GROUP_THRESHOLD = 10.0  # a sum of at most ten exclusive classes' probabilities
 
 
 class NonFiniteLossError(OvreconError, FloatingPointError):
@@ -366,14 +368,43 @@ def _load_val(samples: list, config: DistillConfig, cache) -> list:
 VAL_THRESHOLDS = tuple(round(0.3 + 0.05 * i, 2) for i in range(11))  # 0.30 .. 0.80
 
 
+def _vehicle_iou_curve(scored, classes, split, exclusive, group_thresholds) -> dict:
+    """Return {group threshold: vehicle IoU} of (item, raster, probabilities) triples, `evaluate_samples`' rule
+    (its GT raster and visibility mask, intersections and unions summed) with the GT rasterized once."""
+    from ovrecon.bev.rasterize import rasterize_boxes
+    from ovrecon.distill.predict import decode_labels
+    from ovrecon.evaluate import DETECTION_CLASSES, VEHICLE_CLASSES, evaluation_mask
+
+    eval_classes = tuple(dict.fromkeys(tuple(split["base"]) + tuple(split["novel"]) + DETECTION_CLASSES))
+    vehicles = [k for k, c in enumerate(classes) if c in VEHICLE_CLASSES]
+    sums = {g: [0, 0] for g in group_thresholds}
+    for it, raster, probs in scored:
+        gt = rasterize_boxes([g.box for g in it.gt], [g.label or "" for g in it.gt], eval_classes, raster.grid,
+                             [g.visibility for g in it.gt])
+        truth, valid = gt.union(VEHICLE_CLASSES) > 0, evaluation_mask(gt.visibility, 2)
+        for g in group_thresholds:
+            pred = decode_labels(probs, classes, 0.5, exclusive, g)[vehicles].any(axis=0)
+            sums[g][0] += int((pred & truth & valid).sum())
+            sums[g][1] += int(((pred | truth) & valid).sum())
+    return {g: (i / u if u else None) for g, (i, u) in sums.items()}
+# The exclusive classes' summed probability: a sum of sigmoids trained with positives weighted
+# (focal alpha 0.75) over-counts early in training (16-scene students at 1 500 steps were best at
+# 0.9-1.1), so its grid reaches past 1.
+GROUP_THRESHOLDS = tuple(round(0.3 + 0.05 * i, 2) for i in range(25))  # 0.30 .. 1.50
+
+
 def validate(student, items: list, embeddings, classes, base, tta: bool = False, exclusive=()) -> dict:
     """Return the validation record of `items`: `evaluate_samples` of the student's rasters (eval mode, no
     augmentation; averaged over the four BEV mirrors with `tta` and the `exclusive` classes decoded
     together, as `predict` does).
 
     The record holds the figures at the evaluate threshold 0.5 and, under ``calibrated``, the
-    threshold of `VAL_THRESHOLDS` with the highest vehicle IoU (ties: the one nearest 0.5) and its
-    figures: a focal-loss student is under-confident, and `predict` thresholds at this value.
+    thresholds that `predict` applies, with their figures. With two or more `exclusive` classes
+    among `classes`, ``group_threshold`` is the one of `GROUP_THRESHOLDS` on their summed
+    probability with the highest vehicle IoU, and ``threshold`` the one of `VAL_THRESHOLDS` with
+    the highest mean IoU of the other classes; without, ``threshold`` is the one with the highest
+    vehicle IoU (and ``group_threshold`` the same). Ties go to the value nearest 0.5. A
+    focal-loss student is miscalibrated, so 0.5 is rarely the best.
     """
     from ovrecon.bev.rasterize import BEVRaster
     from ovrecon.distill.predict import decode_labels, predict_raster
@@ -389,20 +420,35 @@ def validate(student, items: list, embeddings, classes, base, tta: bool = False,
     student.train(was_training)
     split = {"base": tuple(c for c in classes if c in base), "novel": tuple(c for c in classes if c not in base)}
 
-    def figures(threshold: float) -> dict:
-        samples = [SampleEval(it.token, it.gt, [], BEVRaster(decode_labels(probs, classes, threshold, exclusive),
+    def figures(threshold: float, group_threshold: float) -> dict:
+        samples = [SampleEval(it.token, it.gt, [], BEVRaster(decode_labels(probs, classes, threshold, exclusive,
+                                                                             group_threshold),
                                                                r.instance, r.visibility, r.classes, r.grid))
                    for it, r, probs in scored]
         report = evaluate_samples(samples, split)
         return {"vehicle_iou": report["vehicle_iou"], "object_iou": report["object_iou"], "base": report["iou"]["base"],
                 "novel": report["iou"]["novel"], "per_class": report["iou"]["per_class"]}
 
-    at = {t: figures(t) for t in VAL_THRESHOLDS}
-    ranked = sorted(VAL_THRESHOLDS, key=lambda t: (-(at[t]["vehicle_iou"] or 0.0), abs(t - 0.5)))
-    best = ranked[0]
-    return {**at[0.5], "samples": len(scored),
-            "calibrated": {"threshold": best, **at[best]},
-            "vehicle_iou_by_threshold": {f"{t:g}": at[t]["vehicle_iou"] for t in VAL_THRESHOLDS}}
+    def best_of(values, score):
+        return sorted(values, key=lambda t: (-(score(t) or 0.0), abs(t - 0.5)))[0]
+
+    grouped = sum(c in set(exclusive) for c in classes) >= 2
+    if grouped:  # the vehicles' decision depends on the group threshold only, the other classes' on the threshold
+        by_group = _vehicle_iou_curve(scored, classes, split, exclusive, GROUP_THRESHOLDS)
+        group = best_of(GROUP_THRESHOLDS, lambda g: by_group[g])
+        others = [c for c in classes if c not in set(exclusive)]
+        at = {t: figures(t, group) for t in VAL_THRESHOLDS}
+        threshold = best_of(VAL_THRESHOLDS, lambda t: float(np.mean(
+            [at[t]["per_class"].get(c) or 0.0 for c in others])) if others else 0.0)
+        curve = {f"{g:g}": by_group[g] for g in GROUP_THRESHOLDS}
+    else:
+        at = {t: figures(t, t) for t in VAL_THRESHOLDS}
+        threshold = group = best_of(VAL_THRESHOLDS, lambda t: at[t]["vehicle_iou"])
+        curve = {f"{t:g}": at[t]["vehicle_iou"] for t in VAL_THRESHOLDS}
+    at_half = figures(0.5, 0.5)
+    return {**at_half, "samples": len(scored),
+            "calibrated": {"threshold": threshold, "group_threshold": group, **at[threshold]},
+            "vehicle_iou_by_threshold": curve}
 
 
 class WeightAverage:
@@ -493,6 +539,10 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> dict:
     threshold = state.get("threshold", 0.5)
     if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 < threshold < 1:
         raise CorruptFileError(path, f"threshold: expected a probability in (0, 1), got {threshold!r:.40}")
+    group = state.get("group_threshold", threshold)
+    if isinstance(group, bool) or not isinstance(group, (int, float)) or not 0 < group <= MAX_GROUP_THRESHOLD:
+        raise CorruptFileError(path, f"group_threshold: expected a value in (0, {MAX_GROUP_THRESHOLD:g}], "
+                                     f"got {group!r:.40}")
     return state
 
 
@@ -643,13 +693,14 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
         optimizer = torch.optim.AdamW(student.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         scaler = torch.amp.GradScaler("cuda", enabled=config.amp and config.device == "cuda")
         records, step, best = [], 0, {"step": None, "vehicle_iou": None}
-        threshold = 0.5  # predict's threshold: the latest validation's calibrated one
+        threshold = group_threshold = 0.5  # predict's thresholds: the latest validation's calibrated ones
         if state is not None:
             student.module.load_state_dict(state["student"])
             optimizer.load_state_dict(state["optimizer"])
             records, step = list(state.get("log", [])), int(state["step"])
             best = dict(state.get("best") or best)
             threshold = float(state.get("threshold", threshold))
+            group_threshold = float(state.get("group_threshold", threshold))
             if isinstance(state.get("rng"), torch.Tensor):
                 torch.set_rng_state(state["rng"])
         average = None
@@ -676,7 +727,8 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                     "base": base, "embeddings": emb.cpu(), "text": text, "log": records, "rng": torch.get_rng_state(),
                     **({} if text_mean is None else {"text_mean": torch.as_tensor(text_mean, dtype=torch.float32)}),
                     "samples": len(items), "bagd": any(i.teacher is not None for i in items), "best": dict(best),
-                    "threshold": threshold, **({} if average is None else {"ema": average.state})}
+                    "threshold": threshold, "group_threshold": group_threshold,
+                    **({} if average is None else {"ema": average.state})}
 
         bins = student.bins.cpu().numpy()
 
@@ -751,11 +803,12 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                 calibrated = record["val"]["calibrated"]
                 v = calibrated["vehicle_iou"]
                 threshold = float(calibrated["threshold"])
+                group_threshold = float(calibrated["group_threshold"])
                 if v is not None and (best["vehicle_iou"] is None or v > best["vehicle_iou"]):
-                    best = {"step": step + 1, "vehicle_iou": v, "threshold": threshold}
+                    best = {"step": step + 1, "vehicle_iou": v, "threshold": threshold, "group_threshold": group_threshold}
                     _save(out, snapshot(step + 1), "best.pt")
-                log.info("distill step %d: validation vehicle IoU %s at threshold %.2f (%s at 0.5; best %s at step %s)",
-                         step + 1, "-" if v is None else f"{v:.3f}", threshold,
+                log.info("distill step %d: validation vehicle IoU %s at thresholds %.2f / %.2f (%s at 0.5; best %s at "
+                         "step %s)", step + 1, "-" if v is None else f"{v:.3f}", threshold, group_threshold,
                          "-" if record["val"]["vehicle_iou"] is None else f"{record['val']['vehicle_iou']:.3f}",
                          best["vehicle_iou"], best["step"])
             records.append(record)
@@ -778,6 +831,6 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                    "wall_seconds_this_call": time.perf_counter() - started,
                    "parameters": int(sum(p.numel() for p in student.parameters())),
                    "val_last": vals[-1]["val"] if vals else None, "best": best,
-                   "threshold": threshold}
+                   "threshold": threshold, "group_threshold": group_threshold}
         write_json(out / "metrics.json", metrics)
     return metrics

@@ -159,5 +159,9 @@ def test_exclusive_decoding_labels_a_cell_with_one_of_its_classes_where_their_su
     want = np.zeros_like(got)
     want[2, 0, 0] = want[2, 0, 1] = want[1, 0, 4] = 1
     assert np.array_equal(got, want)
+    # the group's sum has its own threshold where given: at 0.6 the split cell (0.55) is nothing
+    high = decode_labels(probs, classes, 0.5, vehicles, group_threshold=0.6)
+    assert np.array_equal(high, np.where(np.arange(5) == 0, 0, want).astype(np.uint8))
+    assert np.array_equal(decode_labels(probs, classes, 0.35, vehicles, group_threshold=0.5)[0], [[0, 0, 0, 1, 0]])
     assert np.array_equal(decode_labels(probs, classes, 0.5, ()), (probs >= 0.5).astype(np.uint8))
     assert np.array_equal(decode_labels(probs, classes, 0.5, ("car",)), (probs >= 0.5).astype(np.uint8))

@@ -140,31 +140,34 @@ def test_the_weight_average_equals_its_recurrence_computed_by_hand():
 
 def test_validation_calibrates_the_threshold_and_predict_applies_it(setup, tmp_path):
     from ovrecon.dataset import open_dataset
-    from ovrecon.distill.train import VAL_THRESHOLDS
+    from ovrecon.distill.train import GROUP_THRESHOLDS, VAL_THRESHOLDS
     from ovrecon.run import RunDirectory
 
     out = tmp_path / "model"
     assert run(*small(setup, out, "--iters", 2, "--val", setup["data"], "--val-every", 2, "--no-bagd")).exit_code == 0
     val = json.loads((out / "log.json").read_text())[-1]["val"]
+    # the vehicles are exclusive (the default): their decision is the summed probability's, at the group threshold
     by = val["vehicle_iou_by_threshold"]
-    assert set(by) == {f"{t:g}" for t in VAL_THRESHOLDS} and by["0.5"] == val["vehicle_iou"]
-    chosen = val["calibrated"]["threshold"]
-    assert val["calibrated"]["vehicle_iou"] == max(by.values()) == by[f"{chosen:g}"]
+    assert set(by) == {f"{t:g}" for t in GROUP_THRESHOLDS}
+    group, chosen = val["calibrated"]["group_threshold"], val["calibrated"]["threshold"]
+    assert val["calibrated"]["vehicle_iou"] == max(by.values()) == by[f"{group:g}"] and chosen in VAL_THRESHOLDS
     state = torch.load(out / "checkpoint.pt", weights_only=True)
-    assert state["threshold"] == chosen
-    # predict thresholds the stored scores at the checkpoint's threshold, or at --threshold; the
-    # vehicles (the default --exclusive) are decoded together: a cell is the most probable vehicle
-    # class where their probabilities sum to the threshold
+    assert state["threshold"] == chosen and state["group_threshold"] == group
+    # predict cuts the stored scores at the checkpoint's thresholds, or at --threshold / --group-threshold; the
+    # vehicles (the default --exclusive) are decoded together: a cell is the most probable vehicle class where
+    # their probabilities sum to the group threshold
     from ovrecon.evaluate import VEHICLE_CLASSES
 
     scene = open_dataset(setup["data"]).default_scene()
-    for extra, expected, exclusive in (((), chosen, VEHICLE_CLASSES), (("--threshold", 0.05), 0.05, VEHICLE_CLASSES),
-                                       (("--exclusive", "none"), chosen, ())):
-        pred = tmp_path / f"pred{len(extra)}{len(exclusive)}"
+    cases = (((), chosen, group, VEHICLE_CLASSES), (("--threshold", 0.05), 0.05, group, VEHICLE_CLASSES),
+             (("--group-threshold", 1.2), chosen, 1.2, VEHICLE_CLASSES), (("--exclusive", "none"), chosen, group, ()))
+    for n, (extra, expected, expected_group, exclusive) in enumerate(cases):
+        pred = tmp_path / f"pred{n}"
         result = run("predict", out, scene, "--dataroot", setup["data"], "--out", pred, *extra)
         assert result.exit_code == 0, result.output
         summary = json.loads(result.output.strip().splitlines()[-1])
-        assert summary["threshold"] == expected and summary["exclusive"] == list(exclusive)
+        assert (summary["threshold"], summary["group_threshold"]) == (expected, expected_group)
+        assert summary["exclusive"] == list(exclusive)
         rd = RunDirectory(pred)
         assert rd.read_manifest()["config"]["predict"]["threshold"] == expected
         for path in sorted((pred / "bev").glob("*.npz")):
@@ -176,10 +179,9 @@ def test_validation_calibrates_the_threshold_and_predict_applies_it(setup, tmp_p
             clear = np.abs(probs[alone] - expected) > 1 / 255
             assert np.array_equal(labels[alone][clear], probs[alone][clear] >= expected)
             if members:
-                group = probs[members]
-                top2 = np.sort(group, axis=0)[-2:]
-                clear = (np.abs(group.sum(0) - expected) > len(members) / 255) & (top2[1] - top2[0] > 2 / 255)
-                want = (group.sum(0) >= expected) & (group.argmax(0) == np.arange(len(members))[:, None, None])
+                sums, top2 = probs[members].sum(0), np.sort(probs[members], axis=0)[-2:]
+                clear = (np.abs(sums - expected_group) > len(members) / 255) & (top2[1] - top2[0] > 2 / 255)
+                want = (sums >= expected_group) & (probs[members].argmax(0) == np.arange(len(members))[:, None, None])
                 assert np.array_equal(labels[members][:, clear], want[:, clear])
                 assert labels[members].sum(0).max() <= 1  # one vehicle class per cell
     result = run("predict", out, scene, "--dataroot", setup["data"], "--out", tmp_path / "bad", "--threshold", 1.5)
@@ -191,6 +193,9 @@ def test_validation_calibrates_the_threshold_and_predict_applies_it(setup, tmp_p
     bad = tmp_path / "bad-threshold.pt"
     torch.save(state | {"threshold": 1.5}, bad)
     with pytest.raises(CorruptFileError, match=r"bad-threshold.pt: threshold: expected a probability in \(0, 1\), got 1.5"):
+        load_checkpoint(bad)
+    torch.save(state | {"group_threshold": -1.0}, bad)
+    with pytest.raises(CorruptFileError, match=r"bad-threshold.pt: group_threshold: expected a value in \(0, 10\], got -1.0"):
         load_checkpoint(bad)
 
 
@@ -254,3 +259,36 @@ def test_the_exclusive_classes_are_part_of_the_config_and_checked(setup, tmp_pat
     out = tmp_path / "none"
     assert run(*small(setup, out, "--iters", 1, "--exclusive", "none", "--no-bagd")).exit_code == 0
     assert json.loads((out / "config.json").read_text())["distill"]["exclusive"] == []
+
+
+def test_the_fast_vehicle_iou_curve_equals_evaluate_samples(data_samples):
+    """validate's group-threshold sweep rasterizes the GT once; each point equals `evaluate_samples` on the decoded rasters."""
+    from types import SimpleNamespace
+
+    from ovrecon.bev.rasterize import BEVRaster, rasterize_annotations
+    from ovrecon.dataset import open_dataset
+    from ovrecon.distill.predict import decode_labels
+    from ovrecon.distill.train import _vehicle_iou_curve
+    from ovrecon.evaluate import VEHICLE_CLASSES, EvalBox, SampleEval, evaluate_samples, gt_visibility
+    from ovrecon.geometry import BEVGrid
+
+    classes = ["car", "pedestrian", "truck", "bus"]
+    split = {"base": ("car", "pedestrian"), "novel": ("truck", "bus")}
+    grid = BEVGrid()
+    rng = np.random.default_rng(3)
+    scored = []
+    for s in open_dataset(data_samples).scene("synth-0001").samples[:3]:
+        gt = [EvalBox(a.box, a.detection_class, 1.0, v, a.num_lidar_pts) for a, v in zip(s.annotations, gt_visibility(s))]
+        truth = rasterize_annotations(s.annotations, classes, grid).labels.astype(np.float32)
+        # probabilities near the GT, split between car and truck, with noise: every case of the decoding occurs
+        probs = np.clip(0.45 * truth + 0.3 * truth[[2, 1, 0, 3]] + rng.uniform(0, 0.4, truth.shape), 0, 1)
+        zeros = np.zeros(grid.shape, np.int32)
+        scored.append((SimpleNamespace(gt=gt), BEVRaster(truth.astype(np.uint8), zeros, zeros.astype(np.uint8),
+                                                         tuple(classes), grid), probs))
+    curve = _vehicle_iou_curve(scored, classes, split, VEHICLE_CLASSES, (0.5, 0.8, 1.1))
+    for g, value in curve.items():
+        samples = [SampleEval(str(i), it.gt, [], BEVRaster(decode_labels(p, classes, 0.5, VEHICLE_CLASSES, g),
+                                                             r.instance, r.visibility, r.classes, r.grid))
+                   for i, (it, r, p) in enumerate(scored)]
+        assert value == evaluate_samples(samples, split)["vehicle_iou"]
+    assert len(set(curve.values())) == 3 and 0 < min(curve.values())
