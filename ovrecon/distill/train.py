@@ -42,8 +42,8 @@ import numpy as np
 
 from ovrecon.errors import ConfigError, CorruptFileError, InvalidValueError, MissingFileError, OvreconError
 from ovrecon.distill.losses import SEG_LOSSES, LossWeights, group_iou_loss, soft_iou_loss
-from ovrecon.evaluate import VEHICLE_CLASSES
 from ovrecon.distill.student import StudentConfig
+from ovrecon.evaluate import VEHICLE_CLASSES
 
 log = logging.getLogger(__name__)
 CHECKPOINT_FORMAT = "ovrecon-student-1"
@@ -366,6 +366,10 @@ def _load_val(samples: list, config: DistillConfig, cache) -> list:
 
 
 VAL_THRESHOLDS = tuple(round(0.3 + 0.05 * i, 2) for i in range(11))  # 0.30 .. 0.80
+# The exclusive classes' summed probability: a sum of sigmoids trained with positives weighted
+# (focal alpha 0.75) over-counts early in training (16-scene students at 1 500 steps were best at
+# 0.9-1.1), so its grid reaches past 1.
+GROUP_THRESHOLDS = tuple(round(0.3 + 0.05 * i, 2) for i in range(25))  # 0.30 .. 1.50
 
 
 def _vehicle_iou_curve(scored, classes, split, exclusive, group_thresholds) -> dict:
@@ -373,7 +377,7 @@ def _vehicle_iou_curve(scored, classes, split, exclusive, group_thresholds) -> d
     (its GT raster and visibility mask, intersections and unions summed) with the GT rasterized once."""
     from ovrecon.bev.rasterize import rasterize_boxes
     from ovrecon.distill.predict import decode_labels
-    from ovrecon.evaluate import DETECTION_CLASSES, VEHICLE_CLASSES, evaluation_mask
+    from ovrecon.evaluate import DETECTION_CLASSES, evaluation_mask
 
     eval_classes = tuple(dict.fromkeys(tuple(split["base"]) + tuple(split["novel"]) + DETECTION_CLASSES))
     vehicles = [k for k, c in enumerate(classes) if c in VEHICLE_CLASSES]
@@ -387,10 +391,6 @@ def _vehicle_iou_curve(scored, classes, split, exclusive, group_thresholds) -> d
             sums[g][0] += int((pred & truth & valid).sum())
             sums[g][1] += int(((pred | truth) & valid).sum())
     return {g: (i / u if u else None) for g, (i, u) in sums.items()}
-# The exclusive classes' summed probability: a sum of sigmoids trained with positives weighted
-# (focal alpha 0.75) over-counts early in training (16-scene students at 1 500 steps were best at
-# 0.9-1.1), so its grid reaches past 1.
-GROUP_THRESHOLDS = tuple(round(0.3 + 0.05 * i, 2) for i in range(25))  # 0.30 .. 1.50
 
 
 def validate(student, items: list, embeddings, classes, base, tta: bool = False, exclusive=()) -> dict:
