@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from ovrecon.cli.options import class_names_or_none
 from ovrecon.distill.losses import LossWeights
 from ovrecon.distill.train import DistillConfig as DistillConfigDefaults
 
@@ -22,20 +23,6 @@ def _paths(ctx, param, value):
     if any(not v for v in items):
         raise click.BadParameter("empty path in the list", ctx=ctx, param=param)
     return [Path(v) for v in items]
-
-
-def exclusive_classes(ctx, param, value):
-    """'car,truck,...' or 'none' -> a tuple of distinct class names (empty for 'none')."""
-    if value is None:
-        return None
-    if value.strip().lower() == "none":
-        return ()
-    names = tuple(v.strip() for v in value.split(","))
-    if not all(names):
-        raise click.BadParameter(f"empty class name in {value!r}", ctx=ctx, param=param)
-    if len(set(names)) != len(names):
-        raise click.BadParameter(f"duplicate class names in {value!r}", ctx=ctx, param=param)
-    return names
 
 
 def parse_image_size(ctx, param, value):
@@ -78,7 +65,7 @@ def parse_image_size(ctx, param, value):
 @click.option("--group-iou-weight", type=click.FloatRange(0), default=None,
               help="Weight of the soft-IoU term of the --exclusive classes' summed probability (0 = off)  "
                    f"[default: {LossWeights().group:g}]")
-@click.option("--exclusive", callback=exclusive_classes, default=",".join(DistillConfigDefaults.exclusive), show_default=True,
+@click.option("--exclusive", callback=class_names_or_none, default=",".join(DistillConfigDefaults.exclusive), show_default=True,
               help="Classes that exclude each other in a BEV cell, comma-separated, or 'none': validation and predict "
                    "label a cell with the most probable of them where their probabilities sum to the threshold.")
 @click.option("--bagd-weight", type=click.FloatRange(0), default=None,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ovrecon.cli.options import dataroot_option, out_option, run_directory, scale_options
+from ovrecon.cli.options import class_names, dataroot_option, out_option, run_directory, scale_options
 
 
 def _parse_options(ctx, param, values):
@@ -29,15 +29,6 @@ def _parse_options(ctx, param, values):
     return out
 
 
-def _parse_classes(ctx, param, value):
-    if not value:
-        return ()
-    names = tuple(v.strip() for v in value.split(",") if v.strip())
-    if not names:
-        raise click.BadParameter("no class names given", ctx=ctx, param=param)
-    return names
-
-
 @click.command()
 @click.argument("scene", required=False)
 @dataroot_option
@@ -52,7 +43,7 @@ def _parse_classes(ctx, param, value):
 @click.option("--clip-model", default=None, help="CLIP weights: a local directory or a model id in the HF cache.")
 @click.option("--vocab", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="Vocabulary YAML (default: the ten nuScenes classes, the paper's base/novel split).")
-@click.option("--classes", callback=_parse_classes, default=None, help="Extra classes, e.g. stroller,wheelchair.")
+@click.option("--classes", callback=class_names, default=None, help="Extra classes, e.g. stroller,wheelchair.")
 @click.option("--sweeps", type=click.IntRange(1, 20), default=10, show_default=True,
               help="LiDAR sweeps aggregated for clustering (fewer where the data has fewer); occlusion "
                    "tests and point prompts use the keyframe's own sweep.")

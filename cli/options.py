@@ -34,6 +34,29 @@ dataroot_option = click.option(
     "Default: $OVRECON_DATAROOT, else the bundled data_samples/.",
 )
 
+def _class_names(ctx, param, value, none_keyword: bool):
+    if value is None:
+        return None
+    if none_keyword and value.strip().lower() == "none":
+        return ()
+    names = tuple(v.strip() for v in value.split(","))
+    if not all(names):
+        raise click.BadParameter(f"empty class name in {value!r}", ctx=ctx, param=param)
+    if len(set(names)) != len(names):
+        raise click.BadParameter(f"duplicate class names in {value!r}", ctx=ctx, param=param)
+    return names
+
+
+def class_names(ctx, param, value):
+    """'car,stroller,...' -> a tuple of distinct class names, in order (None stays None)."""
+    return _class_names(ctx, param, value, none_keyword=False)
+
+
+def class_names_or_none(ctx, param, value):
+    """As `class_names`, and the keyword 'none' gives the empty tuple (to empty a list-valued default)."""
+    return _class_names(ctx, param, value, none_keyword=True)
+
+
 json_option = click.option("--json", "as_json", is_flag=True, help="One JSON object per line on stdout.")
 
 

@@ -8,23 +8,13 @@ from pathlib import Path
 
 import click
 
-from ovrecon.cli.distill import exclusive_classes
-from ovrecon.cli.options import dataroot_option
-
-
-def _classes(ctx, param, value):
-    if value is None:
-        return None
-    names = [v.strip() for v in value.split(",") if v.strip()]
-    if not names:
-        raise click.BadParameter("no class names given", ctx=ctx, param=param)
-    return names
+from ovrecon.cli.options import class_names, class_names_or_none, dataroot_option
 
 
 @click.command("predict")
 @click.argument("model", type=click.Path(exists=True, path_type=Path))
 @click.argument("scene", required=False)
-@click.option("--classes", callback=_classes, default=None,
+@click.option("--classes", callback=class_names, default=None,
               help="Class names to predict, comma-separated (default: the training classes); new names are "
                    "embedded with the student's text encoder.")
 @click.option("--text-model", default=None, help="Text encoder folder for new class names (default: the student's).")
@@ -38,7 +28,7 @@ def _classes(ctx, param, value):
 @click.option("--tta/--no-tta", default=None,
               help="Average the student over the four BEV mirrors (4x the compute; default: as its threshold "
                    "was calibrated on the --val scenes).")
-@click.option("--exclusive", callback=exclusive_classes, default=None,
+@click.option("--exclusive", callback=class_names_or_none, default=None,
               help="Classes decoded as mutually exclusive, comma-separated, or 'none' (default: the student's, with "
                    "which its threshold was calibrated).")
 @click.option("--force", is_flag=True, help="Redo keyframes already predicted.")

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ovrecon.bev.rasterize import rasterize_boxes
+from ovrecon.bev.rasterize import BEVRaster, rasterize_boxes
 from ovrecon.errors import InvalidValueError
 from ovrecon.geometry import BEVGrid, Box3D
 from ovrecon.geometry.footprint import bev_iou
@@ -167,6 +167,14 @@ def evaluation_mask(gt_visibility: np.ndarray, min_visibility: int) -> np.ndarra
     return (gt_visibility == 0) | (gt_visibility >= min_visibility)
 
 
+def rasterize_gt(gt: Sequence[EvalBox], classes, grid: BEVGrid) -> BEVRaster:
+    """Return the GT raster `evaluate_samples` scores against: `gt` over `classes` then the detection
+    classes, each box with its visibility."""
+    eval_classes = tuple(dict.fromkeys(tuple(classes) + DETECTION_CLASSES))
+    return rasterize_boxes([g.box for g in gt], [g.label or "" for g in gt], eval_classes, grid,
+                           [g.visibility for g in gt])
+
+
 def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, min_visibility: int = 2,
                      grid: BEVGrid | None = None, max_distance: float = 50.0, min_points: int = 10,
                      iou_threshold: float = 0.3, distance_threshold: float = 2.0) -> dict:
@@ -193,8 +201,7 @@ def evaluate_samples(samples: Sequence[SampleEval], split: dict | None = None, m
     acc.boxes["pedestrian"] = {"pedestrian": _Counts()}
     eval_classes = tuple(dict.fromkeys(classes + DETECTION_CLASSES))
     for s in samples:
-        gt_r = rasterize_boxes([g.box for g in s.gt], [g.label or "" for g in s.gt], eval_classes, grid,
-                               [g.visibility for g in s.gt])
+        gt_r = rasterize_gt(s.gt, classes, grid)
         valid = evaluation_mask(gt_r.visibility, min_visibility)
         pred_labels = [p.label or PROPOSAL_LABEL for p in s.predictions]
         if raster_mode:

@@ -6,8 +6,8 @@ Convention:
     student's grid differs): labels [K, 200, 200] = sigmoid(logits) >= the checkpoint's threshold
     (chosen on the validation scenes by `ovrecon.distill.train.validate`, 0.5 without them;
     `threshold` overrides), except for the checkpoint's exclusive classes (the vehicles by
-    default), which share one decision per cell at the checkpoint's group threshold (`decode_labels`); instance and visibility zero
-    (a segmentation has neither); and ``scores`` [K, 200, 200] uint8 = round(255 * sigmoid) for
+    default), which share one decision per cell at the checkpoint's group threshold
+    (`decode_labels`); instance and visibility zero (a segmentation has neither); and ``scores`` [K, 200, 200] uint8 = round(255 * sigmoid) for
     threshold-free measures (`ovrecon.bev.export.read_bev_npz` ignores it). The class embeddings
     cached in the checkpoint are used for its own classes; other class names are embedded with the
     checkpoint's text encoder (or `text_model`). Keyframes already predicted are skipped unless
@@ -97,6 +97,7 @@ def decode_labels(probs: np.ndarray, classes, threshold: float, exclusive=(), gr
     labeled where that sum reaches `group_threshold` (default `threshold`), with the most
     probable of them (ties: the first). A miscalibrated student's sum may exceed 1, so its
     calibrated threshold may too (`ovrecon.distill.train.validate`).
+
     A cell whose evidence is split between car and truck at 0.3 each is a vehicle at 0.5, where
     independent thresholds label it nothing. With fewer than two exclusive classes present this
     is the independent rule. Vocabularies whose names overlap (car and vehicle) should not list

@@ -375,16 +375,13 @@ GROUP_THRESHOLDS = tuple(round(0.3 + 0.05 * i, 2) for i in range(25))  # 0.30 ..
 def _vehicle_iou_curve(scored, classes, split, exclusive, group_thresholds) -> dict:
     """Return {group threshold: vehicle IoU} of (item, raster, probabilities) triples, `evaluate_samples`' rule
     (its GT raster and visibility mask, intersections and unions summed) with the GT rasterized once."""
-    from ovrecon.bev.rasterize import rasterize_boxes
     from ovrecon.distill.predict import decode_labels
-    from ovrecon.evaluate import DETECTION_CLASSES, evaluation_mask
+    from ovrecon.evaluate import evaluation_mask, rasterize_gt
 
-    eval_classes = tuple(dict.fromkeys(tuple(split["base"]) + tuple(split["novel"]) + DETECTION_CLASSES))
     vehicles = [k for k, c in enumerate(classes) if c in VEHICLE_CLASSES]
     sums = {g: [0, 0] for g in group_thresholds}
     for it, raster, probs in scored:
-        gt = rasterize_boxes([g.box for g in it.gt], [g.label or "" for g in it.gt], eval_classes, raster.grid,
-                             [g.visibility for g in it.gt])
+        gt = rasterize_gt(it.gt, tuple(split["base"]) + tuple(split["novel"]), raster.grid)
         truth, valid = gt.union(VEHICLE_CLASSES) > 0, evaluation_mask(gt.visibility, 2)
         for g in group_thresholds:
             pred = decode_labels(probs, classes, 0.5, exclusive, g)[vehicles].any(axis=0)
