@@ -2,7 +2,7 @@
 
     python benchmarks/bench_distill.py [--work DIR] [--train-seeds 4001,4002] [--train-scenes 8]
                                        [--eval-seeds 4101,4102] [--eval-scenes 2] [--seeds 0,1,2]
-                                       [--groups I,II,III,IV] [--iters 1500] [--recon-iters 60]
+                                       [--groups I,II,III,IV] [--iters 5000] [--recon-iters 60]
                                        [--render-width 96] [--jobs 2] [--prepare-only] [--name SUFFIX]
                                        [-- extra distill flags]
 
@@ -23,9 +23,10 @@ Stages, each timed and each skipping what WORK already holds (an interrupted run
    scenes; per-class IoU with intersections and unions summed over all evaluation keyframes, the
    paper's base / novel split, vehicle IoU (`ovrecon evaluate`'s union of vehicle classes).
 
-The table gives each group's mean +- std over the training seeds (IoU at 0.5 and the threshold-free
-AP of the stored cell scores over the evaluated cells), and whether II > I on novel, III > II and
-IV > III hold (on the mean over all classes). ``--report-only`` re-scores the predictions WORK holds.
+The table gives each group's mean +- std over the training seeds (IoU at the thresholds that
+``predict`` applies: those calibrated on the ``--val`` scenes passed after ``--``, else 0.5; and
+the threshold-free AP of the stored cell scores over the evaluated cells), and whether II > I on
+novel, III > II and IV > III hold (on the mean over all classes). ``--report-only`` re-scores the predictions WORK holds.
 """
 
 from __future__ import annotations
@@ -173,7 +174,7 @@ def main() -> None:
                          "A folder already generated is reused as it is.")
     ap.add_argument("--seeds", default="0,1,2", help="Student training seeds.")
     ap.add_argument("--groups", default="I,II,III,IV")
-    ap.add_argument("--iters", type=int, default=1500)
+    ap.add_argument("--iters", type=int, default=5000, help="Steps per student (the distill default).")
     ap.add_argument("--recon-iters", type=int, default=60)
     ap.add_argument("--render-width", type=int, default=96)
     ap.add_argument("--jobs", type=int, default=2, help="Students trained at once (one thread each).")
@@ -248,8 +249,10 @@ def main() -> None:
                     ovrecon("predict", model, name, "--dataroot", root, "--out", pred, threads=1)
                 reports.append(scene_counts(pred, root))
         metrics = json.loads((model / "metrics.json").read_text())
+        # a student trained (or resumed) by earlier calls: the wall time of all of them, from its metrics
+        t_train = max(t_train or 0.0, metrics.get("wall_seconds") or 0.0) if t_train is not None else None
         if t_train is None:  # report-only: the training wall time of the earlier run, from its log
-            t_train = metrics.get("wall_seconds_this_call")
+            t_train = metrics.get("wall_seconds") or metrics.get("wall_seconds_this_call")
         result = {"group": group, "seed": seed, "iou": merged(reports), "train_s": t_train,
                   "eval_s": time.perf_counter() - t0, "s_per_iter": metrics["seconds_per_iter_median"]}
         print(f"{group} seed {seed}: vehicle {result['iou']['vehicle']}, base {result['iou']['base']}, "

@@ -25,7 +25,8 @@ Convention:
     the checkpoint also holds the moving average of the weights (``ema``), which validation,
     best.pt and `predict` use. Outputs in OUT: checkpoint.pt (the last; weights_only-loadable:
     tensors, numbers, strings), best.pt (highest calibrated validation vehicle IoU), config.json, log.json (one record per step, plus the
-    validation records), loss.png, metrics.json; a re-run with the same config resumes from
+    validation records), loss.png, metrics.json (``wall_seconds``: the training loop's wall time over
+    every call that trained the checkpoint); a re-run with the same config resumes from
     checkpoint.pt.
 """
 
@@ -374,17 +375,24 @@ GROUP_THRESHOLDS = tuple(round(0.3 + 0.05 * i, 2) for i in range(25))  # 0.30 ..
 
 def _vehicle_iou_curve(scored, classes, split, exclusive, group_thresholds) -> dict:
     """Return {group threshold: vehicle IoU} of (item, raster, probabilities) triples, `evaluate_samples`' rule
-    (its GT raster and visibility mask, intersections and unions summed) with the GT rasterized once."""
+    (its GT raster and visibility mask, intersections and unions summed) with the GT rasterized and the
+    probabilities summed once per item; needs two or more `exclusive` classes among `classes`."""
     from ovrecon.distill.predict import decode_labels
     from ovrecon.evaluate import evaluation_mask, rasterize_gt
 
     vehicles = [k for k, c in enumerate(classes) if c in VEHICLE_CLASSES]
+    members = np.array([k for k, c in enumerate(classes) if c in set(exclusive)])
     sums = {g: [0, 0] for g in group_thresholds}
     for it, raster, probs in scored:
         gt = rasterize_gt(it.gt, tuple(split["base"]) + tuple(split["novel"]), raster.grid)
         truth, valid = gt.union(VEHICLE_CLASSES) > 0, evaluation_mask(gt.visibility, 2)
+        # decode_labels at group threshold g: vehicles outside the group at 0.5 (an infinite group
+        # threshold labels no member), and the group's cells, where its argmax is a vehicle, from g on
+        outside = decode_labels(probs, classes, 0.5, exclusive, np.inf)[vehicles].any(axis=0)
+        total = probs[members].sum(axis=0)
+        is_vehicle = np.isin(members[probs[members].argmax(axis=0)], vehicles)
         for g in group_thresholds:
-            pred = decode_labels(probs, classes, 0.5, exclusive, g)[vehicles].any(axis=0)
+            pred = outside | ((total >= g) & is_vehicle)
             sums[g][0] += int((pred & truth & valid).sum())
             sums[g][1] += int(((pred | truth) & valid).sum())
     return {g: (i / u if u else None) for g, (i, u) in sums.items()}
@@ -691,7 +699,9 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
         scaler = torch.amp.GradScaler("cuda", enabled=config.amp and config.device == "cuda")
         records, step, best = [], 0, {"step": None, "vehicle_iou": None}
         threshold = group_threshold = 0.5  # predict's thresholds: the latest validation's calibrated ones
+        earlier_seconds = 0.0  # wall time of the earlier calls that trained this checkpoint
         if state is not None:
+            earlier_seconds = float(state.get("wall_seconds", 0.0))
             student.module.load_state_dict(state["student"])
             optimizer.load_state_dict(state["optimizer"])
             records, step = list(state.get("log", [])), int(state["step"])
@@ -725,6 +735,7 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                     **({} if text_mean is None else {"text_mean": torch.as_tensor(text_mean, dtype=torch.float32)}),
                     "samples": len(items), "bagd": any(i.teacher is not None for i in items), "best": dict(best),
                     "threshold": threshold, "group_threshold": group_threshold,
+                    "wall_seconds": earlier_seconds + time.perf_counter() - started,
                     **({} if average is None else {"ema": average.state})}
 
         bins = student.bins.cpu().numpy()
@@ -826,6 +837,9 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
                    "bagd": used_bagd, "final_loss": records[-1]["loss"] if records else None,
                    "seconds_per_iter_median": float(np.median(seconds)) if seconds else None,
                    "wall_seconds_this_call": time.perf_counter() - started,
+                   # every call's wall time up to its last checkpoint, and this call's after it
+                   "wall_seconds": (state.get("wall_seconds") if finished  # None: a checkpoint from before it
+                                    else earlier_seconds + time.perf_counter() - started),
                    "parameters": int(sum(p.numel() for p in student.parameters())),
                    "val_last": vals[-1]["val"] if vals else None, "best": best,
                    "threshold": threshold, "group_threshold": group_threshold}

@@ -107,6 +107,10 @@ def test_a_resumed_training_gives_the_same_checkpoint_as_an_uninterrupted_one(se
     for name, tensor in a["ema"].items():  # the moving average is restored and continued, not restarted
         assert torch.equal(tensor, b["ema"][name]), name
     assert [r["loss"] for r in a["log"]] == [r["loss"] for r in b["log"]]
+    # a call on a finished checkpoint trains nothing and keeps the training's wall time (all calls) in metrics.json
+    assert run(*small(setup, parts, *args)).exit_code == 0
+    metrics = json.loads((parts / "metrics.json").read_text())
+    assert metrics["wall_seconds"] == b["wall_seconds"] > metrics["wall_seconds_this_call"]
 
 
 def test_the_weight_average_equals_its_recurrence_computed_by_hand():
@@ -285,10 +289,12 @@ def test_the_fast_vehicle_iou_curve_equals_evaluate_samples(data_samples):
         zeros = np.zeros(grid.shape, np.int32)
         scored.append((SimpleNamespace(gt=gt), BEVRaster(truth.astype(np.uint8), zeros, zeros.astype(np.uint8),
                                                          tuple(classes), grid), probs))
-    curve = _vehicle_iou_curve(scored, classes, split, VEHICLE_CLASSES, (0.5, 0.8, 1.1))
-    for g, value in curve.items():
-        samples = [SampleEval(str(i), it.gt, [], BEVRaster(decode_labels(p, classes, 0.5, VEHICLE_CLASSES, g),
-                                                             r.instance, r.visibility, r.classes, r.grid))
-                   for i, (it, r, p) in enumerate(scored)]
-        assert value == evaluate_samples(samples, split)["vehicle_iou"]
-    assert len(set(curve.values())) == 3 and 0 < min(curve.values())
+    # the vehicles as the group; and a group holding a pedestrian, with the bus decoded alone at 0.5
+    for exclusive in (VEHICLE_CLASSES, ("car", "pedestrian", "truck")):
+        curve = _vehicle_iou_curve(scored, classes, split, exclusive, (0.5, 0.8, 1.1))
+        for g, value in curve.items():
+            samples = [SampleEval(str(i), it.gt, [], BEVRaster(decode_labels(p, classes, 0.5, exclusive, g),
+                                                                 r.instance, r.visibility, r.classes, r.grid))
+                       for i, (it, r, p) in enumerate(scored)]
+            assert value == evaluate_samples(samples, split)["vehicle_iou"]
+        assert len(set(curve.values())) == 3 and 0 < min(curve.values())
