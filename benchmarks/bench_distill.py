@@ -26,7 +26,8 @@ Stages, each timed and each skipping what WORK already holds (an interrupted run
 The table gives each group's mean +- std over the training seeds (IoU at the thresholds that
 ``predict`` applies: those calibrated on the ``--val`` scenes passed after ``--``, else 0.5; and
 the threshold-free AP of the stored cell scores over the evaluated cells), and whether II > I on
-novel, III > II and IV > III hold (on the mean over all classes). ``--report-only`` re-scores the predictions WORK holds.
+novel, III > II and IV > III hold (on the mean over all classes). ``--report-only`` re-scores the
+predictions WORK holds.
 """
 
 from __future__ import annotations
@@ -249,10 +250,10 @@ def main() -> None:
                     ovrecon("predict", model, name, "--dataroot", root, "--out", pred, threads=1)
                 reports.append(scene_counts(pred, root))
         metrics = json.loads((model / "metrics.json").read_text())
-        # a student trained (or resumed) by earlier calls: the wall time of all of them, from its metrics
-        t_train = max(t_train or 0.0, metrics.get("wall_seconds") or 0.0) if t_train is not None else None
-        if t_train is None:  # report-only: the training wall time of the earlier run, from its log
-            t_train = metrics.get("wall_seconds") or metrics.get("wall_seconds_this_call")
+        # the training's wall time over every distill call, from its metrics: a student trained (or resumed)
+        # by earlier calls, or report-only
+        recorded = metrics.get("wall_seconds") or metrics.get("wall_seconds_this_call")
+        t_train = recorded if t_train is None else max(t_train, recorded or 0.0)
         result = {"group": group, "seed": seed, "iou": merged(reports), "train_s": t_train,
                   "eval_s": time.perf_counter() - t0, "s_per_iter": metrics["seconds_per_iter_median"]}
         print(f"{group} seed {seed}: vehicle {result['iou']['vehicle']}, base {result['iou']['base']}, "

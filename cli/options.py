@@ -34,6 +34,7 @@ dataroot_option = click.option(
     "Default: $OVRECON_DATAROOT, else the bundled data_samples/.",
 )
 
+
 def _class_names(ctx, param, value, none_keyword: bool):
     if value is None:
         return None

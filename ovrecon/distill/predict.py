@@ -7,8 +7,8 @@ Convention:
     (chosen on the validation scenes by `ovrecon.distill.train.validate`, 0.5 without them;
     `threshold` overrides), except for the checkpoint's exclusive classes (the vehicles by
     default), which share one decision per cell at the checkpoint's group threshold
-    (`decode_labels`); instance and visibility zero (a segmentation has neither); and ``scores`` [K, 200, 200] uint8 = round(255 * sigmoid) for
-    threshold-free measures (`ovrecon.bev.export.read_bev_npz` ignores it). The class embeddings
+    (`decode_labels`); instance and visibility zero (a segmentation has neither); and
+    ``scores`` [K, 200, 200] uint8 = round(255 * sigmoid) for threshold-free measures (`ovrecon.bev.export.read_bev_npz` ignores it). The class embeddings
     cached in the checkpoint are used for its own classes; other class names are embedded with the
     checkpoint's text encoder (or `text_model`). Keyframes already predicted are skipped unless
     `force`.

@@ -389,8 +389,8 @@ def _vehicle_iou_curve(scored, classes, split, exclusive, group_thresholds) -> d
         # decode_labels at group threshold g: vehicles outside the group at 0.5 (an infinite group
         # threshold labels no member), and the group's cells, where its argmax is a vehicle, from g on
         outside = decode_labels(probs, classes, 0.5, exclusive, np.inf)[vehicles].any(axis=0)
-        total = probs[members].sum(axis=0)
-        is_vehicle = np.isin(members[probs[members].argmax(axis=0)], vehicles)
+        group = probs[members]
+        total, is_vehicle = group.sum(axis=0), np.isin(members[group.argmax(axis=0)], vehicles)
         for g in group_thresholds:
             pred = outside | ((total >= g) & is_vehicle)
             sums[g][0] += int((pred & truth & valid).sum())
@@ -833,13 +833,13 @@ def distill(runs: list[TrainingRun], out: str | Path, config: DistillConfig = Di
         n_items = int(state.get("samples", 0)) if finished else len(items)
         used_bagd = bool(state.get("bagd", False)) if finished else any(i.teacher is not None for i in items)
         vals = [r for r in records if r.get("val")]
+        this_call = time.perf_counter() - started
         metrics = {"iters": config.iters, "samples": n_items, "classes": classes, "base": base,
                    "bagd": used_bagd, "final_loss": records[-1]["loss"] if records else None,
                    "seconds_per_iter_median": float(np.median(seconds)) if seconds else None,
-                   "wall_seconds_this_call": time.perf_counter() - started,
-                   # every call's wall time up to its last checkpoint, and this call's after it
-                   "wall_seconds": (state.get("wall_seconds") if finished  # None: a checkpoint from before it
-                                    else earlier_seconds + time.perf_counter() - started),
+                   "wall_seconds_this_call": this_call,
+                   # every call that trained the checkpoint (None: a finished checkpoint from before the key)
+                   "wall_seconds": state.get("wall_seconds") if finished else earlier_seconds + this_call,
                    "parameters": int(sum(p.numel() for p in student.parameters())),
                    "val_last": vals[-1]["val"] if vals else None, "best": best,
                    "threshold": threshold, "group_threshold": group_threshold}
