@@ -33,6 +33,15 @@ def real_pkl() -> Path:
 
 
 @pytest.fixture(scope="session")
+def v0_infos() -> Path:
+    """The real scene-0103 / scene-0916 infos in the mmdet3d v0.x layout (skips where ../shared is absent)."""
+    path = SHARED_FIXTURES / "nuscenes-scene-0103" / "nuscenes_infos_val.pkl"
+    if not path.is_file():
+        pytest.skip(f"real nuScenes fixture not found at {path} (../shared is absent in a fresh clone)")
+    return path
+
+
+@pytest.fixture(scope="session")
 def data_samples() -> Path:
     """The bundled synthetic scene (skips until it has been generated)."""
     if not any(DATA_SAMPLES.glob("v1.0-*")):

@@ -142,6 +142,35 @@ def predict_raster(student, images, cameras, embeddings, classes, grid=None, thr
     return raster, probs
 
 
+def _with_camera_images(scene_name: str, samples: list) -> tuple[list, int]:
+    """Return the keyframes whose every camera image is on disk, and how many others were skipped.
+
+    The student sees all of a keyframe's cameras at once, so a keyframe that lacks one (v0.x
+    infos name files a copy often lacks; a LiDAR-only keyframe lacks them all) is skipped with
+    one warning line; a scene where none is left is a one-line error.
+    """
+    from ovrecon.dataset.model import warn_skipped
+    from ovrecon.errors import MissingFileError
+
+    usable, skipped = [], []
+    for sample in samples:
+        absent = [channel for channel, image in sample.cameras.items() if not image.path.exists()]
+        if not sample.cameras:
+            skipped.append((sample, "camera records"))
+        elif len(absent) == len(sample.cameras):
+            skipped.append((sample, "every camera image"))
+        elif absent:
+            skipped.append((sample, f"camera image(s) {','.join(absent)}"))
+        else:
+            usable.append(sample)
+    if samples and not usable:
+        first = next(iter(samples[0].cameras.values()), None)
+        raise MissingFileError(first.path.parent.parent if first is not None else scene_name,
+                               f"no keyframe of scene {scene_name} has the camera images predict needs")
+    warn_skipped(log, "predict", scene_name, skipped, len(samples))
+    return usable, len(skipped)
+
+
 def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, device: str = "cpu",
                   samples=None, force: bool = False, command: str | None = None, dataroot=None,
                   threshold: float | None = None, tta: bool | None = None, exclusive=None,
@@ -197,6 +226,7 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
     grid = BEVGrid()
     wanted = set(samples) if samples else None
     todo = [s for s in scene.samples if (wanted is None or s.token in wanted) and (force or not run.is_done(s.token, "bev"))]
+    todo, lacking = _with_camera_images(scene.name, todo)
     run.start(command=command, scene=scene.name, dataroot=None if dataroot is None else str(dataroot))
     run.update_manifest(stage="predict", config={"model": str(model), "classes": classes,
                                                  "student": cfg.to_dict(), "threshold": threshold,
@@ -218,5 +248,6 @@ def predict_scene(model: str | Path, scene, out, classes=None, text_model=None, 
             write_bev_preview(run.bev_path(sample.token).with_suffix(".png"), raster)
     run.update_manifest(stage="predict", stage_info={"status": "done", "predicted": len(todo),
                                                      "seconds_per_keyframe": float(np.median(seconds)) if seconds else None})
-    return {"run": str(run.root), "predicted": len(todo), "skipped": len(scene.samples) - len(todo), "classes": classes,
+    return {"run": str(run.root), "predicted": len(todo), "skipped": len(scene.samples) - len(todo) - lacking,
+            "missing_images": lacking, "classes": classes,
             "threshold": threshold, "group_threshold": group_threshold, "tta": tta, "exclusive": list(exclusive)}

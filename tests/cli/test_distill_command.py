@@ -122,6 +122,25 @@ def test_predict_on_the_real_keyframe(trained, real_pkl, tmp_path):
     assert len(files) == 1
 
 
+def test_predict_skips_keyframes_without_their_images_with_one_warning(trained, v0_infos, tmp_path):
+    """scene-0103's infos name 40 keyframes, of which only 3950bd41 has its six images in the fixture;
+    scene-0916's have none, which is a one-line error."""
+    result = CliRunner().invoke(cli, ["predict", str(trained["model"]), "n008-2018-08-01-15-16-36-0400-0",
+                                      "--dataroot", str(v0_infos), "--out", str(tmp_path / "p")])
+    assert result.exit_code == 0, result.output
+    warnings = [line for line in result.stderr.splitlines() if "skipped" in line]
+    assert len(warnings) == 1 and "39 of 40 keyframe(s) skipped" in warnings[0] and "lacks every camera image" in warnings[0]
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert (summary["predicted"], summary["missing_images"], summary["skipped"]) == (1, 39, 0)
+    assert [p.stem for p in (tmp_path / "p" / "bev").glob("*.npz")] == ["3950bd41f74548429c0f7700ff3d8269"]
+    result = run("predict", trained["model"], "n015-2018-10-08-15-36-50+0800-0", "--dataroot", v0_infos,
+                 "--out", tmp_path / "q")
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines() == [
+        f"Error: {v0_infos.parent / 'samples'}: no keyframe of scene n015-2018-10-08-15-36-50+0800-0 has the camera "
+        "images predict needs"]
+
+
 def test_bad_input_gives_one_line_errors(trained, tmp_path):
     result = run("distill", "--train", tmp_path, "--out", tmp_path / "m")
     assert result.exit_code != 0 and "not an `ovrecon label` run or multi-scene root (no manifest.json or dataset.json)" in result.output
