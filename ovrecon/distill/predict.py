@@ -8,10 +8,11 @@ Convention:
     `threshold` overrides), except for the checkpoint's exclusive classes (the vehicles by
     default), which share one decision per cell at the checkpoint's group threshold
     (`decode_labels`); instance and visibility zero (a segmentation has neither); and
-    ``scores`` [K, 200, 200] uint8 = round(255 * sigmoid) for threshold-free measures (`ovrecon.bev.export.read_bev_npz` ignores it). The class embeddings
-    cached in the checkpoint are used for its own classes; other class names are embedded with the
-    checkpoint's text encoder (or `text_model`). Keyframes already predicted are skipped unless
-    `force`.
+    ``scores`` [K, 200, 200] uint8 = round(255 * sigmoid) for threshold-free measures
+    (`ovrecon.bev.export.read_bev_npz` ignores it). The class embeddings cached in the checkpoint
+    are used for its own classes; other class names are embedded with the checkpoint's text
+    encoder (or `text_model`). Keyframes already predicted are skipped unless `force`, and those
+    that lack a camera image are skipped with one warning line (`_with_camera_images`).
 """
 
 from __future__ import annotations

@@ -24,10 +24,10 @@ Convention:
     ``threshold`` and ``group_threshold``, which `predict` applies (0.5 without validation). With ``ema`` > 0
     the checkpoint also holds the moving average of the weights (``ema``), which validation,
     best.pt and `predict` use. Outputs in OUT: checkpoint.pt (the last; weights_only-loadable:
-    tensors, numbers, strings), best.pt (highest calibrated validation vehicle IoU), config.json, log.json (one record per step, plus the
-    validation records), loss.png, metrics.json (``wall_seconds``: the training loop's wall time over
-    every call that trained the checkpoint); a re-run with the same config resumes from
-    checkpoint.pt.
+    tensors, numbers, strings), best.pt (highest calibrated validation vehicle IoU), config.json,
+    log.json (one record per step, plus the validation records), loss.png, metrics.json
+    (``wall_seconds``: the training loop's wall time over every call that trained the checkpoint);
+    a re-run with the same config resumes from checkpoint.pt.
 """
 
 from __future__ import annotations
