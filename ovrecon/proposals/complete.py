@@ -104,7 +104,8 @@ class SceneProposals:
     counts: dict[str, int]
 
 
-def suppress_overlaps(proposals: list[Proposal], max_iou: float, max_cover: float) -> list[Proposal]:
+def suppress_overlaps(proposals: list[Proposal], max_iou: float, max_cover: float,
+                      min_evict_score: float = 0.0) -> list[Proposal]:
     """Return the proposals best first, without any that overlaps a better one (greedy NMS).
 
     A proposal goes when its footprint IoU with a kept one exceeds `max_iou`, or when more than
@@ -112,7 +113,9 @@ def suppress_overlaps(proposals: list[Proposal], max_iou: float, max_cover: floa
     and completed twice, or a track's box placed over a neighbour's. Where only the cover test
     binds and the later proposal is the larger, the smaller ones inside it go instead: a
     fragment (a trailer's landing gear, a bus's mirror) scores high on few points, and the
-    completed object it belongs to must not give way to it.
+    completed object it belongs to must not give way to it. Only a proposal scoring at least
+    `min_evict_score` (the label stage's threshold) takes their place: a pole completed into a
+    doubtful excavator that ``boxes/`` will not hold must not remove the pedestrian beside it.
     """
     from ovrecon.geometry.footprint import footprint_overlap
 
@@ -125,7 +128,7 @@ def suppress_overlaps(proposals: list[Proposal], max_iou: float, max_cover: floa
         conflicts = [(q, o) for q, o in overlapping if o[0] > max_iou or o[1] > max_cover]
         if not conflicts:
             kept.append(p)
-        elif all(o[0] <= max_iou and area(q.box) < area(p.box) for q, o in conflicts):
+        elif p.score >= min_evict_score and all(o[0] <= max_iou and area(q.box) < area(p.box) for q, o in conflicts):
             # Only smaller boxes lying inside it: fragments of this object (its wheels, a part
             # seen apart), however well scored; the completed object stays.
             drop = {id(q) for q, _ in conflicts}
@@ -296,7 +299,8 @@ def propose_scene_boxes(samples: Sequence["Sample"], config: ClusterConfig | Non
             out[token] = [replace(p, score=round(float(c), 6),
                                   features={**p.features, "confidence_threshold": calibrated.threshold})
                           for p, c in zip(out[token], calibrated.score(out[token]))]
-        kept_boxes = suppress_overlaps(out[token], completion.nms_iou, completion.nms_cover)
+        kept_boxes = suppress_overlaps(out[token], completion.nms_iou, completion.nms_cover,
+                                       calibrated.threshold if calibrated is not None else 0.0)
         counts["suppressed"] += len(out[token]) - len(kept_boxes)
         out[token] = kept_boxes
     counts["tracks"] = len(tracks)

@@ -167,6 +167,13 @@ def test_suppress_overlaps_keeps_a_completed_trailer_over_a_fragment_inside_it()
     trailer = Proposal(Box3D.from_yaw([0.0, 0, 2.0], [2.9, 12.3, 3.9], 0.0, "ego"), 0.95, num_points=20000)
     beside = Proposal(Box3D.from_yaw([0.0, 3.5, 0.8], [1.9, 4.6, 1.6], 0.0, "ego"), 0.99, num_points=900)
     assert suppress_overlaps([gear, trailer, beside], max_iou=0.3, max_cover=0.6) == [beside, trailer]
+    # A large box below the label threshold (a pole completed into a doubtful excavator) does not
+    # take the place of the pedestrian it covers: it goes, the pedestrian stays.
+    ped = Proposal(Box3D.from_yaw([10.0, -8.9, 0.9], [0.6, 0.7, 1.8], 0.0, "ego"), 0.91, num_points=28)
+    doubtful = Proposal(Box3D.from_yaw([8.0, -8.6, 1.6], [2.7, 6.4, 3.2], 0.0, "ego"), 0.08, num_points=20)
+    assert suppress_overlaps([ped, doubtful], 0.3, 0.6, min_evict_score=0.35) == [ped]
+    assert suppress_overlaps([ped, doubtful], 0.3, 0.6) == [doubtful]
+    assert suppress_overlaps([gear, trailer, beside], 0.3, 0.6, min_evict_score=0.35) == [beside, trailer]
 
 
 def test_cluster_speed_is_a_feature_only_where_the_sweeps_span_enough_time():
