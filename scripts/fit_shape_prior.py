@@ -29,7 +29,10 @@ HEADER = """\
 # (FULL_VIEW_QUANTILE: the best-seen views show what a fully seen object spans); far_share: of what
 # a view leaves unseen of each footprint extent (w, l) beyond full_view_ratio, the share on its far
 # side from the sensor, the weighted median that minimises the summed centre error, in [0.5, 1],
-# over views that span the other extent (FULL_OTHER_AXIS), not fragments.
+# over views that span the other extent (FULL_OTHER_AXIS), not fragments; full_by_ray_angle: per class
+# (and "objects"), the share of views whose cluster spans the whole length (width) of its GT box, at
+# least FULL_SEEN of what full_view_ratio says a full view spans, per 15-degree bin of the angle
+# between the box's length axis and the sensor's ray (shrunk towards "objects" by RAY_SMOOTHING views).
 # frequency: share of each class among LiDAR clusters matched to GT; background_prior: share of
 # clusters matched to no object; high_point_share: share of (object, background) clusters with >= 5
 # returns above 4.6 m over their footprint (ClusterConfig.high_point_height); histograms: counts of
@@ -42,6 +45,8 @@ HIGH_POINT_MIN = 5  # ShapePrior.high_point_min
 FULL_VIEW_QUANTILE = 90
 MIN_CLASS_CLUSTERS = 30  # matched clusters a class needs for its full_view_ratio and far_share
 FULL_OTHER_AXIS = 0.9  # far_share: share of the other extent's full view a view must span
+FULL_SEEN = 0.85  # full_by_ray_angle: a view spans an extent whole from this share of its full view
+RAY_SMOOTHING = 5.0  # full_by_ray_angle: pseudo-views of the pooled table added to each class's bins
 
 
 def collect(roots, nsweeps: int = 10, jobs: int = 1):
@@ -65,9 +70,10 @@ def _collect_root(root, nsweeps: int):
     from ovrecon.dataset import open_dataset
     from ovrecon.proposals.cluster import detect_clusters, sweep_count
     from ovrecon.proposals.config import ClusterConfig
+    from ovrecon.proposals.shape import ray_angle
 
     config = ClusterConfig(nsweeps=nsweeps)
-    rows = []  # (class or "background", features, GT wlh or None, spans or None: see _spans)
+    rows = []  # (class or "background", features, GT wlh, spans (see _spans), GT length axis' ray angle; or Nones)
     sizes = defaultdict(list)  # class -> GT wlh of every annotation
     dataset = open_dataset(root)
     for summary in dataset.scenes():
@@ -85,9 +91,10 @@ def _collect_root(root, nsweeps: int):
                     if n > best_n:
                         best, best_n = a, n
                 matched = best is not None and best_n >= 0.5 * len(det.points)
-                rows.append((best.detection_class, det.features, best.box.wlh,
-                             _spans(det.points, best.box, sample.T_ego_lidar.matrix[:2, 3])) if matched
-                            else ("background", det.features, None, None))
+                sensor_xy = sample.T_ego_lidar.matrix[:2, 3]
+                rows.append((best.detection_class, det.features, best.box.wlh, _spans(det.points, best.box, sensor_xy),
+                             ray_angle(best.box.yaw, best.box.center, sensor_xy)) if matched
+                            else ("background", det.features, None, None, None))
     return rows, sizes
 
 
@@ -138,6 +145,37 @@ def fit_far_share(spans: list, wlh: list, ratio_wl: tuple[float, float]) -> list
     return out
 
 
+def fit_full_by_ray_angle(views: dict, full_view_ratio: dict) -> dict:
+    """Return {class or "objects": [[length], [width]]}: per ray-angle bin, the share of a class's
+    views (`views[c]`: (spans, GT wlh, ray angle)) that span the whole length (width) of the box.
+
+    Classes with fewer than MIN_CLASS_CLUSTERS views take the pooled "objects" table; a class's
+    bins are shrunk towards it by RAY_SMOOTHING pseudo-views, the pooled bins towards 1/2 by one.
+    """
+    from ovrecon.proposals.shape import RAY_ANGLE_BINS, ray_angle_bin
+
+    def counts(rows, ratio_wl):
+        spans = np.array([r[0] for r in rows], float).reshape(-1, 4)
+        wlh = np.array([r[1] for r in rows], float).reshape(-1, 3)
+        bins = ray_angle_bin([r[2] for r in rows])
+        whole = [(spans[:, 1] - spans[:, 0]) >= FULL_SEEN * ratio_wl[:, 1] * wlh[:, 1],
+                 (spans[:, 3] - spans[:, 2]) >= FULL_SEEN * ratio_wl[:, 0] * wlh[:, 0]]
+        n = np.bincount(bins, minlength=RAY_ANGLE_BINS).astype(float)
+        return n, [np.bincount(bins, weights=w.astype(float), minlength=RAY_ANGLE_BINS) for w in whole]
+
+    ratio_of = lambda c, k: np.tile(np.asarray(full_view_ratio.get(c, (1.0, 1.0)), float), (k, 1))  # noqa: E731
+    per_class = {c: counts(rows, ratio_of(c, len(rows))) for c, rows in sorted(views.items()) if rows}
+    n_all = sum(n for n, _ in per_class.values())
+    k_all = [sum(k[a] for _, k in per_class.values()) for a in (0, 1)]
+    pooled = [(k_all[a] + 0.5) / (n_all + 1.0) for a in (0, 1)]
+    out = {"objects": [[round(float(v), 3) for v in pooled[a]] for a in (0, 1)]}
+    for c, (n, k) in per_class.items():
+        if n.sum() >= MIN_CLASS_CLUSTERS:
+            out[c] = [[round(float(v), 3) for v in (k[a] + RAY_SMOOTHING * pooled[a]) / (n + RAY_SMOOTHING)]
+                      for a in (0, 1)]
+    return out
+
+
 BINS = {
     "clearance": np.round(np.arange(0.25, 4.01, 0.15), 3),
     "top_spread": np.round(np.arange(0.0, 1.001, 0.05), 3),
@@ -171,12 +209,13 @@ def histogram(fs, name: str) -> list[int]:
 
 
 def summarise(rows, sizes) -> dict:
-    by, ratios, spans = defaultdict(list), defaultdict(list), defaultdict(list)
-    for label, f, wlh, span in rows:
+    by, ratios, spans, views = defaultdict(list), defaultdict(list), defaultdict(list), defaultdict(list)
+    for label, f, wlh, span, angle in rows:
         by[label].append(f)
         if wlh is not None:  # visible short / true width, visible long / true length
             ratios[label].append((f.visible_lwh[1] / min(wlh[0], wlh[1]), f.visible_lwh[0] / max(wlh[0], wlh[1])))
             spans[label].append((span, wlh))
+            views[label].append((span, wlh, angle))
     objects = [f for c, fs in by.items() if c != "background" for f in fs]
     background = by.get("background", [])
     counts = {c: len(fs) for c, fs in sorted(by.items()) if c != "background"}
@@ -201,6 +240,7 @@ def summarise(rows, sizes) -> dict:
         "size_mean": size_mean,
         "full_view_ratio": full_view_ratio,
         "far_share": far_share,
+        "full_by_ray_angle": fit_full_by_ray_angle(views, full_view_ratio),
         "frequency": {c: round(n / total, 4) for c, n in counts.items()},
         "background_prior": round(len(background) / max(1, len(rows)), 3),
         "high_point_share": [max(share(objects), 0.002), min(share(background), 0.998)],
@@ -215,18 +255,43 @@ def main(argv=None) -> int:
     parser.add_argument("--sweeps", type=int, default=10)
     parser.add_argument("--jobs", type=int, default=1, help="datasets read in parallel")
     parser.add_argument("--out", default=None)
+    parser.add_argument("--update", default=None, metavar="PRIOR",
+                        help="refit only --fields into this prior file, keeping its other fields and its header")
+    parser.add_argument("--fields", default="full_by_ray_angle", help="with --update: comma-separated fields to refit")
     args = parser.parse_args(argv)
     import yaml
 
     result = summarise(*collect(args.roots, args.sweeps, args.jobs))
     result["source"] += f" of {', '.join(Path(r).name for r in args.roots)} (--sweeps {args.sweeps})"
-    text = HEADER + yaml.safe_dump({"version": 1, **result}, sort_keys=False, default_flow_style=None, width=200)
+    if args.update:
+        text = _updated(Path(args.update), result, [f.strip() for f in args.fields.split(",") if f.strip()],
+                        f"{', '.join(Path(r).name for r in args.roots)} (--sweeps {args.sweeps})")
+    else:
+        text = HEADER + yaml.safe_dump({"version": 1, **result}, sort_keys=False, default_flow_style=None, width=200)
     print(text)
     if args.out:
         from ovrecon.atomic import write_text
 
         write_text(args.out, text)
     return 0
+
+
+def _updated(path: Path, result: dict, fields: list[str], source: str) -> str:
+    """Return the text of the prior at `path` with `fields` replaced by `result`'s, their source noted in its header."""
+    import yaml
+
+    unknown = [f for f in fields if f not in result or f == "source"]
+    if unknown:
+        raise SystemExit(f"--fields: not fitted by this script: {', '.join(unknown)}")
+    text = path.read_text(encoding="utf-8")
+    header = [line for line in text.splitlines() if line.startswith("#")]
+    data = yaml.safe_load(text)
+    for f in fields:
+        data[f] = result[f]
+    note = f"# {', '.join(fields)} refitted by --update from {source}."
+    header = [line for line in header if not line.startswith(f"# {', '.join(fields)} refitted by --update")]
+    body = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=200)
+    return "\n".join(header + [note]) + "\n" + body
 
 
 if __name__ == "__main__":

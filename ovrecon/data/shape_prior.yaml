@@ -16,6 +16,7 @@
 # visible heights per class; speed: measured speeds (sweeps spanning >= 0.3 s) per class and background.
 # far_share was fitted later than the rest (by the same script, on the same 24 datasets, with the
 # clustering of 1672620); the other fields are those of the fit named in `source`.
+# full_by_ray_angle refitted by --update from synth-seed101, synth-seed102, synth-seed103, synth-seed104, synth-seed109, synth-seed110, synth-seed111, synth-seed112, synth-seed113, synth-seed114, synth-seed115, synth-seed116, synth-seed117, synth-seed118, synth-seed119, synth-seed120, synth-seed121, synth-seed122, synth-seed123, synth-seed124, synth-seed125, synth-seed126, synth-seed127, synth-seed128 (--sweeps 10).
 version: 1
 size_std:
   barrier: [0.184, 0.061, 0.077]
@@ -178,3 +179,43 @@ histograms:
 source: 'scripts/fit_shape_prior.py: 10435 object and 8969 background clusters of synth-seed101, synth-seed102, synth-seed103, synth-seed104, synth-seed109, synth-seed110, synth-seed111, synth-seed112,
   synth-seed113, synth-seed114, synth-seed115, synth-seed116, synth-seed117, synth-seed118, synth-seed119, synth-seed120, synth-seed121, synth-seed122, synth-seed123, synth-seed124, synth-seed125, synth-seed126,
   synth-seed127, synth-seed128 (--sweeps 10)'
+full_by_ray_angle:
+  objects:
+  - [0.149, 0.46, 0.422, 0.418, 0.402, 0.438]
+  - [0.504, 0.569, 0.667, 0.665, 0.678, 0.485]
+  barrier:
+  - [0.301, 0.509, 0.619, 0.321, 0.138, 0.039]
+  - [0.936, 0.907, 0.922, 0.913, 0.864, 0.472]
+  bicycle:
+  - [0.22, 0.633, 0.711, 0.633, 0.811, 0.78]
+  - [0.266, 0.183, 0.328, 0.444, 0.47, 0.401]
+  bus:
+  - [0.089, 0.807, 0.882, 0.868, 0.843, 0.766]
+  - [0.29, 0.836, 0.677, 0.424, 0.494, 0.369]
+  car:
+  - [0.163, 0.484, 0.44, 0.394, 0.563, 0.82]
+  - [0.586, 0.692, 0.719, 0.612, 0.709, 0.828]
+  construction_vehicle:
+  - [0.045, 0.294, 0.191, 0.58, 0.44, 0.451]
+  - [0.212, 0.455, 0.302, 0.705, 0.496, 0.386]
+  motorcycle:
+  - [0.097, 0.635, 0.802, 0.852, 0.8, 0.818]
+  - [0.215, 0.248, 0.407, 0.683, 0.513, 0.17]
+  pedestrian:
+  - [0.32, 0.462, 0.321, 0.341, 0.284, 0.221]
+  - [0.392, 0.393, 0.734, 0.766, 0.767, 0.473]
+  stroller:
+  - [0.107, 0.251, 0.232, 0.411, 0.231, 0.423]
+  - [0.503, 0.679, 0.552, 0.894, 0.882, 0.79]
+  traffic_cone:
+  - [0.067, 0.215, 0.225, 0.29, 0.435, 0.473]
+  - [0.769, 0.819, 0.741, 0.545, 0.508, 0.254]
+  trailer:
+  - [0.171, 0.194, 0.387, 0.285, 0.32, 0.308]
+  - [0.383, 0.3, 0.429, 0.288, 0.085, 0.034]
+  truck:
+  - [0.092, 0.473, 0.507, 0.891, 0.857, 0.684]
+  - [0.398, 0.585, 0.534, 0.898, 0.835, 0.53]
+  wheelchair:
+  - [0.083, 0.219, 0.252, 0.448, 0.334, 0.34]
+  - [0.502, 0.699, 0.799, 0.901, 0.78, 0.781]

@@ -1072,7 +1072,7 @@ def detect_clusters(points_ego: np.ndarray, config: ClusterConfig | None = None,
                                     config.roughness_min_triplets) if len(scan) else ROUGHNESS_UNKNOWN)
         # What rises above an object split from its overhang is the overhang's.
         features = shape_features(xyz, h, center_xy[0], fit.yaw, None if under else pre.high_xy,
-                                  speed=speed, roughness=roughness)
+                                  speed=speed, roughness=roughness, sensor_xy=sensor_xy)
         occluded = bool(h.min() > config.max_bottom) and occluded_below(
             points, height, center_xy[0], float(h.min()), config.occlusion_azimuth,
             sensor_height=sensor_height, beam_step_deg=config.occlusion_beam_step)

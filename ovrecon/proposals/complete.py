@@ -42,7 +42,7 @@ from ovrecon.proposals.cluster import (Detection, detect_clusters, grow_away_fro
 from ovrecon.proposals.config import ClusterConfig
 from ovrecon.proposals.freespace import RayCaster, keyframe_caster
 from ovrecon.proposals.model import Proposal
-from ovrecon.proposals.shape import ShapeFeatures, ShapeModel, ShapePrior
+from ovrecon.proposals.shape import ShapeFeatures, ShapeModel, ShapePrior, ray_angle
 from ovrecon.proposals.track import Track, TrackConfig, TrackInput, heading_of, track_detections
 
 if TYPE_CHECKING:
@@ -321,9 +321,14 @@ class _TrackSummary:
 
     def turned(self) -> "_TrackSummary":
         """Return the summary with the axis turned by 90 degrees (the visible long side is the width)."""
-        l, w, h = self.features.visible_lwh
-        return _TrackSummary(self.features.replace(visible_lwh=(w, l, h)), self.yaw_global + math.pi / 2,
+        return _TrackSummary(_turned_features(self.features), self.yaw_global + math.pi / 2,
                              self.axis_known, self.moving, self.velocity, self.best, self.placeable)
+
+
+def _turned_features(f: ShapeFeatures) -> ShapeFeatures:
+    """Return features with the visible long and short sides exchanged (their ray angles turn with them)."""
+    l, w, h = f.visible_lwh
+    return f.replace(visible_lwh=(w, l, h), ray_angles=tuple(90.0 - a for a in f.ray_angles))
 
 
 SIDE_MERGE = 2.0  # m: a view this much wider than the track's typical one along its short axis is merged
@@ -339,9 +344,10 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
         yaw_global = heading_of(velocity)
     else:
         yaw_global = best.fit.yaw + _yaw_of(samples[best_k].T_global_ego)
-    along, across, tops = [], [], []
+    along, across, tops, angles = [], [], [], []
     for k, det in hits:
         yaw_ego = yaw_global - _yaw_of(samples[k].T_global_ego)
+        angles.append(ray_angle(yaw_ego, det.fit.center, samples[k].T_ego_lidar.matrix[:2, 3]))
         # A moving track's extents from its points moved with its velocity: a bus at 5.5 m/s whose
         # sweeps gave 4.8 m/s stays smeared, and its length would make it a trailer.
         velocity_ego = _velocity_in_ego(samples[k], velocity) if moving else np.zeros(2)
@@ -369,7 +375,7 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     if not consistent[best_j]:  # the best view of the features is the fullest consistent one
         best_j = max(keep, key=lambda j: len(hits[j][1].points))
         best_k, best = hits[best_j]
-    along, across, tops = [along[j] for j in keep], [across[j] for j in keep], [tops[j] for j in keep]
+    along, across, tops, angles = ([v[j] for j in keep] for v in (along, across, tops, angles))
     f = best.features
     lwh = (max(_robust_max(along), 0.05), max(_robust_max(across), 0.05), _robust_max(tops))
     high = int(np.median([d.features.high_points for _, d in hits]))
@@ -378,9 +384,9 @@ def _summarise_track(track: Track, samples, detections, config: TrackConfig) -> 
     rough = [d.features.roughness for _, d in hits if d.features.roughness >= 0]
     roughness = float(np.median(rough)) if rough else f.roughness
     features = ShapeFeatures(lwh, f.clearance, f.top_spread, high, len(best.points), f.range, f.edge_fit, speed,
-                             roughness)
+                             roughness, tuple(angles))
     if not moving and lwh[1] > lwh[0]:  # keep the convention: a static axis is the visible long side
-        features = features.replace(visible_lwh=(lwh[1], lwh[0], lwh[2]))
+        features = _turned_features(features)
         yaw_global += math.pi / 2
     placeable = frozenset(track.hits[j][0] for j in keep)
     return _TrackSummary(features, yaw_global, moving, moving, velocity, track.hits[best_j], placeable)

@@ -7,7 +7,10 @@ outcome) from what the points do show:
 
 - **visible extents** (length along the fitted long side, width, height above ground), each
   either fully seen (Gaussian around the class's true size) or cut short by self-occlusion
-  (uniform below the true size), with both footprint orientations tried;
+  (uniform below the true size), with both footprint orientations tried. How likely each extent
+  is seen whole depends on how its axis lies to the sensor's ray (`ShapePrior.full_by_ray_angle`):
+  a car seen end-on shows its whole width and little of its length, one seen side-on the reverse,
+  so a 1.5 m face turned to the sensor is a car's rear, not a motorcycle's cut-short side;
 - **ground clearance**: the median, over 0.5 m slices along the long side, of the lowest point
   above ground (a trailer's container floats ~1 m above the road, a bus body ~0.3 m, crawler
   tracks touch it);
@@ -36,7 +39,9 @@ Convention:
     ``visible_lwh`` is (length, width, height): length >= width are the extents of the points
     along the fitted footprint's long and short sides, height the top (98th percentile) above
     the local ground. A class's size prior is the vocabulary's (w, l, h) mean and std.
-    Log-likelihoods are natural logs of densities in metres.
+    Log-likelihoods are natural logs of densities in metres. ``ray_angles`` are degrees in
+    [0, 90] between the visible long side and the ray from the sensor to the footprint's centre
+    (0: the long side points at the sensor), one per view.
 """
 
 from __future__ import annotations
@@ -56,6 +61,25 @@ _LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
 _SLICE = 0.5  # metres per slice along the long side for clearance and roof-line features
 SPEED_UNKNOWN = -1.0  # ShapeFeatures.speed of a cluster whose sweeps cannot tell (see ClusterConfig.speed_min_span)
 ROUGHNESS_UNKNOWN = -1.0  # ShapeFeatures.roughness without ring data or with too few returns per ring
+RAY_ANGLE_BINS = 6  # ShapePrior.full_by_ray_angle: bins of 15 degrees over [0, 90]
+FULL_SHARE_BOUNDS = (0.05, 0.95)  # a footprint extent's probability of being seen whole, combined over views
+
+
+def ray_angle(axis_yaw: float, center_xy, sensor_xy=(0.0, 0.0)) -> float:
+    """Return the angle (degrees, [0, 90]) between the line along `axis_yaw` and the ray from
+    `sensor_xy` to `center_xy`."""
+    ray = np.asarray(center_xy, float)[:2] - np.asarray(sensor_xy, float)[:2]
+    norm = float(np.hypot(*ray))
+    if norm < 1e-6:
+        return 90.0
+    cos = abs(math.cos(axis_yaw) * ray[0] + math.sin(axis_yaw) * ray[1]) / norm
+    return math.degrees(math.acos(min(1.0, cos)))
+
+
+def ray_angle_bin(angles) -> np.ndarray:
+    """Return the `ShapePrior.full_by_ray_angle` bin of angles (degrees in [0, 90])."""
+    width = 90.0 / RAY_ANGLE_BINS
+    return np.clip(np.floor(np.asarray(angles, float) / width), 0, RAY_ANGLE_BINS - 1).astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -71,22 +95,27 @@ class ShapeFeatures:
     edge_fit: float = 0.1
     speed: float = -1.0  # m/s from the sweeps; SPEED_UNKNOWN where they span too little time
     roughness: float = -1.0  # m along the rings (see `ring_roughness`); ROUGHNESS_UNKNOWN where unmeasured
+    ray_angles: tuple[float, ...] = ()  # degrees per view (see the module's Convention); () where unknown
 
     def to_dict(self) -> dict:
         return {"visible_lwh": [round(float(v), 4) for v in self.visible_lwh], "clearance": round(self.clearance, 4),
                 "top_spread": round(self.top_spread, 4), "high_points": int(self.high_points),
                 "num_points": int(self.num_points), "range": round(self.range, 3),
                 "edge_fit": round(self.edge_fit, 4), "speed": round(float(self.speed), 3),
-                "roughness": round(float(self.roughness), 4)}
+                "roughness": round(float(self.roughness), 4),
+                "ray_angles": [round(float(a), 1) for a in self.ray_angles]}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ShapeFeatures":
         lwh = tuple(float(v) for v in d["visible_lwh"])
         if len(lwh) != 3:
             raise ValueError(f"visible_lwh: expected 3 numbers, got {d['visible_lwh']!r}")
+        angles = tuple(float(a) for a in d.get("ray_angles", ()))
+        if any(not 0.0 <= a <= 90.0 for a in angles):
+            raise ValueError(f"ray_angles: expected degrees in [0, 90], got {d['ray_angles']!r}")
         return cls(lwh, float(d["clearance"]), float(d["top_spread"]), int(d["high_points"]),
                    int(d["num_points"]), float(d["range"]), float(d.get("edge_fit", 0.1)),
-                   float(d.get("speed", SPEED_UNKNOWN)), float(d.get("roughness", ROUGHNESS_UNKNOWN)))
+                   float(d.get("speed", SPEED_UNKNOWN)), float(d.get("roughness", ROUGHNESS_UNKNOWN)), angles)
 
     def replace(self, **changes) -> "ShapeFeatures":
         import dataclasses
@@ -96,7 +125,8 @@ class ShapeFeatures:
 
 def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, yaw: float,
                    high_xy: np.ndarray | None = None, high_margin: float = 0.3,
-                   speed: float = SPEED_UNKNOWN, roughness: float = ROUGHNESS_UNKNOWN) -> ShapeFeatures:
+                   speed: float = SPEED_UNKNOWN, roughness: float = ROUGHNESS_UNKNOWN,
+                   sensor_xy=(0.0, 0.0)) -> ShapeFeatures:
     """Return the shape features of one cluster.
 
     Args:
@@ -107,15 +137,16 @@ def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, y
         high_margin: the footprint is grown by this (m) when counting high points.
         speed: the cluster's speed (m/s) from its sweeps, or `SPEED_UNKNOWN`.
         roughness: its ring roughness (m, `ovrecon.proposals.cluster.ring_roughness`), or `ROUGHNESS_UNKNOWN`.
+        sensor_xy: [2] where the rays come from (ego frame), for ``ray_angles``.
     """
     e1 = np.array([math.cos(yaw), math.sin(yaw)])
     e2 = np.array([-e1[1], e1[0]])
     local = xyz[:, :2] - center_xy
     q1, q2 = local @ e1, local @ e2  # along the fitted long side and across it
     length, width = float(np.ptp(q1)), float(np.ptp(q2))
-    c1 = q1
+    c1, long_yaw = q1, yaw
     if width > length:
-        length, width, c1 = width, length, q2
+        length, width, c1, long_yaw = width, length, q2, yaw + math.pi / 2
     top = float(np.percentile(height, 98))
     slices = np.floor((c1 - c1.min()) / _SLICE).astype(np.int64)
     order = np.argsort(slices, kind="stable")
@@ -141,7 +172,7 @@ def shape_features(xyz: np.ndarray, height: np.ndarray, center_xy: np.ndarray, y
     half = max(min(np.ptp(q1), np.ptp(q2)) / 2, 0.05)
     edge_fit = float(np.mean(np.minimum(d1, d2)) / half)
     return ShapeFeatures((max(length, 0.05), max(width, 0.05), max(top, 0.05)), clearance, spread, high, len(xyz), rng,
-                         edge_fit, float(speed), float(roughness))
+                         edge_fit, float(speed), float(roughness), (ray_angle(long_yaw, center_xy, sensor_xy),))
 
 
 def gaussian_log_pdf(x, mean, std):
@@ -196,8 +227,8 @@ class ShapePrior:
     """All parameters of the shape model (loaded from ``ovrecon/data/shape_prior.yaml``; see that file's sources).
 
     Attributes:
-        full_footprint: probabilities that (both, only the long, only the short, neither) visible
-            footprint side(s) show the object's whole extent.
+        full_footprint: probabilities that (both, only the length, only the width, neither) of the
+            object's footprint extents are seen whole, where the ray angles are unknown.
         full_height: probability that the top is seen (the rest: hidden, uniform below the true height).
         beam_spacing_deg: vertical angle between LiDAR beams (HDL-32E, nuScenes: 1.33 deg): the top
             return lies up to range x tan(spacing) below the true top.
@@ -212,6 +243,13 @@ class ShapePrior:
         full_view_ratio: {class: (width, length)} the share of each true footprint extent that
             a fully seen one spans (the LiDAR's returns lie inside the annotated box: a
             pedestrian's arms and far side, a bicycle's handlebar ends); 1 where not listed.
+        full_by_ray_angle: {class or "objects": ((length), (width))} the probability that one view
+            shows the whole length (whole width) of an object, per `RAY_ANGLE_BINS` bins of the
+            angle between its length axis and the sensor's ray (0-15 deg: seen end-on). A track's
+            views combine (seen whole in at least one; views in one bin count once), within
+            `FULL_SHARE_BOUNDS`; a class not
+            listed takes "objects"; without the field, or for a cluster without ray angles, the
+            footprint's visibility is `full_footprint` whatever the geometry.
         far_share: {class: (width, length)} the share of what a view leaves unseen of each
             footprint extent (beyond `full_view_ratio`) that lies on its far side from the sensor:
             near 1 for solid bodies, whose near faces return; near 0.5 for a bicycle or a
@@ -251,6 +289,7 @@ class ShapePrior:
     size_mean: dict = field(default_factory=dict)
     full_view_ratio: dict = field(default_factory=dict)
     far_share: dict = field(default_factory=dict)
+    full_by_ray_angle: dict = field(default_factory=dict)
     histograms: dict = field(default_factory=dict)
     frequency: dict = field(default_factory=dict)
     default_frequency: float = 0.01
@@ -313,6 +352,13 @@ class ShapePrior:
                 values["far_share"] = {str(k): tuple(float(x) for x in v) for k, v in values["far_share"].items()}
                 if any(len(v) != 2 or not all(0.5 <= x <= 1 for x in v) for v in values["far_share"].values()):
                     raise ConfigError(f"{source}: far_share: expected 2 numbers in [0.5, 1] (w, l) per class")
+            if "full_by_ray_angle" in values:
+                values["full_by_ray_angle"] = {str(k): tuple(tuple(float(x) for x in axis) for axis in v)
+                                               for k, v in values["full_by_ray_angle"].items()}
+                if any(len(v) != 2 or any(len(a) != RAY_ANGLE_BINS or not all(0 <= x <= 1 for x in a) for a in v)
+                       for v in values["full_by_ray_angle"].values()):
+                    raise ConfigError(f"{source}: full_by_ray_angle: expected 2 lists (length, width) of "
+                                      f"{RAY_ANGLE_BINS} probabilities per class")
             if "histograms" in values:
                 hists = {}
                 for name, h in values["histograms"].items():
@@ -398,6 +444,13 @@ class ShapeModel:
         self.full_ratio_lw = np.array([p.full_view_ratio.get(n, (1.0, 1.0))[::-1] for n in self.names], float)
         # [C + O, 2] (length, width): the share of the unseen rest of the footprint on the far side
         self.far_share_lw = np.array([p.far_share.get(n, (1.0, 1.0))[::-1] for n in self.names], float)
+        # [2 (length, width), RAY_ANGLE_BINS, C + O]: log P(one view leaves the extent unseen | angle bin)
+        pooled = p.full_by_ray_angle.get("objects")
+        tables = [p.full_by_ray_angle.get(n, pooled) for n in self.names]
+        self._log_unseen_by_angle = None
+        if pooled is not None or all(t is not None for t in tables):
+            seen = np.array([t if t is not None else pooled for t in tables], float)  # [C + O, 2, B]
+            self._log_unseen_by_angle = np.log(np.clip(1.0 - seen, 1e-6, 1.0)).transpose(1, 2, 0)
         self._rough_log_factor = np.log([p.rough_class_likelihood.get(n, p.rough_rigid_likelihood if n in p.rigid_classes
                                                                      else 1.0) for n in self.names])
         freq = np.array([p.frequency.get(n, p.default_frequency) for n in self.names], float)
@@ -436,11 +489,41 @@ class ShapeModel:
                     model[:, c] = np.logaddexp(model[:, c], hist.log_density(h, name, p.smoothing)) - math.log(2.0)
         return model
 
+    def footprint_weights(self, angle_counts: np.ndarray | None, n: int) -> list[np.ndarray]:
+        """Return, per orientation (as is, turned), log weights [4, N, C] that (both, only the
+        length, only the width, neither) of the object's footprint extents are seen whole.
+
+        `angle_counts` [N, RAY_ANGLE_BINS] counts each cluster's views per bin of its visible long
+        side's ray angle (`ShapeFeatures.ray_angles`). As is, the object's length lies along the
+        visible long side; turned, along the visible short side, at 90 degrees less. An extent is
+        seen whole where one view shows it whole; views in one bin count once (a parked car ahead
+        seen end-on in ten keyframes shows the same faces ten times, not ten chances of its length).
+        Rows without views, or a prior without `full_by_ray_angle`, take `ShapePrior.full_footprint`.
+        """
+        C = len(self.names)
+        constant = np.broadcast_to(np.log(np.asarray(self.prior.full_footprint))[:, None, None], (4, n, C))
+        if angle_counts is None or self._log_unseen_by_angle is None:
+            return [constant, constant]
+        counts = np.minimum(np.asarray(angle_counts, float), 1.0)
+        known = counts.sum(axis=1) > 0
+        lo, hi = FULL_SHARE_BOUNDS
+        out = []
+        for turned in (False, True):
+            rows = counts[:, ::-1] if turned else counts
+            # seen whole in at least one bin's views: 1 - prod over bins of P(unseen | angle)
+            p_len, p_wid = (np.clip(1.0 - np.exp(rows @ self._log_unseen_by_angle[a]), lo, hi) for a in (0, 1))
+            w = np.log(np.stack([p_len * p_wid, p_len * (1 - p_wid), (1 - p_len) * p_wid, (1 - p_len) * (1 - p_wid)]))
+            out.append(np.where(known[None, :, None], w, constant))
+        return out
+
     def size_log_likelihood(self, lwh: np.ndarray, ranges: np.ndarray | None = None,
-                            axis_known: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Return (log p(visible extents | class) [N, C], swapped [N, C]) under the visibility mixture."""
+                            axis_known: np.ndarray | None = None,
+                            angle_counts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Return (log p(visible extents | class) [N, C], swapped [N, C]) under the visibility mixture
+        (`footprint_weights` for `angle_counts`)."""
         p = self.prior
         terms = []
+        weights = self.footprint_weights(angle_counts, len(lwh))
         for swap in (False, True):
             a, b = (lwh[:, 0], lwh[:, 1]) if not swap else (lwh[:, 1], lwh[:, 0])
             k = self.full_ratio_lw  # the visible extents of a fully seen object
@@ -448,7 +531,7 @@ class ShapeModel:
                                               p.measurement_std[0])
             lb_full, lb_cut = self._dim_terms(b, k[:, 1] * self.mean_lwh[:, 1], k[:, 1] * self.std_lwh[:, 1],
                                               p.measurement_std[0])
-            w = np.log(np.asarray(p.full_footprint))
+            w = weights[int(swap)]
             foot = np.logaddexp.reduce(np.stack([w[0] + la_full + lb_full, w[1] + la_full + lb_cut,
                                                  w[2] + la_cut + lb_full, w[3] + la_cut + lb_cut]), axis=0)
             terms.append(foot)
@@ -480,7 +563,10 @@ class ShapeModel:
         lwh = np.array([f.visible_lwh for f in features], float)
         values = {"log_length": np.log(lwh[:, 0]), "log_width": np.log(lwh[:, 1]), "height": lwh[:, 2]}
         high = np.array([f.high_points >= p.high_point_min for f in features])
-        size, swapped = self.size_log_likelihood(lwh, np.array([f.range for f in features]), axis_known)
+        angle_counts = np.zeros((len(features), RAY_ANGLE_BINS))
+        for i, f in enumerate(features):
+            np.add.at(angle_counts[i], ray_angle_bin(f.ray_angles), 1.0)
+        size, swapped = self.size_log_likelihood(lwh, np.array([f.range for f in features]), axis_known, angle_counts)
         shape = np.zeros_like(size)
         bg_ll = np.zeros(len(features))
         # Per-view features are averaged over a track's views (one view each without `views`);
@@ -589,4 +675,5 @@ class ShapeModel:
         return float(out[0]), float(out[1]), float(out[2])
 
 
-__all__ = ["BACKGROUND", "ROUGHNESS_UNKNOWN", "Histogram", "ShapeFeatures", "ShapeModel", "ShapePrior", "ShapeScores", "shape_features"]
+__all__ = ["BACKGROUND", "RAY_ANGLE_BINS", "ROUGHNESS_UNKNOWN", "Histogram", "ShapeFeatures", "ShapeModel",
+           "ShapePrior", "ShapeScores", "ray_angle", "ray_angle_bin", "shape_features"]

@@ -485,7 +485,8 @@ def test_a_small_tracks_hits_of_another_height_do_not_size_it():
 
     heights = [1.8, 3.6, 1.75, 3.6, 1.8]
     detections = [[detection(h)] for h in heights]
-    samples = [SimpleNamespace(T_global_ego=RigidTransform.from_rt(np.eye(3), np.zeros(3), "global", "ego"))] * 5
+    samples = [SimpleNamespace(T_global_ego=RigidTransform.from_rt(np.eye(3), np.zeros(3), "global", "ego"),
+                               T_ego_lidar=RigidTransform.from_rt(np.eye(3), np.zeros(3), "ego", "lidar"))] * 5
     times = [0.5 * k for k in range(5)]
     track = Track(0, hits=[(k, 0) for k in range(5)], centers=[np.array([12.0, 0.0])] * 5, times=times)
     summary = _summarise_track(track, samples, detections, TrackConfig())
@@ -539,13 +540,19 @@ def test_a_tracks_views_merged_with_a_neighbour_side_by_side_do_not_size_it():
 
     merged = {2, 3, 4}
     detections = [[detection(12.0, 900, 0.0) if k in merged else detection(9.5, 500, np.pi / 2)] for k in range(8)]
-    samples = [SimpleNamespace(T_global_ego=RigidTransform.from_rt(np.eye(3), np.zeros(3), "global", "ego"))] * 8
+    samples = [SimpleNamespace(T_global_ego=RigidTransform.from_rt(np.eye(3), np.zeros(3), "global", "ego"),
+                               T_ego_lidar=RigidTransform.from_rt(np.eye(3), [0.9, 0.0, 1.8], "ego", "lidar"))] * 8
     track = Track(0, hits=[(k, 0) for k in range(8)], centers=[np.array([8.5, -16.8])] * 8,
                   times=[0.5 * k for k in range(8)])
     summary = _summarise_track(track, samples, detections, TrackConfig())
     length, width, _ = summary.features.visible_lwh
     assert (length, width) == pytest.approx((4.4, 2.0), abs=0.1)
     assert summary.placeable == frozenset({0, 1, 5, 6, 7})
+    # the kept views' ray angles, from the LiDAR 0.9 m ahead of the ego origin, of the track's
+    # visible long side (along y): the rays to the car run 25 degrees off its length
+    assert len(summary.features.ray_angles) == 5
+    expected = np.degrees(np.arctan2(8.5 - 0.9, 16.8))
+    assert summary.features.ray_angles == pytest.approx((expected,) * 5, abs=2.0)
     # an object passed from its end to its side grows along its length: every view stays
     growing = [[detection(7.5 + 2.5 + 1.6 * k, 500, 0.0)] for k in range(8)]
     assert _summarise_track(track, samples, growing, TrackConfig()).placeable == frozenset(range(8))

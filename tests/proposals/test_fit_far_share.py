@@ -1,4 +1,5 @@
-"""scripts/fit_shape_prior.py's far share: where a class's views leave the unseen rest of its footprint."""
+"""scripts/fit_shape_prior.py: the far share (where a class's views leave the unseen rest of its
+footprint), the visibility by ray angle, and --update of single fields."""
 
 import importlib.util
 from pathlib import Path
@@ -56,3 +57,36 @@ def test_the_far_share_of_near_faces_is_one_and_fragments_do_not_count():
     pieces, piece_wlh = _views("fragment", n=60, seed=1)  # centred in the width: 0.5 if they counted
     assert fit.fit_far_share(spans + pieces, wlh + piece_wlh, (1.0, 1.0))[0] == pytest.approx(1.0, abs=0.05)
     assert fit.fit_far_share(pieces, piece_wlh, (1.0, 1.0)) == [1.0, 1.0]
+
+
+def test_full_by_ray_angle_counts_views_that_span_each_extent_per_angle_bin():
+    # 40 cars seen end-on (ray angle 5 deg): whole width, 0.5 m of length; 40 side-on (85 deg):
+    # whole length, 0.3 m of width; 10 bicycles, too few for a table of their own
+    end_on = ((-0.25, 0.25, -0.95, 0.95), (1.9, 4.6, 1.6), 5.0)
+    side_on = ((-2.3, 2.3, -0.15, 0.15), (1.9, 4.6, 1.6), 85.0)
+    bike = ((-0.85, 0.85, -0.3, 0.3), (0.6, 1.7, 1.2), 45.0)
+    table = fit.fit_full_by_ray_angle({"car": [end_on] * 40 + [side_on] * 40, "bicycle": [bike] * 10},
+                                      {"car": (1.0, 1.0)})
+    assert set(table) == {"objects", "car"}
+    length, width = (np.array(a) for a in table["car"])
+    pooled_len, pooled_wid = (np.array(a) for a in table["objects"])
+    s = fit.RAY_SMOOTHING
+    assert length[0] == pytest.approx((0 + s * pooled_len[0]) / (40 + s), abs=1e-3)
+    assert length[5] == pytest.approx((40 + s * pooled_len[5]) / (40 + s), abs=1e-3)
+    assert width[0] == pytest.approx((40 + s * pooled_wid[0]) / (40 + s), abs=1e-3)
+    assert width[5] < 0.1 and length[0] < 0.1
+    assert pooled_len[3] == pytest.approx((10 + 0.5) / (10 + 1), abs=1e-3)  # the bicycles at 45 deg, whole
+    assert pooled_len[1] == pytest.approx(0.5)  # no view: half a pseudo-view each way
+
+
+def test_update_refits_the_named_fields_and_keeps_the_rest(tmp_path):
+    import yaml
+
+    prior = tmp_path / "prior.yaml"
+    prior.write_text("# fitted by hand\nversion: 1\nbackground_prior: 0.4\nfar_share: {car: [1.0, 1.0]}\n")
+    result = {"background_prior": 0.9, "far_share": {"car": [0.6, 0.7]}, "source": "x"}
+    text = fit._updated(prior, result, ["far_share"], "synth-seed1 (--sweeps 1)")
+    assert yaml.safe_load(text) == {"version": 1, "background_prior": 0.4, "far_share": {"car": [0.6, 0.7]}}
+    assert text.startswith("# fitted by hand\n# far_share refitted by --update from synth-seed1 (--sweeps 1).\n")
+    with pytest.raises(SystemExit, match="--fields: not fitted by this script: colour"):
+        fit._updated(prior, result, ["colour"], "x")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ovrecon.errors import ConfigError
-from ovrecon.proposals.shape import ShapeFeatures, ShapeModel, ShapePrior, shape_features
+from ovrecon.proposals.shape import RAY_ANGLE_BINS, ShapeFeatures, ShapeModel, ShapePrior, ray_angle, shape_features
 from ovrecon.vocab import Vocabulary
 
 
@@ -85,6 +85,10 @@ def test_prior_file_errors(tmp_path):
         ShapePrior.load(bad)
     bad.write_text("far_share: {bicycle: [0.3, 1.0]}\n")
     with pytest.raises(ConfigError, match=r"^[^:]*p\.yaml: far_share: expected 2 numbers in \[0\.5, 1\] \(w, l\) per class$"):
+        ShapePrior.load(bad)
+    bad.write_text("full_by_ray_angle: {car: [[0.1, 0.6, 0.6, 0.6, 0.7, 0.7], [0.9, 0.8]]}\n")
+    with pytest.raises(ConfigError, match=r"^[^:]*p\.yaml: full_by_ray_angle: expected 2 lists \(length, width\) of "
+                                          r"6 probabilities per class$"):
         ShapePrior.load(bad)
     with pytest.raises(ConfigError, match="cannot read shape prior"):
         ShapePrior.load(tmp_path / "absent.yaml")
@@ -208,3 +212,61 @@ def test_a_fully_seen_pedestrian_completes_to_its_width_over_the_full_view_ratio
     # the car's fitted ratio is near 1: a fully seen car keeps its size
     length, width, _ = ShapeModel(vocab).complete((4.6, 1.95, 1.7), vocab.names.index("car"), False)
     assert length == pytest.approx(4.6, abs=0.15) and width == pytest.approx(1.95, abs=0.1)
+
+
+def test_ray_angle_of_the_visible_long_side():
+    assert ray_angle(0.0, (20.0, 0.0)) == pytest.approx(0.0)  # pointing at the sensor: seen end-on
+    assert ray_angle(np.pi / 2, (20.0, 0.0)) == pytest.approx(90.0)  # across the ray: seen side-on
+    assert ray_angle(np.pi, (-10.0, -10.0)) == pytest.approx(45.0)
+    assert ray_angle(0.0, (21.0, 1.0), sensor_xy=(1.0, 0.0)) == pytest.approx(np.degrees(np.arctan2(1.0, 20.0)))
+    # a cluster whose points run across the ray (a car's rear seen from behind) at 90 degrees,
+    # whichever footprint side the box fit called its yaw
+    face = np.c_[np.full(20, 20.0), np.linspace(-0.8, 0.8, 20), np.full(20, 0.6)]
+    for yaw in (0.0, np.pi / 2):
+        f = shape_features(face, face[:, 2], np.array([20.0, 0.0]), yaw)
+        assert f.ray_angles == pytest.approx((90.0,))
+        assert ShapeFeatures.from_dict(f.to_dict()).ray_angles == pytest.approx((90.0,))
+    with pytest.raises(ValueError, match="ray_angles: expected degrees in \\[0, 90\\]"):
+        ShapeFeatures.from_dict({**f.to_dict(), "ray_angles": [120.0]})
+
+
+def _prior_with(table):
+    import dataclasses
+
+    return dataclasses.replace(ShapePrior.load(), full_by_ray_angle=table)
+
+
+def test_footprint_visibility_follows_the_ray_angle_of_each_view():
+    length = (0.1, 0.3, 0.5, 0.6, 0.7, 0.8)
+    width = (0.9, 0.8, 0.7, 0.6, 0.5, 0.2)
+    model = ShapeModel(Vocabulary.load(), _prior_with({"objects": (length, width)}))
+    counts = np.zeros((3, RAY_ANGLE_BINS))
+    counts[0, 0] = 1  # one view end-on
+    counts[1, [0, 5]] = [3, 1]  # three end-on (the same faces: they count once), one side-on
+    as_is, turned = model.footprint_weights(counts, 3)
+    p_len = np.array([0.1, 1 - 0.9 * 0.2, 0.0])
+    p_wid = np.array([0.9, 1 - 0.1 * 0.8, 0.0])
+    for n in (0, 1):  # dense reference: (both, only the length, only the width, neither) seen whole
+        pl, pw = np.clip(p_len[n], 0.05, 0.95), np.clip(p_wid[n], 0.05, 0.95)
+        np.testing.assert_allclose(np.exp(as_is[:, n, 0]), [pl * pw, pl * (1 - pw), (1 - pl) * pw, (1 - pl) * (1 - pw)])
+    # turned, the object's length lies along the visible short side: one view end-on for the
+    # visible long side is one side-on for the object's length
+    pl, pw = 0.8, 0.2
+    np.testing.assert_allclose(np.exp(turned[:, 0, 0]), [pl * pw, pl * (1 - pw), (1 - pl) * pw, (1 - pl) * (1 - pw)])
+    # no views: the prior's constant mixture
+    np.testing.assert_allclose(np.exp(as_is[:, 2, 0]), model.prior.full_footprint)
+
+
+def test_a_face_turned_to_the_sensor_is_a_cars_end_not_a_motorcycles_side(model):
+    """A real car seen from behind (nuScenes fdc39b23, 19 m): 1.54 m of its rear across the
+    ray, 0.74 m of depth, glass above 0.9 m. Lying across the ray, the 1.54 m is likely an extent
+    seen whole, a car's width; pointing at the sensor it is likelier a cut-short length."""
+    names = model.vocab.names
+    car, motorcycle = names.index("car"), names.index("motorcycle")
+    rear = ShapeFeatures((1.54, 0.74, 0.88), 0.51, 0.31, 0, 29, 17.9, 0.40, -1.0, 0.008)
+    across, along, unknown = (model.score([rear.replace(ray_angles=a)]).posterior[0] for a in ((88.0,), (3.0,), ()))
+    assert across[car] > along[car] and across[car] > 2 * unknown[car]
+    assert across[motorcycle] < along[motorcycle] and across[motorcycle] < unknown[motorcycle]
+    # a car's end seen at 39 m (kf0): 1.69 m of rear across the ray, 0.13 m of depth
+    end = ShapeFeatures((1.69, 0.13, 1.78), 0.94, 0.33, 0, 15, 36.8, 0.34, -1.0, 0.012)
+    assert model.score([end.replace(ray_angles=(87.5,))]).posterior[0, car] > model.score([end]).posterior[0, car]
