@@ -16,9 +16,9 @@ Each frame goes through the same library calls as ``ovrecon label`` with the def
 class-agnostic AP that UNION reports (nuScenes centre distance 0.5 / 1 / 2 / 4 m, ranked by
 score, GT with >= 1 point) for the proposals and the labeled boxes.
 
-**Leave-one-frame-out**: what is fitted on real data (`ovrecon/data/real_clutter.yaml`, the
-proposal confidence of `ovrecon.proposals.confidence`) is refitted on one LiDAR frame and the other
-is labeled and scored with that fit; the rows say which frame each fit saw.
+**Leave-one-frame-out**: what is fitted on real data (the proposal confidence of
+`ovrecon.proposals.confidence`, the only such fit) is refitted on one LiDAR frame and the other is
+labeled and scored with that fit; the rows say which frame each fit saw.
 """
 
 from __future__ import annotations
