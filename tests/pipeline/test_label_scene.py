@@ -131,7 +131,10 @@ def test_other_scene_or_config_is_refused(dataset, box_run):
 def test_grabcut_labels_the_real_keyframe(dataset, tmp_path):
     summary = label_scene(dataset, dataset.default_scene(), tmp_path, LabelConfig())
     counts = summary.report["labeling"]["counts"]
-    assert counts["proposals"] > 10 and counts["kept"] >= 0.5 * counts["proposals"]
+    # GrabCut keeps most of the boxes that reach it (the calibrated confidence drops about half of
+    # kf0's 15 proposals before segmentation: clutter, far fragments)
+    segmented = counts["proposals"] - counts["low-confidence"] - counts["implausible-size"]
+    assert counts["proposals"] > 10 and segmented >= 5 and counts["kept"] >= 0.75 * segmented
     from ovrecon.pipeline.label import PRUNE_REASONS
 
     assert counts["kept"] + sum(counts[r] for r in PRUNE_REASONS) == counts["proposals"]
