@@ -158,13 +158,12 @@ def fit_full_by_ray_angle(views: dict, full_view_ratio: dict) -> dict:
         spans = np.array([r[0] for r in rows], float).reshape(-1, 4)
         wlh = np.array([r[1] for r in rows], float).reshape(-1, 3)
         bins = ray_angle_bin([r[2] for r in rows])
-        whole = [(spans[:, 1] - spans[:, 0]) >= FULL_SEEN * ratio_wl[:, 1] * wlh[:, 1],
-                 (spans[:, 3] - spans[:, 2]) >= FULL_SEEN * ratio_wl[:, 0] * wlh[:, 0]]
+        whole = [(spans[:, 1] - spans[:, 0]) >= FULL_SEEN * ratio_wl[1] * wlh[:, 1],
+                 (spans[:, 3] - spans[:, 2]) >= FULL_SEEN * ratio_wl[0] * wlh[:, 0]]
         n = np.bincount(bins, minlength=RAY_ANGLE_BINS).astype(float)
         return n, [np.bincount(bins, weights=w.astype(float), minlength=RAY_ANGLE_BINS) for w in whole]
 
-    ratio_of = lambda c, k: np.tile(np.asarray(full_view_ratio.get(c, (1.0, 1.0)), float), (k, 1))  # noqa: E731
-    per_class = {c: counts(rows, ratio_of(c, len(rows))) for c, rows in sorted(views.items()) if rows}
+    per_class = {c: counts(rows, full_view_ratio.get(c, (1.0, 1.0))) for c, rows in sorted(views.items()) if rows}
     n_all = sum(n for n, _ in per_class.values())
     k_all = [sum(k[a] for _, k in per_class.values()) for a in (0, 1)]
     pooled = [(k_all[a] + 0.5) / (n_all + 1.0) for a in (0, 1)]
@@ -209,12 +208,11 @@ def histogram(fs, name: str) -> list[int]:
 
 
 def summarise(rows, sizes) -> dict:
-    by, ratios, spans, views = defaultdict(list), defaultdict(list), defaultdict(list), defaultdict(list)
+    by, ratios, views = defaultdict(list), defaultdict(list), defaultdict(list)
     for label, f, wlh, span, angle in rows:
         by[label].append(f)
         if wlh is not None:  # visible short / true width, visible long / true length
             ratios[label].append((f.visible_lwh[1] / min(wlh[0], wlh[1]), f.visible_lwh[0] / max(wlh[0], wlh[1])))
-            spans[label].append((span, wlh))
             views[label].append((span, wlh, angle))
     objects = [f for c, fs in by.items() if c != "background" for f in fs]
     background = by.get("background", [])
@@ -232,7 +230,7 @@ def summarise(rows, sizes) -> dict:
                  for c, w in sorted(sizes.items()) if len(w) >= 10}
     full_view_ratio = {c: [round(float(min(1.0, v)), 3) for v in np.percentile(np.array(r), FULL_VIEW_QUANTILE, axis=0)]
                        for c, r in sorted(ratios.items()) if len(r) >= MIN_CLASS_CLUSTERS}
-    far_share = {c: fit_far_share([s for s, _ in spans[c]], [w for _, w in spans[c]], tuple(ratio))
+    far_share = {c: fit_far_share([s for s, _, _ in views[c]], [w for _, w, _ in views[c]], tuple(ratio))
                  for c, ratio in full_view_ratio.items()}
     share = lambda fs: round(float(np.mean([f.high_points >= HIGH_POINT_MIN for f in fs])), 3) if fs else 0.5  # noqa: E731
     return {
@@ -262,10 +260,10 @@ def main(argv=None) -> int:
     import yaml
 
     result = summarise(*collect(args.roots, args.sweeps, args.jobs))
-    result["source"] += f" of {', '.join(Path(r).name for r in args.roots)} (--sweeps {args.sweeps})"
+    datasets = f"{', '.join(Path(r).name for r in args.roots)} (--sweeps {args.sweeps})"
+    result["source"] += f" of {datasets}"
     if args.update:
-        text = _updated(Path(args.update), result, [f.strip() for f in args.fields.split(",") if f.strip()],
-                        f"{', '.join(Path(r).name for r in args.roots)} (--sweeps {args.sweeps})")
+        text = _updated(Path(args.update), result, [f.strip() for f in args.fields.split(",") if f.strip()], datasets)
     else:
         text = HEADER + yaml.safe_dump({"version": 1, **result}, sort_keys=False, default_flow_style=None, width=200)
     print(text)

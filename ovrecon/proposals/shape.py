@@ -247,9 +247,9 @@ class ShapePrior:
             shows the whole length (whole width) of an object, per `RAY_ANGLE_BINS` bins of the
             angle between its length axis and the sensor's ray (0-15 deg: seen end-on). A track's
             views combine (seen whole in at least one; views in one bin count once), within
-            `FULL_SHARE_BOUNDS`; a class not
-            listed takes "objects"; without the field, or for a cluster without ray angles, the
-            footprint's visibility is `full_footprint` whatever the geometry.
+            `FULL_SHARE_BOUNDS`; a class not listed takes "objects"; without the field, or for a
+            cluster without ray angles, the footprint's visibility is `full_footprint` whatever
+            the geometry.
         far_share: {class: (width, length)} the share of what a view leaves unseen of each
             footprint extent (beyond `full_view_ratio`) that lies on its far side from the sensor:
             near 1 for solid bodies, whose near faces return; near 0.5 for a bicycle or a
@@ -445,11 +445,10 @@ class ShapeModel:
         # [C + O, 2] (length, width): the share of the unseen rest of the footprint on the far side
         self.far_share_lw = np.array([p.far_share.get(n, (1.0, 1.0))[::-1] for n in self.names], float)
         # [2 (length, width), RAY_ANGLE_BINS, C + O]: log P(one view leaves the extent unseen | angle bin)
-        pooled = p.full_by_ray_angle.get("objects")
-        tables = [p.full_by_ray_angle.get(n, pooled) for n in self.names]
+        tables = [p.full_by_ray_angle.get(n, p.full_by_ray_angle.get("objects")) for n in self.names]
         self._log_unseen_by_angle = None
-        if pooled is not None or all(t is not None for t in tables):
-            seen = np.array([t if t is not None else pooled for t in tables], float)  # [C + O, 2, B]
+        if all(t is not None for t in tables):
+            seen = np.array(tables, float)  # [C + O, 2, B]
             self._log_unseen_by_angle = np.log(np.clip(1.0 - seen, 1e-6, 1.0)).transpose(1, 2, 0)
         self._rough_log_factor = np.log([p.rough_class_likelihood.get(n, p.rough_rigid_likelihood if n in p.rigid_classes
                                                                      else 1.0) for n in self.names])
